@@ -1,0 +1,15 @@
+# matchfuse pipeline defaults (the paper's settings where it gives them).
+# A scene names a pipeline file with `pipeline:` and changes single fields
+# with `overrides:`; any field left out keeps the default written here.
+ingest:
+  depth_min_m: 0.3        # closer depth is invalid
+  depth_max_m: 6.0        # farther depth is invalid (3DMatch drops > 6 m)
+fragment:
+  frames: 50              # frames per fragment (3DMatch: 50)
+  overlap: 0              # frames shared by consecutive fragments
+  poses: track            # track | given
+tsdf:
+  voxel_size_m: 0.006     # 3DMatch fragments: 6 mm
+  truncation_m: 0.03      # 5 voxels
+  max_weight: 128.0
+  memory_budget_mb: 4096

@@ -1,0 +1,138 @@
+//! Pose consistency check (`matchfuse check-poses`): warp each frame's depth
+//! into a frame `gap` steps later (same sequence) with the dataset's poses
+//! and count the pixels whose predicted depth agrees with the measured one
+//! within a tolerance. This is how the sample READMEs validated their poses;
+//! wrong or mis-ordered poses, wrong intrinsics or a wrong depth scale all
+//! show up as a low fraction.
+
+use crate::datasets::Dataset;
+use crate::error::{Error, Result};
+use nalgebra::Point3;
+use rayon::prelude::*;
+use serde::Serialize;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct PairConsistency {
+    pub i: usize,
+    pub j: usize,
+    pub name_i: String,
+    pub name_j: String,
+    /// Pixels of i that land on valid depth in j.
+    pub compared: usize,
+    pub within: usize,
+    pub fraction: f64,
+    pub median_abs_dz_m: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct SequenceConsistency {
+    pub sequence: String,
+    pub pairs: usize,
+    /// Pooled over the sequence's pairs.
+    pub fraction: f64,
+    pub median_abs_dz_m: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct ConsistencyReport {
+    pub gap: usize,
+    pub tolerance_m: f64,
+    pub pairs: Vec<PairConsistency>,
+    pub sequences: Vec<SequenceConsistency>,
+    pub fraction: f64,
+}
+
+/// Compare frame `i` warped into frame `j`.
+pub fn warp_pair(ds: &Dataset, i: usize, j: usize, tolerance_m: f64) -> Result<(PairConsistency, Vec<f32>)> {
+    let fi = ds.read_frame(i)?;
+    let fj = ds.read_frame(j)?;
+    let (Some(pi), Some(pj)) = (fi.world_from_camera, fj.world_from_camera) else {
+        return Err(Error::input(&ds.root, format!("frames {} and {} need poses for a consistency check", fi.name, fj.name)));
+    };
+    let j_from_i = pj.inverse() * pi;
+    let k = &ds.intrinsics;
+    let w = k.width as usize;
+    let mut dz = Vec::new();
+    for (idx, &d) in fi.depth_m.iter().enumerate() {
+        if d <= 0.0 {
+            continue;
+        }
+        let p = k.backproject((idx % w) as f64, (idx / w) as f64, d as f64);
+        let q = j_from_i * Point3::from(p);
+        let Some((u, v)) = k.project(&q.coords) else { continue };
+        let Some(t) = k.pixel_index(u, v) else { continue };
+        let dj = fj.depth_m[t];
+        if dj > 0.0 {
+            dz.push((q.z - dj as f64).abs() as f32);
+        }
+    }
+    let within = dz.iter().filter(|&&e| (e as f64) <= tolerance_m).count();
+    let median = median_of(&mut dz.clone());
+    Ok((
+        PairConsistency {
+            i,
+            j,
+            name_i: fi.name,
+            name_j: fj.name,
+            compared: dz.len(),
+            within,
+            fraction: if dz.is_empty() { 0.0 } else { within as f64 / dz.len() as f64 },
+            median_abs_dz_m: median,
+        },
+        dz,
+    ))
+}
+
+fn median_of(v: &mut [f32]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let m = v.len() / 2;
+    v.select_nth_unstable_by(m, |a, b| a.total_cmp(b));
+    v[m] as f64
+}
+
+pub fn check(ds: &Dataset, gap: usize, tolerance_m: f64) -> Result<ConsistencyReport> {
+    if !ds.has_poses() {
+        return Err(Error::input(&ds.root, "the dataset has no poses (or not for every frame): nothing to check"));
+    }
+    let pairs = ds.pairs_with_gap(gap);
+    if pairs.is_empty() {
+        return Err(Error::Usage(format!("no frame pairs {gap} frames apart inside one sequence (sequences have {} frames in all)", ds.len())));
+    }
+    let pb = crate::synth::progress_bar(pairs.len() as u64, "warp");
+    let results: Vec<(PairConsistency, Vec<f32>)> = pairs
+        .par_iter()
+        .map(|&(i, j)| {
+            let r = warp_pair(ds, i, j, tolerance_m);
+            pb.inc(1);
+            r
+        })
+        .collect::<Result<_>>()?;
+    pb.finish_and_clear();
+    let mut sequences = Vec::new();
+    for (s, name) in ds.sequences.iter().enumerate() {
+        let mut dz: Vec<f32> = Vec::new();
+        let mut n = 0;
+        for (p, d) in &results {
+            if ds.frames[p.i].sequence == s {
+                dz.extend_from_slice(d);
+                n += 1;
+            }
+        }
+        if n == 0 {
+            continue;
+        }
+        let within = dz.iter().filter(|&&e| (e as f64) <= tolerance_m).count();
+        let fraction = if dz.is_empty() { 0.0 } else { within as f64 / dz.len() as f64 };
+        sequences.push(SequenceConsistency { sequence: name.clone(), pairs: n, fraction, median_abs_dz_m: median_of(&mut dz) });
+    }
+    let (c, w) = results.iter().fold((0usize, 0usize), |(c, w), (p, _)| (c + p.compared, w + p.within));
+    Ok(ConsistencyReport {
+        gap,
+        tolerance_m,
+        pairs: results.into_iter().map(|r| r.0).collect(),
+        sequences,
+        fraction: if c == 0 { 0.0 } else { w as f64 / c as f64 },
+    })
+}

@@ -1,0 +1,8 @@
+//! File formats: numeric text (matrices with line numbers for errors),
+//! depth/colour images, trajectories (`.log`, TUM) and PLY meshes.
+//! Readers take `impl Read`/`&str`, with path wrappers for errors.
+
+pub mod images;
+pub mod ply;
+pub mod text;
+pub mod trajectory;

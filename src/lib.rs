@@ -1,0 +1,18 @@
+//! matchfuse: offline RGB-D reconstruction built around the 3DMatch local
+//! geometric descriptor (Zeng et al., CVPR 2017).
+//!
+//! Layers, lowest first; nothing imports upward:
+//! `util → geometry → io → datasets → config → synth → stages → (bin)`.
+
+pub mod config;
+pub mod consistency;
+pub mod datasets;
+pub mod error;
+pub mod geometry;
+pub mod io;
+pub mod report;
+pub mod stages;
+pub mod synth;
+pub mod util;
+
+pub use error::{Error, Result};

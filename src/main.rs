@@ -1,0 +1,178 @@
+//! The `matchfuse` command line: a thin layer over the library. Errors a user
+//! can fix (bad files, configs, values) print one clear message and exit 2.
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use matchfuse::config::{self, Source};
+use matchfuse::datasets::{Dataset, Layout};
+use matchfuse::Error;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(name = "matchfuse", version, about = "Offline RGB-D reconstruction around the 3DMatch descriptor", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run the pipeline on a scene (synthesises a synthetic scene first if it is not on disk)
+    Run {
+        /// Scene file (YAML)
+        scene: PathBuf,
+    },
+    /// Write a synthetic RGB-D sequence with exact ground truth
+    Synth {
+        /// Scene file with `source: synthetic: …`
+        scene: PathBuf,
+        /// Output folder (default: the scene's `source.synthetic.out` or `<output>/sequence`)
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Detect a dataset folder's layout and print what it holds
+    Info {
+        /// Dataset folder
+        dir: PathBuf,
+        /// Force a layout instead of detecting it (3dmatch, sun3d, tum, redwood, apc, tum-pairs)
+        #[arg(long)]
+        layout: Option<String>,
+        /// Frames sampled for the depth statistics
+        #[arg(long, default_value_t = 16)]
+        samples: usize,
+        /// Print one JSON object
+        #[arg(long)]
+        json: bool,
+    },
+    /// Check poses: warp depth into a frame GAP steps later, count agreement within a tolerance
+    CheckPoses {
+        /// Dataset folder with poses
+        dir: PathBuf,
+        /// Frame gap inside a sequence
+        #[arg(long, default_value_t = 30)]
+        gap: usize,
+        /// Agreement tolerance in metres
+        #[arg(long, default_value_t = 0.05)]
+        tolerance: f64,
+        /// Force a layout instead of detecting it
+        #[arg(long)]
+        layout: Option<String>,
+        /// Print one JSON object
+        #[arg(long)]
+        json: bool,
+    },
+    /// Load and validate a scene or pipeline config and print the resolved values
+    Check {
+        /// Scene file, or a pipeline config with --pipeline
+        file: PathBuf,
+        #[arg(long)]
+        pipeline: bool,
+    },
+}
+
+fn parse_layout(s: &Option<String>) -> Result<Option<Layout>, Error> {
+    match s {
+        None => Ok(None),
+        Some(s) => Layout::parse(s).map(Some).ok_or_else(|| {
+            Error::Usage(format!("--layout {s}: expected one of {}", Layout::ALL.map(|l| l.name()).join(", ")))
+        }),
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Run { scene } => {
+            let scene = config::load_scene(&scene)?;
+            let s = matchfuse::stages::run::run(&scene)?;
+            println!("{}", s.line);
+        }
+        Command::Synth { scene, out } => {
+            let sc = config::load_scene(&scene)?;
+            let Source::Synthetic { spec, dir } = &sc.source else {
+                return Err(Error::input(&scene, "source is a dataset, not `synthetic:`: nothing to synthesise").into());
+            };
+            let dir = out.unwrap_or_else(|| dir.clone());
+            let r = matchfuse::synth::synthesize(spec, &dir)?;
+            println!(
+                "synth {}: {} frames, {} triangles, {} furniture pieces in {:.1} s ({:.1} frames/s; render {:.1} ms/frame/core) -> {}",
+                sc.name, r.frames, r.triangles, r.furniture.len(), r.seconds, r.frames_per_second, r.render_ms_per_frame_one_core, dir.display()
+            );
+        }
+        Command::Info { dir, layout, samples, json } => {
+            let ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
+            let stats = matchfuse::stages::ingest::sample_depth_stats(&ds, samples.max(1))?;
+            let k = ds.intrinsics;
+            let v = serde_json::json!({
+                "path": ds.root.display().to_string(),
+                "layout": ds.layout.name(),
+                "frames": ds.len(),
+                "sequences": ds.sequences,
+                "width": k.width,
+                "height": k.height,
+                "intrinsics": [k.fx, k.fy, k.cx, k.cy],
+                "intrinsics_source": ds.intrinsics_source,
+                "depth_encoding": ds.depth_encoding.name(),
+                "has_poses": ds.has_poses(),
+                "has_color": ds.frames.iter().all(|f| f.color.is_some()),
+                "depth_valid_fraction": stats.valid_fraction,
+                "depth_min_m": stats.min_m,
+                "depth_median_m": stats.median_m,
+                "depth_max_m": stats.max_m,
+                "depth_sampled_frames": samples.min(ds.len()),
+            });
+            if json {
+                println!("{}", serde_json::to_string(&v)?);
+            } else {
+                println!("{}", ds.root.display());
+                println!("  layout      {}", ds.layout.name());
+                println!("  frames      {} in {} sequence(s): {}", ds.len(), ds.sequences.len(), ds.sequences.join(", "));
+                println!("  resolution  {}x{}", k.width, k.height);
+                println!("  intrinsics  fx {:.3} fy {:.3} cx {:.3} cy {:.3} ({})", k.fx, k.fy, k.cx, k.cy, ds.intrinsics_source);
+                println!("  depth       {} | valid {:.1}% | min {:.3} m, median {:.3} m, max {:.3} m (over {} frames)", ds.depth_encoding.name(), 100.0 * stats.valid_fraction, stats.min_m, stats.median_m, stats.max_m, samples.min(ds.len()));
+                println!("  poses       {}", if ds.has_poses() { "yes" } else { "no" });
+            }
+        }
+        Command::CheckPoses { dir, gap, tolerance, layout, json } => {
+            if gap == 0 {
+                return Err(Error::Usage("--gap must be >= 1".into()).into());
+            }
+            let ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
+            let r = matchfuse::consistency::check(&ds, gap, tolerance)?;
+            if json {
+                println!("{}", serde_json::to_string(&r)?);
+            } else {
+                for s in &r.sequences {
+                    println!(
+                        "{} [{}] {}: {} pairs {} apart, {:.1}% of warped pixels within {:.0} cm, median |dz| {:.1} cm",
+                        ds.root.display(), ds.layout.name(), s.sequence, s.pairs, if ds.natural_pairs.is_some() { "(natural pairs)".to_string() } else { format!("{gap} frames") }, 100.0 * s.fraction, 100.0 * tolerance, 100.0 * s.median_abs_dz_m
+                    );
+                }
+                if ds.natural_pairs.is_some() {
+                    for p in &r.pairs {
+                        println!("  {} -> {}: {:.1}% within {:.0} cm, median |dz| {:.1} mm", p.name_i, p.name_j, 100.0 * p.fraction, 100.0 * tolerance, 1000.0 * p.median_abs_dz_m);
+                    }
+                }
+                println!("all: {:.1}% of warped pixels within {:.0} cm over {} pairs", 100.0 * r.fraction, 100.0 * tolerance, r.pairs.len());
+            }
+        }
+        Command::Check { file, pipeline } => {
+            if pipeline {
+                let p = config::load_pipeline(&file)?;
+                println!("{}: ok\n{}", file.display(), serde_json::to_string_pretty(&p)?);
+            } else {
+                let s = config::load_scene(&file).with_context(|| format!("checking {}", file.display()))?;
+                println!("{}: ok (scene `{}`, output {}, pipeline {})", file.display(), s.name, s.output.display(), s.pipeline_file.display());
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() {
+    let cli = Cli::parse();
+    if let Err(e) = run(cli) {
+        let code = e.chain().find_map(|c| c.downcast_ref::<Error>()).map(|e| e.exit_code()).unwrap_or(1);
+        eprintln!("error: {}", e.chain().map(|c| c.to_string()).collect::<Vec<_>>().join(": "));
+        std::process::exit(code);
+    }
+}

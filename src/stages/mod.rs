@@ -1,0 +1,5 @@
+//! Pipeline stages, one module each; each is a function from a validated
+//! scene (and earlier stages' files) to its outputs and a summary.
+
+pub mod ingest;
+pub mod run;

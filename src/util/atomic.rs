@@ -1,0 +1,71 @@
+//! Atomic outputs: every file (and every output folder of a stage) is written
+//! under a temporary name beside its destination and renamed into place, so
+//! an interrupted or failed run never leaves a half-written output behind.
+
+use crate::error::{IoContext, Result};
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+fn temp_sibling(path: &Path, tag: &str) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = format!(".{name}.{tag}-{}", std::process::id());
+    path.with_file_name(tmp)
+}
+
+/// Write `path` atomically: `fill` writes into a buffered temp file which is
+/// flushed, synced and renamed over `path` only if `fill` succeeds.
+pub fn write_file<F>(path: &Path, fill: F) -> Result<()>
+where
+    F: FnOnce(&mut dyn Write) -> Result<()>,
+{
+    if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_path(parent)?;
+    }
+    let tmp = temp_sibling(path, "tmp");
+    let result = (|| {
+        let file = std::fs::File::create(&tmp).with_path(&tmp)?;
+        let mut w = BufWriter::new(file);
+        fill(&mut w)?;
+        let file = w.into_inner().map_err(|e| crate::Error::io(&tmp, e.into_error()))?;
+        file.sync_all().with_path(&tmp)?;
+        std::fs::rename(&tmp, path).with_path(path)
+    })();
+    if result.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Write bytes atomically.
+pub fn write_bytes(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_file(path, |w| w.write_all(bytes).with_path(path))
+}
+
+/// Build a whole output folder atomically: `fill` populates a temporary
+/// sibling folder, which replaces `dir` only when `fill` succeeds.
+pub fn write_dir<F, T>(dir: &Path, fill: F) -> Result<T>
+where
+    F: FnOnce(&Path) -> Result<T>,
+{
+    if let Some(parent) = dir.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_path(parent)?;
+    }
+    let tmp = temp_sibling(dir, "partial");
+    if tmp.exists() {
+        std::fs::remove_dir_all(&tmp).with_path(&tmp)?;
+    }
+    std::fs::create_dir_all(&tmp).with_path(&tmp)?;
+    match fill(&tmp) {
+        Ok(value) => {
+            if dir.exists() {
+                std::fs::remove_dir_all(dir).with_path(dir)?;
+            }
+            std::fs::rename(&tmp, dir).with_path(dir)?;
+            Ok(value)
+        }
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&tmp);
+            Err(e)
+        }
+    }
+}
