@@ -1,5 +1,6 @@
-# The default demo: a small synthetic living room, ~300 frames, Kinect-style
-# noise. `matchfuse run scenes/demo.yaml` synthesises it on first use.
+# The default demo: a small synthetic living room, 300 frames with Kinect-style
+# noise and one loop around the room. `matchfuse run scenes/demo.yaml`
+# synthesises it on first use (into out/demo/sequence) and runs the pipeline.
 name: demo
 source:
   synthetic:
@@ -12,4 +13,6 @@ source:
       height_m: 2.6
       furniture_min: 9
       furniture_max: 12
+    trajectory:
+      loops: 1.0
 output: ../out/demo

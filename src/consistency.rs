@@ -92,11 +92,11 @@ fn median_of(v: &mut [f32]) -> f64 {
     v[m] as f64
 }
 
-pub fn check(ds: &Dataset, gap: usize, tolerance_m: f64) -> Result<ConsistencyReport> {
+pub fn check(ds: &Dataset, gap: usize, every: usize, tolerance_m: f64) -> Result<ConsistencyReport> {
     if !ds.has_poses() {
         return Err(Error::input(&ds.root, "the dataset has no poses (or not for every frame): nothing to check"));
     }
-    let pairs = ds.pairs_with_gap(gap);
+    let pairs = ds.pairs_with_gap_every(gap, every);
     if pairs.is_empty() {
         return Err(Error::Usage(format!("no frame pairs {gap} frames apart inside one sequence (sequences have {} frames in all)", ds.len())));
     }

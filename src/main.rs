@@ -54,6 +54,9 @@ enum Command {
         /// Agreement tolerance in metres
         #[arg(long, default_value_t = 0.05)]
         tolerance: f64,
+        /// Start a pair every N frames (1 = every frame)
+        #[arg(long, default_value_t = 1)]
+        every: usize,
         /// Force a layout instead of detecting it
         #[arg(long)]
         layout: Option<String>,
@@ -132,12 +135,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("  poses       {}", if ds.has_poses() { "yes" } else { "no" });
             }
         }
-        Command::CheckPoses { dir, gap, tolerance, layout, json } => {
+        Command::CheckPoses { dir, gap, tolerance, every, layout, json } => {
             if gap == 0 {
                 return Err(Error::Usage("--gap must be >= 1".into()).into());
             }
             let ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
-            let r = matchfuse::consistency::check(&ds, gap, tolerance)?;
+            let r = matchfuse::consistency::check(&ds, gap, every, tolerance)?;
             if json {
                 println!("{}", serde_json::to_string(&r)?);
             } else {

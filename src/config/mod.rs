@@ -48,9 +48,33 @@ impl Scene {
 
 fn resolve(base: &Path, p: &Path) -> PathBuf {
     if p.is_absolute() {
-        p.to_path_buf()
+        normalize(p)
     } else {
-        base.join(p)
+        normalize(&base.join(p))
+    }
+}
+
+/// Collapse `.` and `dir/..` lexically (`scenes/../out` → `out`).
+pub fn normalize(p: &Path) -> PathBuf {
+    use std::path::Component;
+    let mut out: Vec<Component> = Vec::new();
+    for c in p.components() {
+        match c {
+            Component::CurDir => {}
+            Component::ParentDir => match out.last() {
+                Some(Component::Normal(_)) => {
+                    out.pop();
+                }
+                Some(Component::RootDir) | Some(Component::Prefix(_)) => {}
+                _ => out.push(c),
+            },
+            other => out.push(other),
+        }
+    }
+    if out.is_empty() {
+        PathBuf::from(".")
+    } else {
+        out.iter().collect()
     }
 }
 

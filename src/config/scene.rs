@@ -140,7 +140,7 @@ pub struct CameraSpec {
 
 impl Default for CameraSpec {
     fn default() -> Self {
-        CameraSpec { width: 640, height: 480, fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5, depth_min_m: 0.4, depth_max_m: 8.0 }
+        CameraSpec { width: 640, height: 480, fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5, depth_min_m: 0.4, depth_max_m: 6.0 }
     }
 }
 
@@ -197,7 +197,7 @@ pub struct TrajectorySpec {
 
 impl Default for TrajectorySpec {
     fn default() -> Self {
-        TrajectorySpec { loops: 1.25, height_m: 1.5, radius_fraction: 0.45, look_around_deg: 35.0, pitch_deg: -15.0 }
+        TrajectorySpec { loops: 1.0, height_m: 1.5, radius_fraction: 0.35, look_around_deg: 15.0, pitch_deg: -15.0 }
     }
 }
 

@@ -210,13 +210,23 @@ impl Dataset {
 
     /// Pairs (i, i + gap) inside each sequence, or the layout's own pairs.
     pub fn pairs_with_gap(&self, gap: usize) -> Vec<(usize, usize)> {
+        self.pairs_with_gap_every(gap, 1)
+    }
+
+    /// Like `pairs_with_gap`, with first frames `every` frames apart
+    /// (counted from the start of each sequence).
+    pub fn pairs_with_gap_every(&self, gap: usize, every: usize) -> Vec<(usize, usize)> {
         if let Some(p) = &self.natural_pairs {
             return p.clone();
         }
         let mut out = Vec::new();
+        let mut seq_start = 0;
         for i in 0..self.frames.len() {
+            if i > 0 && self.frames[i].sequence != self.frames[i - 1].sequence {
+                seq_start = i;
+            }
             let j = i + gap;
-            if j < self.frames.len() && self.frames[i].sequence == self.frames[j].sequence {
+            if (i - seq_start) % every.max(1) == 0 && j < self.frames.len() && self.frames[i].sequence == self.frames[j].sequence {
                 out.push((i, j));
             }
         }

@@ -32,8 +32,9 @@ fn sequence_dirs(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
+/// Frames in the folder itself, or an intrinsics file beside sequence folders.
 pub fn looks_like(dir: &Path) -> bool {
-    !sequence_dirs(dir).is_empty()
+    has_frames(dir) || (INTRINSICS_FILES.iter().any(|n| dir.join(n).is_file()) && !sequence_dirs(dir).is_empty())
 }
 
 pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {

@@ -28,6 +28,22 @@ fn grazing_dropout(cos_theta: f32) -> f64 {
     ((theta - 70.0) / 15.0).clamp(0.0, 1.0)
 }
 
+/// round(N(0, σ²)) for σ = 0.25 px, drawn from one uniform: the offset is
+/// ±1 with probability 1 − Φ(0.5/σ) each (±2 has probability < 1e-9).
+#[inline]
+fn rounded_jitter(rng: &mut Rng) -> i64 {
+    const P_SHIFT: f64 = 0.022_750_131_948_179_2; // 1 − Φ(2)
+    debug_assert!((JITTER_SIGMA_PX - 0.25).abs() < 1e-12);
+    let u = rng.uniform();
+    if u < P_SHIFT {
+        -1
+    } else if u > 1.0 - P_SHIFT {
+        1
+    } else {
+        0
+    }
+}
+
 /// Apply the noise model to an exact depth map.
 pub fn kinect(exact: &[f32], cos_incidence: &[f32], k: &Intrinsics, depth_range_m: (f64, f64), rng: &mut Rng) -> Vec<f32> {
     let (w, h) = (k.width as i64, k.height as i64);
@@ -36,8 +52,8 @@ pub fn kinect(exact: &[f32], cos_incidence: &[f32], k: &Intrinsics, depth_range_
         for u in 0..w {
             let i = (v * w + u) as usize;
             // Lateral jitter: read the exact depth at a jittered position.
-            let su = ((u as f64 + rng.normal() * JITTER_SIGMA_PX).round() as i64).clamp(0, w - 1);
-            let sv = ((v as f64 + rng.normal() * JITTER_SIGMA_PX).round() as i64).clamp(0, h - 1);
+            let su = (u + rounded_jitter(rng)).clamp(0, w - 1);
+            let sv = (v + rounded_jitter(rng)).clamp(0, h - 1);
             let j = (sv * w + su) as usize;
             let d = exact[j] as f64;
             let n = rng.normal();
@@ -83,10 +99,20 @@ pub fn clip_range(exact: &[f32], depth_range_m: (f64, f64)) -> Vec<f32> {
     exact.iter().map(|&d| if (d as f64) >= depth_range_m.0 && (d as f64) <= depth_range_m.1 { d } else { 0.0 }).collect()
 }
 
-/// Sensor noise on colour: N(0, σ²) per channel.
+/// Sensor noise on colour, approximately N(0, σ²) per channel: each value
+/// is a sum of four random bytes (Irwin–Hall), two values per 64-bit draw —
+/// a Box–Muller normal per channel would cost more than the shading.
 pub fn color_noise(rgb: &mut [u8], sigma: f64, rng: &mut Rng) {
-    for c in rgb.iter_mut() {
-        *c = (*c as f64 + rng.normal() * sigma).round().clamp(0.0, 255.0) as u8;
+    const MEAN: f32 = 4.0 * 127.5;
+    let scale = sigma as f32 / (4.0f32 * (256.0 * 256.0 - 1.0) / 12.0).sqrt();
+    for pair in rgb.chunks_mut(2) {
+        let r = rng.next_u64();
+        for (k, c) in pair.iter_mut().enumerate() {
+            let b = (r >> (32 * k)) as u32;
+            let sum = (b & 0xFF) + ((b >> 8) & 0xFF) + ((b >> 16) & 0xFF) + (b >> 24);
+            let n = (sum as f32 - MEAN) * scale;
+            *c = (*c as f32 + n).round().clamp(0.0, 255.0) as u8;
+        }
     }
 }
 

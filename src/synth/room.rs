@@ -47,7 +47,7 @@ impl Builder<'_> {
         let accent = self.color(0.05, 0.95);
         let offset = [self.rng.range(0.0, 100.0) as f32, self.rng.range(0.0, 100.0) as f32, self.rng.range(0.0, 100.0) as f32];
         let m = match surface {
-            Surface::Textured => Material { base, accent, pattern, scale, offset },
+            Surface::Textured => Material::contrasting(base, accent, pattern, scale, offset),
             Surface::Textureless => Material::plain(base),
         };
         self.materials.push(m);
@@ -244,7 +244,7 @@ pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
     }
     // Exterior seen through the openings: ground and a facade 3 m out.
     let ext_m = b.material(Pattern::Blobs, Surface::Textured, 0.7);
-    let gap = 3.0;
+    let gap = 1.8;
     b.boxed(v(-gap - 0.5, -gap - 0.5, -0.3), v(w + gap + 0.5, l + gap + 0.5, -WALL_T), 0.0, Vector3::zeros(), ext_m);
     b.boxed(v(-gap - 0.5, -gap - 0.5, -0.3), v(-gap, l + gap + 0.5, h + 1.5), 0.0, Vector3::zeros(), ext_m);
     b.boxed(v(w + gap, -gap - 0.5, -0.3), v(w + gap + 0.5, l + gap + 0.5, h + 1.5), 0.0, Vector3::zeros(), ext_m);

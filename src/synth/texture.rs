@@ -83,6 +83,18 @@ fn scale3(a: [f32; 3], s: f32) -> [f32; 3] {
 }
 
 impl Material {
+    /// A pattern material whose accent colour clearly differs from the base.
+    pub fn contrasting(base: [f32; 3], hue: [f32; 3], pattern: Pattern, scale: f32, offset: [f32; 3]) -> Self {
+        let lum = |c: [f32; 3]| 0.3 * c[0] + 0.59 * c[1] + 0.11 * c[2];
+        let shift = if lum(base) > 0.5 { -0.45 } else { 0.45 };
+        let accent = [
+            (0.5 * (base[0] + shift) + 0.5 * hue[0]).clamp(0.02, 0.98),
+            (0.5 * (base[1] + shift) + 0.5 * hue[1]).clamp(0.02, 0.98),
+            (0.5 * (base[2] + shift) + 0.5 * hue[2]).clamp(0.02, 0.98),
+        ];
+        Material { base, accent, pattern, scale, offset }
+    }
+
     pub fn plain(base: [f32; 3]) -> Self {
         Material { base, accent: base, pattern: Pattern::Plain, scale: 1.0, offset: [0.0; 3] }
     }
@@ -112,9 +124,13 @@ impl Material {
                 }
             }
             Pattern::Blobs => {
+                // Sharp-edged blobs at the material scale plus finer spots.
                 let n = fbm(q, 3);
-                let t = ((n - 0.5) * 6.0).clamp(-1.0, 1.0) * 0.5 + 0.5;
-                mix(self.base, self.accent, t)
+                let big = ((n - 0.5) * 14.0).clamp(-1.0, 1.0) * 0.5 + 0.5;
+                let fine = value_noise([q[0] * 4.0 + 3.1, q[1] * 4.0 - 1.7, q[2] * 4.0 + 0.3]);
+                let spot = ((fine - 0.62) * 12.0).clamp(0.0, 1.0);
+                let c = mix(self.base, self.accent, big);
+                mix(c, [1.0 - c[0], 1.0 - c[1], 1.0 - c[2]], 0.6 * spot)
             }
             Pattern::Poster => {
                 let n = fbm(q, 3);
@@ -132,6 +148,19 @@ impl Material {
     }
 }
 
+/// sRGB encoding table: linear [0, 1] in 4096 steps → byte (powf per pixel
+/// would cost a third of a frame's render time).
+fn srgb_table() -> &'static [u8; 4097] {
+    static TABLE: std::sync::OnceLock<[u8; 4097]> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let mut t = [0u8; 4097];
+        for (i, v) in t.iter_mut().enumerate() {
+            *v = ((i as f32 / 4096.0).powf(1.0 / 2.2) * 255.0 + 0.5) as u8;
+        }
+        t
+    })
+}
+
 /// View-independent Lambertian shading from a point light plus ambient, in
 /// sRGB bytes. The light sits below the ceiling, so the image of a point does
 /// not depend on the camera (good for feature matching).
@@ -142,7 +171,8 @@ pub fn shade(albedo: [f32; 3], p: &Vector3<f64>, n: &Vector3<f64>, light: &Vecto
     let ndotl = (n.dot(&l) / d2.sqrt()).max(0.0) as f32;
     let atten = (6.0 / (3.0 + d2 as f32)).min(1.5);
     let k = 0.3 + 0.7 * ndotl * atten;
-    let to_byte = |c: f32| ((c * k).clamp(0.0, 1.0).powf(1.0 / 2.2) * 255.0 + 0.5) as u8;
+    let table = srgb_table();
+    let to_byte = |c: f32| table[((c * k).clamp(0.0, 1.0) * 4096.0) as usize];
     [to_byte(albedo[0]), to_byte(albedo[1]), to_byte(albedo[2])]
 }
 

@@ -15,7 +15,7 @@ pub fn generate(spec: &TrajectorySpec, centre: (f64, f64), axes: (f64, f64), fra
     // Random phases make every seed's path different.
     let phase0 = rng.range(0.0, std::f64::consts::TAU);
     let swing_phase = rng.range(0.0, std::f64::consts::TAU);
-    let swings_per_loop = 2.0 + rng.range(0.0, 1.5);
+    let swings_per_loop = 1.0 + rng.range(0.0, 0.5);
     let dir = if rng.chance(0.5) { 1.0 } else { -1.0 };
     let look = spec.look_around_deg.to_radians();
     let pitch0 = spec.pitch_deg.to_radians();

@@ -6,6 +6,7 @@
 #[derive(Clone, Debug)]
 pub struct Rng {
     s: [u64; 4],
+    spare: Option<f64>,
 }
 
 fn splitmix(x: &mut u64) -> u64 {
@@ -19,7 +20,7 @@ fn splitmix(x: &mut u64) -> u64 {
 impl Rng {
     pub fn new(seed: u64) -> Self {
         let mut x = seed;
-        Rng { s: [splitmix(&mut x), splitmix(&mut x), splitmix(&mut x), splitmix(&mut x)] }
+        Rng { s: [splitmix(&mut x), splitmix(&mut x), splitmix(&mut x), splitmix(&mut x)], spare: None }
     }
 
     /// A generator for sub-stream `stream` of `seed` (e.g. one per frame), so
@@ -57,11 +58,21 @@ impl Rng {
         ((self.next_u64() >> 32) * n as u64 >> 32) as usize
     }
 
-    /// Standard normal (Box–Muller, one value per call).
+    /// Standard normal (Marsaglia's polar method; the pair's second value is kept).
     pub fn normal(&mut self) -> f64 {
-        let u1 = 1.0 - self.uniform();
-        let u2 = self.uniform();
-        (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        loop {
+            let u = 2.0 * self.uniform() - 1.0;
+            let v = 2.0 * self.uniform() - 1.0;
+            let s = u * u + v * v;
+            if s > 0.0 && s < 1.0 {
+                let m = (-2.0 * s.ln() / s).sqrt();
+                self.spare = Some(v * m);
+                return u * m;
+            }
+        }
     }
 
     pub fn chance(&mut self, p: f64) -> bool {

@@ -1,0 +1,14 @@
+# Close-range captures (RealSense tote/shelf, 0.1–1.5 m): finer voxels,
+# a nearer depth window.
+ingest:
+  depth_min_m: 0.1
+  depth_max_m: 1.5
+fragment:
+  frames: 50
+  overlap: 0
+  poses: track
+tsdf:
+  voxel_size_m: 0.004
+  truncation_m: 0.02
+  max_weight: 128.0
+  memory_budget_mb: 4096

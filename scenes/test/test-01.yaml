@@ -1,0 +1,19 @@
+# Held-out test scene: living room.
+name: test-01
+source:
+  synthetic:
+    seed: 201
+    frames: 600
+    noise: kinect
+    room:
+      width_m: 5.2
+      length_m: 4.2
+      height_m: 2.7
+      furniture_min: 10
+      furniture_max: 14
+      walls: textured
+      floor: textured
+      furniture: textured
+    trajectory:
+      loops: 1.0
+output: ../../out/test-01

@@ -1,0 +1,19 @@
+# Held-out test scene: office-like room with many pieces.
+name: test-02
+source:
+  synthetic:
+    seed: 202
+    frames: 700
+    noise: kinect
+    room:
+      width_m: 6.0
+      length_m: 4.8
+      height_m: 2.8
+      furniture_min: 14
+      furniture_max: 18
+      walls: textured
+      floor: textured
+      furniture: textured
+    trajectory:
+      loops: 1.2
+output: ../../out/test-02
