@@ -47,7 +47,10 @@ pub fn warp_pair(ds: &Dataset, i: usize, j: usize, tolerance_m: f64) -> Result<(
     let fi = ds.read_frame(i)?;
     let fj = ds.read_frame(j)?;
     let (Some(pi), Some(pj)) = (fi.world_from_camera, fj.world_from_camera) else {
-        return Err(Error::input(&ds.root, format!("frames {} and {} need poses for a consistency check", fi.name, fj.name)));
+        return Err(Error::input(
+            &ds.root,
+            format!("frames {} and {} need poses for a consistency check", fi.name, fj.name),
+        ));
     };
     let j_from_i = pj.inverse() * pi;
     let k = &ds.intrinsics;
@@ -98,7 +101,10 @@ pub fn check(ds: &Dataset, gap: usize, every: usize, tolerance_m: f64) -> Result
     }
     let pairs = ds.pairs_with_gap_every(gap, every);
     if pairs.is_empty() {
-        return Err(Error::Usage(format!("no frame pairs {gap} frames apart inside one sequence (sequences have {} frames in all)", ds.len())));
+        return Err(Error::Usage(format!(
+            "no frame pairs {gap} frames apart inside one sequence (sequences have {} frames in all)",
+            ds.len()
+        )));
     }
     let pb = crate::synth::progress_bar(pairs.len() as u64, "warp");
     let results: Vec<(PairConsistency, Vec<f32>)> = pairs
@@ -125,7 +131,12 @@ pub fn check(ds: &Dataset, gap: usize, every: usize, tolerance_m: f64) -> Result
         }
         let within = dz.iter().filter(|&&e| (e as f64) <= tolerance_m).count();
         let fraction = if dz.is_empty() { 0.0 } else { within as f64 / dz.len() as f64 };
-        sequences.push(SequenceConsistency { sequence: name.clone(), pairs: n, fraction, median_abs_dz_m: median_of(&mut dz) });
+        sequences.push(SequenceConsistency {
+            sequence: name.clone(),
+            pairs: n,
+            fraction,
+            median_abs_dz_m: median_of(&mut dz),
+        });
     }
     let (c, w) = results.iter().fold((0usize, 0usize), |(c, w), (p, _)| (c + p.compared, w + p.within));
     Ok(ConsistencyReport {

@@ -55,11 +55,7 @@ impl std::error::Error for ConfigErrors {}
 pub enum Error {
     /// A bad input file or value: names the file (and line when known).
     #[error("{}{}: {msg}", path.display(), line.map(|l| format!(":{l}")).unwrap_or_default())]
-    Input {
-        path: PathBuf,
-        line: Option<usize>,
-        msg: String,
-    },
+    Input { path: PathBuf, line: Option<usize>, msg: String },
     #[error(transparent)]
     Config(#[from] ConfigErrors),
     /// An operating-system error while reading or writing `path`.

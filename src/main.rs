@@ -128,10 +128,26 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             } else {
                 println!("{}", ds.root.display());
                 println!("  layout      {}", ds.layout.name());
-                println!("  frames      {} in {} sequence(s): {}", ds.len(), ds.sequences.len(), ds.sequences.join(", "));
+                println!(
+                    "  frames      {} in {} sequence(s): {}",
+                    ds.len(),
+                    ds.sequences.len(),
+                    ds.sequences.join(", ")
+                );
                 println!("  resolution  {}x{}", k.width, k.height);
-                println!("  intrinsics  fx {:.3} fy {:.3} cx {:.3} cy {:.3} ({})", k.fx, k.fy, k.cx, k.cy, ds.intrinsics_source);
-                println!("  depth       {} | valid {:.1}% | min {:.3} m, median {:.3} m, max {:.3} m (over {} frames)", ds.depth_encoding.name(), 100.0 * stats.valid_fraction, stats.min_m, stats.median_m, stats.max_m, samples.min(ds.len()));
+                println!(
+                    "  intrinsics  fx {:.3} fy {:.3} cx {:.3} cy {:.3} ({})",
+                    k.fx, k.fy, k.cx, k.cy, ds.intrinsics_source
+                );
+                println!(
+                    "  depth       {} | valid {:.1}% | min {:.3} m, median {:.3} m, max {:.3} m (over {} frames)",
+                    ds.depth_encoding.name(),
+                    100.0 * stats.valid_fraction,
+                    stats.min_m,
+                    stats.median_m,
+                    stats.max_m,
+                    samples.min(ds.len())
+                );
                 println!("  poses       {}", if ds.has_poses() { "yes" } else { "no" });
             }
         }
@@ -147,15 +163,38 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 for s in &r.sequences {
                     println!(
                         "{} [{}] {}: {} pairs {} apart, {:.1}% of warped pixels within {:.0} cm, median |dz| {:.1} cm",
-                        ds.root.display(), ds.layout.name(), s.sequence, s.pairs, if ds.natural_pairs.is_some() { "(natural pairs)".to_string() } else { format!("{gap} frames") }, 100.0 * s.fraction, 100.0 * tolerance, 100.0 * s.median_abs_dz_m
+                        ds.root.display(),
+                        ds.layout.name(),
+                        s.sequence,
+                        s.pairs,
+                        if ds.natural_pairs.is_some() {
+                            "(natural pairs)".to_string()
+                        } else {
+                            format!("{gap} frames")
+                        },
+                        100.0 * s.fraction,
+                        100.0 * tolerance,
+                        100.0 * s.median_abs_dz_m
                     );
                 }
                 if ds.natural_pairs.is_some() {
                     for p in &r.pairs {
-                        println!("  {} -> {}: {:.1}% within {:.0} cm, median |dz| {:.1} mm", p.name_i, p.name_j, 100.0 * p.fraction, 100.0 * tolerance, 1000.0 * p.median_abs_dz_m);
+                        println!(
+                            "  {} -> {}: {:.1}% within {:.0} cm, median |dz| {:.1} mm",
+                            p.name_i,
+                            p.name_j,
+                            100.0 * p.fraction,
+                            100.0 * tolerance,
+                            1000.0 * p.median_abs_dz_m
+                        );
                     }
                 }
-                println!("all: {:.1}% of warped pixels within {:.0} cm over {} pairs", 100.0 * r.fraction, 100.0 * tolerance, r.pairs.len());
+                println!(
+                    "all: {:.1}% of warped pixels within {:.0} cm over {} pairs",
+                    100.0 * r.fraction,
+                    100.0 * tolerance,
+                    r.pairs.len()
+                );
             }
         }
         Command::Check { file, pipeline } => {
@@ -164,7 +203,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("{}: ok\n{}", file.display(), serde_json::to_string_pretty(&p)?);
             } else {
                 let s = config::load_scene(&file).with_context(|| format!("checking {}", file.display()))?;
-                println!("{}: ok (scene `{}`, output {}, pipeline {})", file.display(), s.name, s.output.display(), s.pipeline_file.display());
+                println!(
+                    "{}: ok (scene `{}`, output {}, pipeline {})",
+                    file.display(),
+                    s.name,
+                    s.output.display(),
+                    s.pipeline_file.display()
+                );
             }
         }
     }

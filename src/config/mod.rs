@@ -20,9 +20,15 @@ use validate::{Checker, Violation};
 /// Where the frames of a scene come from, with paths resolved.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Source {
-    Dataset { path: PathBuf, layout: Option<Layout> },
+    Dataset {
+        path: PathBuf,
+        layout: Option<Layout>,
+    },
     /// A synthetic scene, written to `dir` when not yet on disk.
-    Synthetic { spec: SynthSpec, dir: PathBuf },
+    Synthetic {
+        spec: SynthSpec,
+        dir: PathBuf,
+    },
 }
 
 /// A loaded, validated scene.
@@ -93,7 +99,13 @@ fn located(violations: Vec<Violation>, file: &Path, text: &str, prefix: &[&str])
             let mut path: Vec<&str> = prefix.to_vec();
             path.extend(v.field.split('.'));
             let loc = yaml::locate_prefix(text, &path);
-            ConfigIssue { file: file.to_path_buf(), line: loc.map(|l| l.0), column: loc.map(|l| l.1), field: v.field.clone(), message: v.message() }
+            ConfigIssue {
+                file: file.to_path_buf(),
+                line: loc.map(|l| l.0),
+                column: loc.map(|l| l.1),
+                field: v.field.clone(),
+                message: v.message(),
+            }
         })
         .collect()
 }
@@ -146,7 +158,8 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
     if let Some(o) = overridden.clone() {
         yaml::merge(&mut pvalue, o);
     }
-    let pipeline: PipelineConfig = yaml::from_value(pvalue, &text, path, &["overrides"]).map_err(|i| ConfigErrors(vec![i]))?;
+    let pipeline: PipelineConfig =
+        yaml::from_value(pvalue, &text, path, &["overrides"]).map_err(|i| ConfigErrors(vec![i]))?;
 
     // Rules: scene fields located in the scene; pipeline fields in the
     // scene's overrides when set there, else in the pipeline file.
@@ -164,7 +177,9 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
         }
     }
 
-    let name = raw.name.clone().unwrap_or_else(|| path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into()));
+    let name = raw.name.clone().unwrap_or_else(|| {
+        path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "scene".into())
+    });
     let output = raw.output.as_ref().map(|o| resolve(&base, o)).unwrap_or_else(|| PathBuf::from("out").join(&name));
     let source = match (&raw.source.dataset, &raw.source.synthetic) {
         (Some(d), None) => {
@@ -176,7 +191,11 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
                     line: loc.map(|l| l.0),
                     column: loc.map(|l| l.1),
                     field: "source.dataset.path".into(),
-                    message: format!("source.dataset.path = {}: no such folder ({} from the scene file's folder)", d.path.display(), p.display()),
+                    message: format!(
+                        "source.dataset.path = {}: no such folder ({} from the scene file's folder)",
+                        d.path.display(),
+                        p.display()
+                    ),
                 });
             }
             Source::Dataset { path: p, layout: d.layout }
@@ -191,5 +210,14 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
     if !issues.is_empty() {
         return Err(ConfigErrors(issues).into());
     }
-    Ok(Scene { name, file: path.to_path_buf(), source, intrinsics: raw.intrinsics, frames: raw.frames, output, pipeline, pipeline_file })
+    Ok(Scene {
+        name,
+        file: path.to_path_buf(),
+        source,
+        intrinsics: raw.intrinsics,
+        frames: raw.frames,
+        output,
+        pipeline,
+        pipeline_file,
+    })
 }

@@ -18,7 +18,11 @@ pub struct PipelineConfig {
 
 impl Default for PipelineConfig {
     fn default() -> Self {
-        PipelineConfig { ingest: IngestConfig::default(), fragment: FragmentConfig::default(), tsdf: TsdfConfig::default() }
+        PipelineConfig {
+            ingest: IngestConfig::default(),
+            fragment: FragmentConfig::default(),
+            tsdf: TsdfConfig::default(),
+        }
     }
 }
 
@@ -91,7 +95,12 @@ impl PipelineConfig {
             let i = &self.ingest;
             c.positive("depth_min_m", i.depth_min_m);
             c.positive("depth_max_m", i.depth_max_m);
-            c.rule(i.depth_min_m < i.depth_max_m, "depth_min_m", i.depth_min_m, format!("must be < ingest.depth_max_m ({})", i.depth_max_m));
+            c.rule(
+                i.depth_min_m < i.depth_max_m,
+                "depth_min_m",
+                i.depth_min_m,
+                format!("must be < ingest.depth_max_m ({})", i.depth_max_m),
+            );
         });
         c.section("fragment", |c| {
             let f = &self.fragment;
@@ -102,7 +111,12 @@ impl PipelineConfig {
             let t = &self.tsdf;
             c.positive("voxel_size_m", t.voxel_size_m);
             c.positive("truncation_m", t.truncation_m);
-            c.rule(t.truncation_m > t.voxel_size_m, "truncation_m", t.truncation_m, format!("must be > tsdf.voxel_size_m ({})", t.voxel_size_m));
+            c.rule(
+                t.truncation_m > t.voxel_size_m,
+                "truncation_m",
+                t.truncation_m,
+                format!("must be > tsdf.voxel_size_m ({})", t.voxel_size_m),
+            );
             c.at_least("max_weight", t.max_weight, 1.0);
             c.at_least("memory_budget_mb", t.memory_budget_mb, 16);
         });

@@ -140,7 +140,16 @@ pub struct CameraSpec {
 
 impl Default for CameraSpec {
     fn default() -> Self {
-        CameraSpec { width: 640, height: 480, fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5, depth_min_m: 0.4, depth_max_m: 6.0 }
+        CameraSpec {
+            width: 640,
+            height: 480,
+            fx: 525.0,
+            fy: 525.0,
+            cx: 319.5,
+            cy: 239.5,
+            depth_min_m: 0.4,
+            depth_max_m: 6.0,
+        }
     }
 }
 
@@ -210,10 +219,25 @@ impl SynthSpec {
             c.in_range("height", k.height, 16, 4096);
             c.positive("fx", k.fx);
             c.positive("fy", k.fy);
-            c.rule(k.cx >= 0.0 && k.cx <= k.width as f64, "cx", k.cx, format!("must be in [0, camera.width = {}]", k.width));
-            c.rule(k.cy >= 0.0 && k.cy <= k.height as f64, "cy", k.cy, format!("must be in [0, camera.height = {}]", k.height));
+            c.rule(
+                k.cx >= 0.0 && k.cx <= k.width as f64,
+                "cx",
+                k.cx,
+                format!("must be in [0, camera.width = {}]", k.width),
+            );
+            c.rule(
+                k.cy >= 0.0 && k.cy <= k.height as f64,
+                "cy",
+                k.cy,
+                format!("must be in [0, camera.height = {}]", k.height),
+            );
             c.positive("depth_min_m", k.depth_min_m);
-            c.rule(k.depth_min_m < k.depth_max_m, "depth_min_m", k.depth_min_m, format!("must be < camera.depth_max_m ({})", k.depth_max_m));
+            c.rule(
+                k.depth_min_m < k.depth_max_m,
+                "depth_min_m",
+                k.depth_min_m,
+                format!("must be < camera.depth_max_m ({})", k.depth_max_m),
+            );
             c.rule(k.depth_max_m <= 65.0, "depth_max_m", k.depth_max_m, "must be <= 65 (uint16 millimetres)");
         });
         c.section("room", |c| {
@@ -222,13 +246,28 @@ impl SynthSpec {
             c.in_range("length_m", r.length_m, 2.5, 30.0);
             c.in_range("height_m", r.height_m, 2.0, 10.0);
             c.in_range("furniture_max", r.furniture_max, 0, 40);
-            c.rule(r.furniture_min <= r.furniture_max, "furniture_min", r.furniture_min, format!("must be <= room.furniture_max ({})", r.furniture_max));
+            c.rule(
+                r.furniture_min <= r.furniture_max,
+                "furniture_min",
+                r.furniture_min,
+                format!("must be <= room.furniture_max ({})", r.furniture_max),
+            );
         });
         c.section("trajectory", |c| {
             let t = &self.trajectory;
             c.rule(t.loops > 0.0 && t.loops <= 20.0, "loops", t.loops, "must be in (0, 20]");
-            c.rule(t.height_m > 0.2 && t.height_m < self.room.height_m - 0.2, "height_m", t.height_m, format!("must be in (0.2, room.height_m - 0.2 = {:.2})", self.room.height_m - 0.2));
-            c.rule(t.radius_fraction > 0.0 && t.radius_fraction < 0.8, "radius_fraction", t.radius_fraction, "must be in (0, 0.8)");
+            c.rule(
+                t.height_m > 0.2 && t.height_m < self.room.height_m - 0.2,
+                "height_m",
+                t.height_m,
+                format!("must be in (0.2, room.height_m - 0.2 = {:.2})", self.room.height_m - 0.2),
+            );
+            c.rule(
+                t.radius_fraction > 0.0 && t.radius_fraction < 0.8,
+                "radius_fraction",
+                t.radius_fraction,
+                "must be in (0, 0.8)",
+            );
             c.in_range("look_around_deg", t.look_around_deg, 0.0, 90.0);
             c.in_range("pitch_deg", t.pitch_deg, -60.0, 60.0);
         });
@@ -239,14 +278,21 @@ impl SceneFile {
     /// Rules on the scene itself (the pipeline has its own).
     pub fn check(&self, c: &mut Checker) {
         if let Some(n) = &self.name {
-            c.rule(!n.trim().is_empty() && !n.contains(['/', '\\']), "name", format!("{n:?}"), "must be non-empty without path separators");
+            c.rule(
+                !n.trim().is_empty() && !n.contains(['/', '\\']),
+                "name",
+                format!("{n:?}"),
+                "must be non-empty without path separators",
+            );
         }
         match (&self.source.dataset, &self.source.synthetic) {
             (None, Some(s)) => c.section("source.synthetic", |c| s.check(c)),
             (Some(d), None) => {
                 c.rule(!d.path.as_os_str().is_empty(), "source.dataset.path", "\"\"", "must name a dataset folder");
             }
-            (Some(_), Some(_)) => c.rule(false, "source", "dataset + synthetic", "must have exactly one of `dataset:` or `synthetic:`"),
+            (Some(_), Some(_)) => {
+                c.rule(false, "source", "dataset + synthetic", "must have exactly one of `dataset:` or `synthetic:`")
+            }
             (None, None) => c.rule(false, "source", "{}", "must have exactly one of `dataset:` or `synthetic:`"),
         }
         if let Some(k) = &self.intrinsics {

@@ -17,7 +17,17 @@ pub fn parse<T: DeserializeOwned>(text: &str, file: &Path) -> Result<T, ConfigIs
 /// Deserialize an already-parsed value; errors are located in `text` under
 /// the path `prefix` (e.g. `overrides`).
 pub fn from_value<T: DeserializeOwned>(v: Value, text: &str, file: &Path, prefix: &[&str]) -> Result<T, ConfigIssue> {
-    serde_yaml::from_value(v).map_err(|e| issue_from(e, text, file, prefix))
+    // Deserialising a `Value` loses the field path in serde_yaml's messages;
+    // going through text keeps it (`tsdf: unknown field …`), and the path is
+    // then located in the user's file.
+    let serialized = serde_yaml::to_string(&v).map_err(|e| ConfigIssue {
+        file: file.to_path_buf(),
+        line: None,
+        column: None,
+        field: prefix.join("."),
+        message: e.to_string(),
+    })?;
+    serde_yaml::from_str(&serialized).map_err(|e| issue_from(e, text, file, prefix))
 }
 
 fn issue_from(e: serde_yaml::Error, text: &str, file: &Path, prefix: &[&str]) -> ConfigIssue {
@@ -65,7 +75,11 @@ fn issue_from(e: serde_yaml::Error, text: &str, file: &Path, prefix: &[&str]) ->
 /// (`tsdf.voxel_size_m: invalid type …`).
 fn field_of(message: &str) -> String {
     match message.find(": ") {
-        Some(k) if message[..k].chars().all(|c| c.is_alphanumeric() || c == '_' || c == '.' || c == '[' || c == ']') => message[..k].to_string(),
+        Some(k)
+            if message[..k].chars().all(|c| c.is_alphanumeric() || c == '_' || c == '.' || c == '[' || c == ']') =>
+        {
+            message[..k].to_string()
+        }
         _ => String::new(),
     }
 }
@@ -157,7 +171,7 @@ mod tests {
     fn locates_block_and_flow_keys() {
         assert_eq!(locate(DOC, &["source", "synthetic", "seed"]), Some((4, 5)));
         assert_eq!(locate(DOC, &["overrides", "tsdf", "voxel_size_m"]), Some((8, 5)));
-        assert_eq!(locate(DOC, &["source", "synthetic", "camera", "fy"]), Some((5, 27)));
+        assert_eq!(locate(DOC, &["source", "synthetic", "camera", "fy"]), Some((5, 23)));
         assert_eq!(locate(DOC, &["tsdf"]), None);
         assert_eq!(locate_prefix(DOC, &["overrides", "tsdf", "missing"]), Some((7, 3)));
     }

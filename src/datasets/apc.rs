@@ -50,7 +50,8 @@ pub fn parse_cam_info(text: &str, path: &Path) -> Result<CamInfo> {
             k += 1;
         }
     }
-    let color_intrinsics = color.ok_or_else(|| Error::input(path, "expected a `# Color camera intrinsic matrix` section"))?;
+    let color_intrinsics =
+        color.ok_or_else(|| Error::input(path, "expected a `# Color camera intrinsic matrix` section"))?;
     Ok(CamInfo { color_intrinsics, poses })
 }
 
@@ -66,7 +67,9 @@ pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {
         let stem = file_name(&depth).trim_end_matches(".depth.png").to_string();
         let color = Some(dir.join(format!("{stem}.color.png"))).filter(|p| p.is_file());
         let pose = match info.poses.get(&stem) {
-            Some(m) => PoseRef::Inline(pose_from_matrix(m).map_err(|e| Error::input(&info_path, format!("pose of {stem}: {e}")))?),
+            Some(m) => PoseRef::Inline(
+                pose_from_matrix(m).map_err(|e| Error::input(&info_path, format!("pose of {stem}: {e}")))?,
+            ),
             None => PoseRef::None,
         };
         frames.push(FrameEntry { name: stem, depth, color, pose, timestamp: None, sequence: 0 });

@@ -34,7 +34,8 @@ pub enum Layout {
 }
 
 impl Layout {
-    pub const ALL: [Layout; 6] = [Layout::ThreeDMatch, Layout::Sun3d, Layout::Tum, Layout::Redwood, Layout::Apc, Layout::TumPairs];
+    pub const ALL: [Layout; 6] =
+        [Layout::ThreeDMatch, Layout::Sun3d, Layout::Tum, Layout::Redwood, Layout::Apc, Layout::TumPairs];
 
     pub fn name(&self) -> &'static str {
         match self {
@@ -171,8 +172,10 @@ impl Dataset {
         let end = end.unwrap_or(self.frames.len()).min(self.frames.len());
         let keep: Vec<usize> = (start.min(end)..end).step_by(stride.max(1)).collect();
         if let Some(pairs) = &self.natural_pairs {
-            let remap: std::collections::HashMap<usize, usize> = keep.iter().enumerate().map(|(n, &o)| (o, n)).collect();
-            self.natural_pairs = Some(pairs.iter().filter_map(|(a, b)| Some((*remap.get(a)?, *remap.get(b)?))).collect());
+            let remap: std::collections::HashMap<usize, usize> =
+                keep.iter().enumerate().map(|(n, &o)| (o, n)).collect();
+            self.natural_pairs =
+                Some(pairs.iter().filter_map(|(a, b)| Some((*remap.get(a)?, *remap.get(b)?))).collect());
         }
         self.frames = keep.into_iter().map(|k| self.frames[k].clone()).collect();
     }
@@ -182,10 +185,13 @@ impl Dataset {
         let e = &self.frames[i];
         let (w, h, depth_m) = read_depth(&e.depth, self.depth_encoding)?;
         if (w, h) != (self.intrinsics.width, self.intrinsics.height) {
-            return Err(Error::input(&e.depth, format!(
-                "depth image is {w}x{h}, expected {}x{} like the first frame",
-                self.intrinsics.width, self.intrinsics.height
-            )));
+            return Err(Error::input(
+                &e.depth,
+                format!(
+                    "depth image is {w}x{h}, expected {}x{} like the first frame",
+                    self.intrinsics.width, self.intrinsics.height
+                ),
+            ));
         }
         let color = match &e.color {
             Some(p) => {
@@ -205,7 +211,16 @@ impl Dataset {
             PoseRef::Inline(p) => Some(*p),
             PoseRef::File(p) => Some(read_pose_file(p)?),
         };
-        Ok(Frame { index: i, name: e.name.clone(), width: w, height: h, depth_m, color, world_from_camera, timestamp: e.timestamp })
+        Ok(Frame {
+            index: i,
+            name: e.name.clone(),
+            width: w,
+            height: h,
+            depth_m,
+            color,
+            world_from_camera,
+            timestamp: e.timestamp,
+        })
     }
 
     /// Pairs (i, i + gap) inside each sequence, or the layout's own pairs.
@@ -226,7 +241,10 @@ impl Dataset {
                 seq_start = i;
             }
             let j = i + gap;
-            if (i - seq_start) % every.max(1) == 0 && j < self.frames.len() && self.frames[i].sequence == self.frames[j].sequence {
+            if (i - seq_start) % every.max(1) == 0
+                && j < self.frames.len()
+                && self.frames[i].sequence == self.frames[j].sequence
+            {
                 out.push((i, j));
             }
         }
@@ -270,10 +288,13 @@ pub fn detect(root: &Path) -> Result<(PathBuf, Layout)> {
                 "{what}: expected a 3DMatch/7-Scenes folder (camera-intrinsics.txt + frame-XXXXXX.depth.png), SUN3D (intrinsics.txt, image/, depth/), TUM (rgb.txt, depth.txt), Redwood (color/, depth/), APC (cam.info.txt) or TUM pairs (case_*/dep_prev.png)"
             )))
         }
-        _ => Err(Error::input(root, format!(
-            "holds several datasets ({}): point at one of them",
-            found.iter().map(|(p, l)| format!("{} [{}]", p.display(), l.name())).collect::<Vec<_>>().join(", ")
-        ))),
+        _ => Err(Error::input(
+            root,
+            format!(
+                "holds several datasets ({}): point at one of them",
+                found.iter().map(|(p, l)| format!("{} [{}]", p.display(), l.name())).collect::<Vec<_>>().join(", ")
+            ),
+        )),
     }
 }
 

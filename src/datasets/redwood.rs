@@ -38,7 +38,8 @@ fn trajectory_file(dir: &Path) -> Result<Option<PathBuf>> {
 
 /// Open3D camera JSON: `width`, `height`, `intrinsic_matrix` (9, column-major).
 pub fn parse_camera_json(text: &str, path: &Path) -> Result<Intrinsics> {
-    let v: serde_json::Value = serde_json::from_str(text).map_err(|e| Error::input_at(path, e.line(), format!("invalid JSON: {e}")))?;
+    let v: serde_json::Value =
+        serde_json::from_str(text).map_err(|e| Error::input_at(path, e.line(), format!("invalid JSON: {e}")))?;
     let m: Vec<f64> = v
         .get("intrinsic_matrix")
         .and_then(|m| m.as_array())
@@ -72,13 +73,23 @@ pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {
     let colors = images(&dir.join("color"), &["jpg", "jpeg", "png"])?;
     let depths = images(&dir.join("depth"), &["png"])?;
     if !colors.is_empty() && colors.len() != depths.len() {
-        return Err(Error::input(dir, format!("color/ has {} images but depth/ has {}: expected one colour image per depth image", colors.len(), depths.len())));
+        return Err(Error::input(
+            dir,
+            format!(
+                "color/ has {} images but depth/ has {}: expected one colour image per depth image",
+                colors.len(),
+                depths.len()
+            ),
+        ));
     }
     let poses = match trajectory_file(dir)? {
         Some(p) => {
             let t = log_to_trajectory(&read_log(&p)?, &p)?;
             if t.len() != depths.len() {
-                return Err(Error::input(&p, format!("trajectory has {} poses but depth/ has {} images", t.len(), depths.len())));
+                return Err(Error::input(
+                    &p,
+                    format!("trajectory has {} poses but depth/ has {} images", t.len(), depths.len()),
+                ));
             }
             Some(t)
         }

@@ -30,7 +30,8 @@ fn stamped(dir: &Path, exts: &[&str]) -> Result<Vec<(f64, PathBuf)>> {
         if !exts.contains(&ext.as_str()) {
             continue;
         }
-        let t = timestamp_of(&p).ok_or_else(|| Error::input(&p, "expected a SUN3D file name `<id>-<timestamp>.<ext>`"))?;
+        let t =
+            timestamp_of(&p).ok_or_else(|| Error::input(&p, "expected a SUN3D file name `<id>-<timestamp>.<ext>`"))?;
         out.push((t, p));
     }
     out.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -106,7 +107,10 @@ fn read_extrinsics(dir: &Path, n_frames: usize) -> Result<Option<Vec<crate::geom
                 m[(r, c)] = v[r * 4 + c];
             }
         }
-        poses.push(pose_from_matrix(&m).map_err(|e| Error::input_at(&last, rows[3 * f].line, format!("not a rigid pose: {e}")))?);
+        poses.push(
+            pose_from_matrix(&m)
+                .map_err(|e| Error::input_at(&last, rows[3 * f].line, format!("not a rigid pose: {e}")))?,
+        );
     }
     Ok(Some(poses))
 }

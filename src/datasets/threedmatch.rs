@@ -14,10 +14,12 @@ pub const INTRINSICS_FILES: [&str; 2] = ["camera-intrinsics.txt", "intrinsics.K.
 
 fn has_frames(dir: &Path) -> bool {
     std::fs::read_dir(dir)
-        .map(|rd| rd.filter_map(|e| e.ok()).any(|e| {
-            let n = e.file_name().to_string_lossy().into_owned();
-            n.starts_with("frame-") && n.ends_with(".depth.png")
-        }))
+        .map(|rd| {
+            rd.filter_map(|e| e.ok()).any(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                n.starts_with("frame-") && n.ends_with(".depth.png")
+            })
+        })
         .unwrap_or(false)
 }
 
@@ -63,7 +65,8 @@ pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {
             n.starts_with("frame-") && n.ends_with(".depth.png")
         }) {
             let stem = file_name(&depth).trim_end_matches(".depth.png").to_string();
-            let color = ["color.png", "color.jpg"].iter().map(|ext| sdir.join(format!("{stem}.{ext}"))).find(|p| p.is_file());
+            let color =
+                ["color.png", "color.jpg"].iter().map(|ext| sdir.join(format!("{stem}.{ext}"))).find(|p| p.is_file());
             let pose_path = sdir.join(format!("{stem}.pose.txt"));
             let pose = if pose_path.is_file() { PoseRef::File(pose_path) } else { PoseRef::None };
             let name = if sdir == dir { stem } else { format!("{}/{stem}", file_name(sdir)) };

@@ -32,7 +32,8 @@ pub fn parse_list(text: &str, path: &Path, root: &Path) -> Result<Vec<(f64, Path
         let (Some(t), Some(p)) = (it.next(), it.next()) else {
             return Err(Error::input_at(path, k + 1, format!("expected `timestamp filename`, found `{l}`")));
         };
-        let t: f64 = t.parse().map_err(|_| Error::input_at(path, k + 1, format!("expected a timestamp, found `{t}`")))?;
+        let t: f64 =
+            t.parse().map_err(|_| Error::input_at(path, k + 1, format!("expected a timestamp, found `{t}`")))?;
         out.push((t, root.join(p)));
     }
     out.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -69,7 +70,10 @@ pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {
         if color.is_none() && !rgb.is_empty() {
             continue; // unassociated depth frame, as associate.py drops it
         }
-        let pose = nearest(&gt_t, t).filter(|&k| (gt_t[k] - t).abs() <= MAX_DT_S).map(|k| PoseRef::Inline(gt[k].pose)).unwrap_or(PoseRef::None);
+        let pose = nearest(&gt_t, t)
+            .filter(|&k| (gt_t[k] - t).abs() <= MAX_DT_S)
+            .map(|k| PoseRef::Inline(gt[k].pose))
+            .unwrap_or(PoseRef::None);
         frames.push(FrameEntry { name: format!("{t:.6}"), depth: dpath, color, pose, timestamp: Some(t), sequence: 0 });
     }
     let (k, src) = match intrinsics {

@@ -43,7 +43,10 @@ pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {
             let pose = if pose_path.is_file() {
                 let st = parse_tum(&read_text(&pose_path)?, &pose_path, false)?;
                 if st.len() != 1 {
-                    return Err(Error::input(&pose_path, format!("expected one pose line `tx ty tz qx qy qz qw`, found {}", st.len())));
+                    return Err(Error::input(
+                        &pose_path,
+                        format!("expected one pose line `tx ty tz qx qy qz qw`, found {}", st.len()),
+                    ));
                 }
                 PoseRef::Inline(st[0].pose)
             } else {

@@ -28,7 +28,14 @@ pub fn depth_to_mm(depth_m: &[f32]) -> Vec<u16> {
 }
 
 /// Write one frame; `depth_mm` is already encoded.
-pub fn write_frame(seq_dir: &Path, index: usize, k: &Intrinsics, depth_mm: &[u16], color: &[u8], world_from_camera: Option<&Pose>) -> Result<()> {
+pub fn write_frame(
+    seq_dir: &Path,
+    index: usize,
+    k: &Intrinsics,
+    depth_mm: &[u16],
+    color: &[u8],
+    world_from_camera: Option<&Pose>,
+) -> Result<()> {
     let stem = seq_dir.join(format!("frame-{index:06}"));
     let with = |ext: &str| PathBuf::from(format!("{}.{ext}", stem.display()));
     write_bytes(&with("depth.png"), &encode_png_u16(k.width, k.height, depth_mm)?)?;

@@ -13,7 +13,12 @@ pub struct MeshDistance {
 }
 
 /// Closest point on triangle (a, b, c) to p.
-pub fn closest_point_on_triangle(p: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> Vector3<f64> {
+pub fn closest_point_on_triangle(
+    p: &Vector3<f64>,
+    a: &Vector3<f64>,
+    b: &Vector3<f64>,
+    c: &Vector3<f64>,
+) -> Vector3<f64> {
     let ab = b - a;
     let ac = c - a;
     let ap = p - a;

@@ -43,7 +43,7 @@ pub fn pose_from_matrix(m: &Matrix4<f64>) -> Result<Pose, PoseMatrixError> {
     if (det - 1.0).abs() > 0.05 || orthogonality_error > 0.05 {
         return Err(PoseMatrixError::NotARotation { det, orthogonality_error });
     }
-    let rot = Rotation3::from_matrix_eps(&r, 1e-12, 100, Rotation3::identity());
+    let rot = Rotation3::from_matrix_eps(&r, 1e-15, 0, Rotation3::from_matrix_unchecked(r));
     let t = Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
     Ok(Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rot)))
 }

@@ -47,10 +47,13 @@ impl DepthEncoding {
     #[inline]
     pub fn encode(&self, metres: f32) -> u16 {
         let unit = match *self {
-            DepthEncoding::Plain { metres_per_unit, .. } | DepthEncoding::Rotated3 { metres_per_unit } => metres_per_unit,
+            DepthEncoding::Plain { metres_per_unit, .. } | DepthEncoding::Rotated3 { metres_per_unit } => {
+                metres_per_unit
+            }
         };
         let max = if matches!(self, DepthEncoding::Plain { invalid_max: true, .. }) { 65534.0 } else { 65535.0 };
-        let raw = if metres.is_finite() && metres > 0.0 { (metres as f64 / unit).round().clamp(0.0, max) as u16 } else { 0 };
+        let raw =
+            if metres.is_finite() && metres > 0.0 { (metres as f64 / unit).round().clamp(0.0, max) as u16 } else { 0 };
         match self {
             DepthEncoding::Plain { .. } => raw,
             DepthEncoding::Rotated3 { .. } => raw.rotate_left(3),
@@ -62,7 +65,9 @@ impl DepthEncoding {
             DepthEncoding::Plain { metres_per_unit, .. } if (metres_per_unit - 0.001).abs() < 1e-12 => "uint16 mm",
             DepthEncoding::Plain { metres_per_unit, .. } if (metres_per_unit - 0.0002).abs() < 1e-12 => "uint16 / 5000",
             DepthEncoding::Plain { .. } => "uint16 scaled",
-            DepthEncoding::Rotated3 { metres_per_unit } if (metres_per_unit - 0.001).abs() < 1e-12 => "uint16 mm, 3-bit rotated",
+            DepthEncoding::Rotated3 { metres_per_unit } if (metres_per_unit - 0.001).abs() < 1e-12 => {
+                "uint16 mm, 3-bit rotated"
+            }
             DepthEncoding::Rotated3 { .. } => "uint16 0.1 mm, 3-bit rotated",
         }
     }
@@ -80,10 +85,9 @@ pub fn read_depth_raw(path: &Path) -> Result<(u32, u32, Vec<u16>)> {
     let (w, h) = (img.width(), img.height());
     match img {
         DynamicImage::ImageLuma16(buf) => Ok((w, h, buf.into_raw())),
-        other => Err(Error::input(
-            path,
-            format!("expected a 16-bit single-channel depth image, found {:?}", other.color()),
-        )),
+        other => {
+            Err(Error::input(path, format!("expected a 16-bit single-channel depth image, found {:?}", other.color())))
+        }
     }
 }
 

@@ -23,9 +23,8 @@ pub fn parse_rows(text: &str, path: &Path) -> Result<Vec<NumberRow>> {
         }
         let mut values = Vec::new();
         for tok in line.split(|c: char| c.is_whitespace() || c == ',').filter(|t| !t.is_empty()) {
-            let v: f64 = tok.parse().map_err(|_| {
-                Error::input_at(path, k + 1, format!("expected a number, found `{tok}`"))
-            })?;
+            let v: f64 =
+                tok.parse().map_err(|_| Error::input_at(path, k + 1, format!("expected a number, found `{tok}`")))?;
             if !v.is_finite() {
                 return Err(Error::input_at(path, k + 1, format!("expected a finite number, found `{tok}`")));
             }
@@ -45,12 +44,20 @@ pub fn read_text(path: &Path) -> Result<String> {
 pub fn matrix_rows(rows: &[NumberRow], start: usize, n: usize, m: usize, path: &Path, what: &str) -> Result<Vec<f64>> {
     if rows.len() < start + n {
         let line = rows.last().map(|r| r.line).unwrap_or(1);
-        return Err(Error::input_at(path, line, format!("expected {n} rows of {m} numbers for {what}, found {}", rows.len() - start.min(rows.len()))));
+        return Err(Error::input_at(
+            path,
+            line,
+            format!("expected {n} rows of {m} numbers for {what}, found {}", rows.len() - start.min(rows.len())),
+        ));
     }
     let mut out = Vec::with_capacity(n * m);
     for r in &rows[start..start + n] {
         if r.values.len() != m {
-            return Err(Error::input_at(path, r.line, format!("expected {m} numbers in a row of {what}, found {}", r.values.len())));
+            return Err(Error::input_at(
+                path,
+                r.line,
+                format!("expected {m} numbers in a row of {what}, found {}", r.values.len()),
+            ));
         }
         out.extend_from_slice(&r.values);
     }
@@ -63,7 +70,11 @@ pub fn read_matrix3(path: &Path) -> Result<Matrix3<f64>> {
     let rows = parse_rows(&text, path)?;
     if rows.len() != 3 {
         let line = rows.get(3).map(|r| r.line).unwrap_or(rows.last().map(|r| r.line).unwrap_or(1));
-        return Err(Error::input_at(path, line, format!("expected a 3x3 matrix (3 rows of 3 numbers), found {} rows", rows.len())));
+        return Err(Error::input_at(
+            path,
+            line,
+            format!("expected a 3x3 matrix (3 rows of 3 numbers), found {} rows", rows.len()),
+        ));
     }
     let v = matrix_rows(&rows, 0, 3, 3, path, "a 3x3 matrix")?;
     Ok(Matrix3::from_row_slice(&v))
@@ -71,7 +82,12 @@ pub fn read_matrix3(path: &Path) -> Result<Matrix3<f64>> {
 
 /// Check that `k` looks like a pinhole camera matrix.
 pub fn check_intrinsic_matrix(k: &Matrix3<f64>, path: &Path) -> Result<()> {
-    let ok = k[(0, 0)] > 0.0 && k[(1, 1)] > 0.0 && k[(1, 0)] == 0.0 && k[(2, 0)] == 0.0 && k[(2, 1)] == 0.0 && (k[(2, 2)] - 1.0).abs() < 1e-9;
+    let ok = k[(0, 0)] > 0.0
+        && k[(1, 1)] > 0.0
+        && k[(1, 0)] == 0.0
+        && k[(2, 0)] == 0.0
+        && k[(2, 1)] == 0.0
+        && (k[(2, 2)] - 1.0).abs() < 1e-9;
     if ok {
         Ok(())
     } else {
@@ -89,7 +105,11 @@ pub fn parse_matrix4(text: &str, path: &Path) -> Result<Matrix4<f64>> {
     let rows = parse_rows(text, path)?;
     if rows.len() != 4 {
         let line = rows.last().map(|r| r.line).unwrap_or(1);
-        return Err(Error::input_at(path, line, format!("expected a 4x4 matrix (4 rows of 4 numbers), found {} rows", rows.len())));
+        return Err(Error::input_at(
+            path,
+            line,
+            format!("expected a 4x4 matrix (4 rows of 4 numbers), found {} rows", rows.len()),
+        ));
     }
     let v = matrix_rows(&rows, 0, 4, 4, path, "a 4x4 matrix")?;
     Ok(Matrix4::from_row_slice(&v))

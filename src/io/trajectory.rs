@@ -37,7 +37,13 @@ pub fn parse_log(text: &str, path: &Path) -> Result<Vec<LogEntry>> {
         let (hl, header) = block[0];
         let ids: Vec<&str> = header.split_whitespace().collect();
         let parse_id = |s: &str| -> Result<usize> {
-            s.parse::<usize>().map_err(|_| Error::input_at(path, hl, format!("expected a block header `i j n` of non-negative integers, found `{header}`")))
+            s.parse::<usize>().map_err(|_| {
+                Error::input_at(
+                    path,
+                    hl,
+                    format!("expected a block header `i j n` of non-negative integers, found `{header}`"),
+                )
+            })
         };
         if ids.len() != 3 {
             return Err(Error::input_at(path, hl, format!("expected a block header `i j n`, found `{header}`")));
@@ -47,12 +53,18 @@ pub fn parse_log(text: &str, path: &Path) -> Result<Vec<LogEntry>> {
         for (r, &(ln, row)) in block[1..].iter().enumerate() {
             let vals: Vec<&str> = row.split_whitespace().collect();
             if vals.len() != 4 {
-                return Err(Error::input_at(path, ln, format!("expected 4 numbers in a matrix row, found {}", vals.len())));
+                return Err(Error::input_at(
+                    path,
+                    ln,
+                    format!("expected 4 numbers in a matrix row, found {}", vals.len()),
+                ));
             }
             for (c, v) in vals.iter().enumerate() {
-                m[(r, c)] = v.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| {
-                    Error::input_at(path, ln, format!("expected a number, found `{v}`"))
-                })?;
+                m[(r, c)] = v
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| Error::input_at(path, ln, format!("expected a number, found `{v}`")))?;
             }
         }
         out.push(LogEntry { i, j, n, matrix: m });
@@ -68,7 +80,14 @@ pub fn write_log(w: &mut dyn Write, entries: &[LogEntry]) -> std::io::Result<()>
     for e in entries {
         writeln!(w, "{}\t{}\t{}", e.i, e.j, e.n)?;
         for r in 0..4 {
-            writeln!(w, "{:.10e} {:.10e} {:.10e} {:.10e}", e.matrix[(r, 0)], e.matrix[(r, 1)], e.matrix[(r, 2)], e.matrix[(r, 3)])?;
+            writeln!(
+                w,
+                "{:.10e} {:.10e} {:.10e} {:.10e}",
+                e.matrix[(r, 0)],
+                e.matrix[(r, 1)],
+                e.matrix[(r, 2)],
+                e.matrix[(r, 3)]
+            )?;
         }
     }
     Ok(())
@@ -85,7 +104,10 @@ pub fn log_to_trajectory(entries: &[LogEntry], path: &Path) -> Result<Vec<Pose>>
     entries
         .iter()
         .enumerate()
-        .map(|(k, e)| pose_from_matrix(&e.matrix).map_err(|err| Error::input(path, format!("block {} (`{} {} {}`): {err}", k + 1, e.i, e.j, e.n))))
+        .map(|(k, e)| {
+            pose_from_matrix(&e.matrix)
+                .map_err(|err| Error::input(path, format!("block {} (`{} {} {}`): {err}", k + 1, e.i, e.j, e.n)))
+        })
         .collect()
 }
 
@@ -105,7 +127,11 @@ pub fn parse_tum(text: &str, path: &Path, with_timestamp: bool) -> Result<Vec<St
     for (k, r) in rows.iter().enumerate() {
         if r.values.len() != want {
             let form = if with_timestamp { "timestamp tx ty tz qx qy qz qw" } else { "tx ty tz qx qy qz qw" };
-            return Err(Error::input_at(path, r.line, format!("expected {want} numbers `{form}`, found {}", r.values.len())));
+            return Err(Error::input_at(
+                path,
+                r.line,
+                format!("expected {want} numbers `{form}`, found {}", r.values.len()),
+            ));
         }
         let (t, v) = if with_timestamp { (r.values[0], &r.values[1..]) } else { (k as f64, &r.values[..]) };
         let q = Quaternion::new(v[6], v[3], v[4], v[5]);
@@ -135,10 +161,16 @@ mod tests {
 
     #[test]
     fn log_round_trip() {
-        let poses: Vec<Pose> = (0..3).map(|k| Pose::new(Vector3::new(k as f64, 0.5, -1.0), Vector3::new(0.1 * k as f64, 0.2, 0.0))).collect();
+        let poses: Vec<Pose> = (0..3)
+            .map(|k| Pose::new(Vector3::new(k as f64, 0.5, -1.0), Vector3::new(0.1 * k as f64, 0.2, 0.0)))
+            .collect();
         let mut buf = Vec::new();
         write_log(&mut buf, &trajectory_to_log(&poses)).unwrap();
-        let back = log_to_trajectory(&parse_log(std::str::from_utf8(&buf).unwrap(), Path::new("t.log")).unwrap(), Path::new("t.log")).unwrap();
+        let back = log_to_trajectory(
+            &parse_log(std::str::from_utf8(&buf).unwrap(), Path::new("t.log")).unwrap(),
+            Path::new("t.log"),
+        )
+        .unwrap();
         for (a, b) in poses.iter().zip(&back) {
             assert!((a.to_homogeneous() - b.to_homogeneous()).abs().max() < 1e-9);
         }
@@ -154,7 +186,10 @@ mod tests {
 
     #[test]
     fn tum_round_trip() {
-        let s = vec![Stamped { timestamp: 1305031102.2159, pose: Pose::new(Vector3::new(1.3, 0.6, 1.6), Vector3::new(0.3, -0.2, 0.1)) }];
+        let s = vec![Stamped {
+            timestamp: 1305031102.2159,
+            pose: Pose::new(Vector3::new(1.3, 0.6, 1.6), Vector3::new(0.3, -0.2, 0.1)),
+        }];
         let mut buf = Vec::new();
         write_tum(&mut buf, &s).unwrap();
         let back = parse_tum(std::str::from_utf8(&buf).unwrap(), Path::new("gt.txt"), true).unwrap();

@@ -109,10 +109,17 @@ pub fn open_dataset(scene: &Scene) -> Result<Dataset> {
     let mut ds = Dataset::open(&path, layout, scene.intrinsics_override())?;
     ds.select(scene.frames.start, scene.frames.end, scene.frames.stride);
     if ds.is_empty() {
-        return Err(crate::Error::input(&scene.file, format!(
-            "frames: start {} / end {:?} / stride {} select no frames of {} ({} frames)",
-            scene.frames.start, scene.frames.end, scene.frames.stride, path.display(), Dataset::open(&path, layout, scene.intrinsics_override())?.len()
-        )));
+        return Err(crate::Error::input(
+            &scene.file,
+            format!(
+                "frames: start {} / end {:?} / stride {} select no frames of {} ({} frames)",
+                scene.frames.start,
+                scene.frames.end,
+                scene.frames.stride,
+                path.display(),
+                Dataset::open(&path, layout, scene.intrinsics_override())?.len()
+            ),
+        ));
     }
     Ok(ds)
 }
@@ -142,7 +149,12 @@ pub fn run(scene: &Scene, ds: &Dataset) -> Result<IngestSummary> {
             Ok(a)
         })
         .try_reduce(Acc::default, |a, b| {
-            Ok(Acc { hist: a.hist.merge(&b.hist), in_range: a.in_range + b.in_range, color: a.color + b.color, pose: a.pose + b.pose })
+            Ok(Acc {
+                hist: a.hist.merge(&b.hist),
+                in_range: a.in_range + b.in_range,
+                color: a.color + b.color,
+                pose: a.pose + b.pose,
+            })
         })?;
     pb.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
@@ -160,7 +172,11 @@ pub fn run(scene: &Scene, ds: &Dataset) -> Result<IngestSummary> {
 /// Depth statistics over up to `samples` evenly spaced frames.
 pub fn sample_depth_stats(ds: &Dataset, samples: usize) -> Result<DepthStats> {
     let n = ds.len();
-    let picks: Vec<usize> = if n <= samples { (0..n).collect() } else { (0..samples).map(|k| k * (n - 1) / (samples - 1).max(1)).collect() };
+    let picks: Vec<usize> = if n <= samples {
+        (0..n).collect()
+    } else {
+        (0..samples).map(|k| k * (n - 1) / (samples - 1).max(1)).collect()
+    };
     let h = picks
         .par_iter()
         .map(|&i| -> Result<DepthHistogram> {

@@ -21,7 +21,13 @@ pub fn run(scene: &Scene) -> Result<RunSummary> {
         let t = Instant::now();
         if !crate::synth::is_synthesized(spec, dir) {
             let s = crate::synth::synthesize(spec, dir)?;
-            eprintln!("synth: {} frames in {:.1} s ({:.1} frames/s) -> {}", s.frames, s.seconds, s.frames_per_second, dir.display());
+            eprintln!(
+                "synth: {} frames in {:.1} s ({:.1} frames/s) -> {}",
+                s.frames,
+                s.seconds,
+                s.frames_per_second,
+                dir.display()
+            );
             report.section("synth", &s);
         }
         report.stage("synth", t.elapsed().as_secs_f64());

@@ -96,7 +96,8 @@ impl SynthScene {
 }
 
 pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
-    let pb = if std::env::var_os("MATCHFUSE_NO_PROGRESS").is_some() { ProgressBar::hidden() } else { ProgressBar::new(len) };
+    let pb =
+        if std::env::var_os("MATCHFUSE_NO_PROGRESS").is_some() { ProgressBar::hidden() } else { ProgressBar::new(len) };
     pb.set_style(
         ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} {per_sec} eta {eta}")
             .unwrap_or_else(|_| ProgressStyle::default_bar())
@@ -126,8 +127,12 @@ pub fn synthesize(spec: &SynthSpec, dir: &Path) -> Result<SynthReport> {
         })?;
         pb.finish_and_clear();
         let gt = scene.gt_mesh();
-        write_file(&tmp.join("gt_mesh.ply"), |w| write_mesh(w, &gt, PlyFormat::BinaryLittleEndian).map_err(|e| Error::io(tmp.join("gt_mesh.ply"), e)))?;
-        write_file(&tmp.join("gt_trajectory.log"), |w| write_log(w, &trajectory_to_log(&scene.poses)).map_err(|e| Error::io(tmp.join("gt_trajectory.log"), e)))?;
+        write_file(&tmp.join("gt_mesh.ply"), |w| {
+            write_mesh(w, &gt, PlyFormat::BinaryLittleEndian).map_err(|e| Error::io(tmp.join("gt_mesh.ply"), e))
+        })?;
+        write_file(&tmp.join("gt_trajectory.log"), |w| {
+            write_log(w, &trajectory_to_log(&scene.poses)).map_err(|e| Error::io(tmp.join("gt_trajectory.log"), e))
+        })?;
         let secs = start.elapsed().as_secs_f64();
         let report = SynthReport {
             frames: spec.frames,
@@ -135,7 +140,9 @@ pub fn synthesize(spec: &SynthSpec, dir: &Path) -> Result<SynthReport> {
             furniture: scene.room.furniture.clone(),
             seconds: secs,
             frames_per_second: spec.frames as f64 / secs,
-            render_ms_per_frame_one_core: render_ns.load(std::sync::atomic::Ordering::Relaxed) as f64 / 1e6 / spec.frames as f64,
+            render_ms_per_frame_one_core: render_ns.load(std::sync::atomic::Ordering::Relaxed) as f64
+                / 1e6
+                / spec.frames as f64,
         };
         let meta = serde_json::json!({ "generator": concat!("matchfuse ", env!("CARGO_PKG_VERSION")), "spec": spec });
         write_bytes(&tmp.join("synth.json"), serde_json::to_string_pretty(&meta).expect("json").as_bytes())?;

@@ -45,7 +45,13 @@ fn rounded_jitter(rng: &mut Rng) -> i64 {
 }
 
 /// Apply the noise model to an exact depth map.
-pub fn kinect(exact: &[f32], cos_incidence: &[f32], k: &Intrinsics, depth_range_m: (f64, f64), rng: &mut Rng) -> Vec<f32> {
+pub fn kinect(
+    exact: &[f32],
+    cos_incidence: &[f32],
+    k: &Intrinsics,
+    depth_range_m: (f64, f64),
+    rng: &mut Rng,
+) -> Vec<f32> {
     let (w, h) = (k.width as i64, k.height as i64);
     let mut out = vec![0.0f32; exact.len()];
     for v in 0..h {
@@ -96,7 +102,10 @@ pub fn kinect(exact: &[f32], cos_incidence: &[f32], k: &Intrinsics, depth_range_
 
 /// Clip exact depth to the sensor range (the `noise: none` path).
 pub fn clip_range(exact: &[f32], depth_range_m: (f64, f64)) -> Vec<f32> {
-    exact.iter().map(|&d| if (d as f64) >= depth_range_m.0 && (d as f64) <= depth_range_m.1 { d } else { 0.0 }).collect()
+    exact
+        .iter()
+        .map(|&d| if (d as f64) >= depth_range_m.0 && (d as f64) <= depth_range_m.1 { d } else { 0.0 })
+        .collect()
 }
 
 /// Sensor noise on colour, approximately N(0, σ²) per channel: each value

@@ -53,7 +53,11 @@ impl<'a> Renderer<'a> {
             if n.dot(&(a - eye)) >= 0.0 {
                 continue; // back-facing
             }
-            let pc = [cam_from_world * nalgebra::Point3::from(a), cam_from_world * nalgebra::Point3::from(b), cam_from_world * nalgebra::Point3::from(c)];
+            let pc = [
+                cam_from_world * nalgebra::Point3::from(a),
+                cam_from_world * nalgebra::Point3::from(b),
+                cam_from_world * nalgebra::Point3::from(c),
+            ];
             let pc = [pc[0].coords, pc[1].coords, pc[2].coords];
             if pc.iter().all(|p| p.z < NEAR_M) {
                 continue;
@@ -69,7 +73,16 @@ impl<'a> Renderer<'a> {
     }
 
     #[allow(clippy::too_many_arguments)]
-    fn fill(&self, k: &Intrinsics, tri: [Vector3<f64>; 3], nc: &Vector3<f64>, d: f64, id: u32, zbuf: &mut [f64], ids: &mut [u32]) {
+    fn fill(
+        &self,
+        k: &Intrinsics,
+        tri: [Vector3<f64>; 3],
+        nc: &Vector3<f64>,
+        d: f64,
+        id: u32,
+        zbuf: &mut [f64],
+        ids: &mut [u32],
+    ) {
         let (w, h) = (k.width as usize, k.height as usize);
         let proj = |p: &Vector3<f64>| (k.fx * p.x / p.z + k.cx, k.fy * p.y / p.z + k.cy);
         let (p0, p1, p2) = (proj(&tri[0]), proj(&tri[1]), proj(&tri[2]));

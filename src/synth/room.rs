@@ -39,13 +39,18 @@ fn v(x: f64, y: f64, z: f64) -> Vector3<f64> {
 
 impl Builder<'_> {
     fn color(&mut self, lo: f32, hi: f32) -> [f32; 3] {
-        [self.rng.range(lo as f64, hi as f64) as f32, self.rng.range(lo as f64, hi as f64) as f32, self.rng.range(lo as f64, hi as f64) as f32]
+        [
+            self.rng.range(lo as f64, hi as f64) as f32,
+            self.rng.range(lo as f64, hi as f64) as f32,
+            self.rng.range(lo as f64, hi as f64) as f32,
+        ]
     }
 
     fn material(&mut self, pattern: Pattern, surface: Surface, scale: f32) -> u16 {
         let base = self.color(0.25, 0.85);
         let accent = self.color(0.05, 0.95);
-        let offset = [self.rng.range(0.0, 100.0) as f32, self.rng.range(0.0, 100.0) as f32, self.rng.range(0.0, 100.0) as f32];
+        let offset =
+            [self.rng.range(0.0, 100.0) as f32, self.rng.range(0.0, 100.0) as f32, self.rng.range(0.0, 100.0) as f32];
         let m = match surface {
             Surface::Textured => Material::contrasting(base, accent, pattern, scale, offset),
             Surface::Textureless => Material::plain(base),
@@ -65,7 +70,16 @@ impl Builder<'_> {
 
 /// A wall along one side, as slabs around optional rectangular openings
 /// `(start, end, bottom, top)` measured along the wall.
-fn wall_with_openings(b: &mut Builder, along_x: bool, fixed: f64, outward: f64, len: f64, h: f64, openings: &[(f64, f64, f64, f64)], m: u16) {
+fn wall_with_openings(
+    b: &mut Builder,
+    along_x: bool,
+    fixed: f64,
+    outward: f64,
+    len: f64,
+    h: f64,
+    openings: &[(f64, f64, f64, f64)],
+    m: u16,
+) {
     let mut cuts: Vec<(f64, f64, f64, f64)> = openings.to_vec();
     cuts.sort_by(|a, b| a.0.total_cmp(&b.0));
     let mut pieces: Vec<(f64, f64, f64, f64)> = Vec::new(); // (s0, s1, z0, z1)
@@ -255,7 +269,18 @@ pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
     let centre = (w / 2.0, l / 2.0);
     let axes = (traj.radius_fraction * w / 2.0, traj.radius_fraction * l / 2.0);
     let count = spec.furniture_min + b.rng.below(spec.furniture_max - spec.furniture_min + 1);
-    let kinds = [Kind::Table, Kind::Shelf, Kind::Chair, Kind::Sofa, Kind::Cabinet, Kind::Lamp, Kind::RoundTable, Kind::Plant, Kind::Bin, Kind::Desk];
+    let kinds = [
+        Kind::Table,
+        Kind::Shelf,
+        Kind::Chair,
+        Kind::Sofa,
+        Kind::Cabinet,
+        Kind::Lamp,
+        Kind::RoundTable,
+        Kind::Plant,
+        Kind::Bin,
+        Kind::Desk,
+    ];
     let mut placed: Vec<Footprint> = Vec::new();
     let mut names = Vec::new();
     let mut k = 0;
@@ -278,17 +303,32 @@ pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
                 1 => {
                     let y = b.rng.range(fw / 2.0 + 0.05, l - fw / 2.0 - 0.05);
                     let x = w - fd / 2.0 - margin;
-                    (x, y, std::f64::consts::FRAC_PI_2, Footprint { x0: x - fd / 2.0, y0: y - fw / 2.0, x1: x + fd / 2.0, y1: y + fw / 2.0 })
+                    (
+                        x,
+                        y,
+                        std::f64::consts::FRAC_PI_2,
+                        Footprint { x0: x - fd / 2.0, y0: y - fw / 2.0, x1: x + fd / 2.0, y1: y + fw / 2.0 },
+                    )
                 }
                 2 => {
                     let x = b.rng.range(fw / 2.0 + 0.05, w - fw / 2.0 - 0.05);
                     let y = l - fd / 2.0 - margin;
-                    (x, y, std::f64::consts::PI, Footprint { x0: x - fw / 2.0, y0: y - fd / 2.0, x1: x + fw / 2.0, y1: y + fd / 2.0 })
+                    (
+                        x,
+                        y,
+                        std::f64::consts::PI,
+                        Footprint { x0: x - fw / 2.0, y0: y - fd / 2.0, x1: x + fw / 2.0, y1: y + fd / 2.0 },
+                    )
                 }
                 _ => {
                     let y = b.rng.range(fw / 2.0 + 0.05, l - fw / 2.0 - 0.05);
                     let x = fd / 2.0 + margin;
-                    (x, y, -std::f64::consts::FRAC_PI_2, Footprint { x0: x - fd / 2.0, y0: y - fw / 2.0, x1: x + fd / 2.0, y1: y + fw / 2.0 })
+                    (
+                        x,
+                        y,
+                        -std::f64::consts::FRAC_PI_2,
+                        Footprint { x0: x - fd / 2.0, y0: y - fw / 2.0, x1: x + fd / 2.0, y1: y + fw / 2.0 },
+                    )
                 }
             }
         } else {
@@ -315,7 +355,16 @@ pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
         k += 1;
     }
     let light = v(w / 2.0, l / 2.0, h - 0.3);
-    Room { mesh: b.mesh, materials: b.materials, light, width: w, length: l, height: h, furniture: names, loop_axes: axes }
+    Room {
+        mesh: b.mesh,
+        materials: b.materials,
+        light,
+        width: w,
+        length: l,
+        height: h,
+        furniture: names,
+        loop_axes: axes,
+    }
 }
 
 /// Build one piece with its local frame centred at (x, y) on the floor,
@@ -456,7 +505,16 @@ fn build_piece(b: &mut Builder, kind: Kind, x: f64, y: f64, yaw: f64, fw: f64, f
 /// Small objects (books, mugs, bottles, balls) on a surface at height `z`
 /// within the local rectangle.
 #[allow(clippy::too_many_arguments)]
-fn clutter(b: &mut Builder, at: &dyn Fn(f64, f64, f64) -> Vector3<f64>, x0: f64, x1: f64, y0: f64, y1: f64, z: f64, yaw: f64) {
+fn clutter(
+    b: &mut Builder,
+    at: &dyn Fn(f64, f64, f64) -> Vector3<f64>,
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+    z: f64,
+    yaw: f64,
+) {
     if !b.spec.clutter || x1 <= x0 || y1 <= y0 {
         return;
     }

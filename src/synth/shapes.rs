@@ -28,8 +28,14 @@ impl SceneMesh {
         let c = |x: f64, y: f64, z: f64| rot * (Vector3::new(x, y, z) - pivot) + pivot;
         let (a, b) = (lo, hi);
         let v = [
-            c(a.x, a.y, a.z), c(b.x, a.y, a.z), c(b.x, b.y, a.z), c(a.x, b.y, a.z),
-            c(a.x, a.y, b.z), c(b.x, a.y, b.z), c(b.x, b.y, b.z), c(a.x, b.y, b.z),
+            c(a.x, a.y, a.z),
+            c(b.x, a.y, a.z),
+            c(b.x, b.y, a.z),
+            c(a.x, b.y, a.z),
+            c(a.x, a.y, b.z),
+            c(b.x, a.y, b.z),
+            c(b.x, b.y, b.z),
+            c(a.x, b.y, b.z),
         ];
         // Counter-clockwise seen from outside.
         self.push_quad([v[0], v[3], v[2], v[1]], m); // bottom (-z)
@@ -106,10 +112,12 @@ mod tests {
 
     /// Closed, outward-oriented meshes have volume > 0 by the divergence theorem.
     fn signed_volume(m: &SceneMesh) -> f64 {
-        (0..m.triangles.len()).map(|t| {
-            let [a, b, c] = m.triangle(t);
-            a.dot(&b.cross(&c)) / 6.0
-        }).sum()
+        (0..m.triangles.len())
+            .map(|t| {
+                let [a, b, c] = m.triangle(t);
+                a.dot(&b.cross(&c)) / 6.0
+            })
+            .sum()
     }
 
     #[test]

@@ -33,7 +33,9 @@ pub struct Material {
 
 #[inline]
 fn hash3(x: i32, y: i32, z: i32) -> f32 {
-    let mut h = (x as u32).wrapping_mul(0x8DA6_B343) ^ (y as u32).wrapping_mul(0xD816_3841) ^ (z as u32).wrapping_mul(0xCB1A_B31F);
+    let mut h = (x as u32).wrapping_mul(0x8DA6_B343)
+        ^ (y as u32).wrapping_mul(0xD816_3841)
+        ^ (z as u32).wrapping_mul(0xCB1A_B31F);
     h ^= h >> 13;
     h = h.wrapping_mul(0x5bd1_e995);
     h ^= h >> 15;
@@ -135,8 +137,18 @@ impl Material {
             Pattern::Poster => {
                 let n = fbm(q, 3);
                 let stripes = ((q[0] + q[1] + q[2]) * 2.5 + n * 4.0).sin();
-                let t = if n > 0.55 { 1.0 } else if stripes > 0.6 { 0.65 } else { 0.0 };
-                let hue = [hash3(q[0].floor() as i32, 1, 2), hash3(2, q[1].floor() as i32, 3), hash3(3, 4, q[2].floor() as i32)];
+                let t = if n > 0.55 {
+                    1.0
+                } else if stripes > 0.6 {
+                    0.65
+                } else {
+                    0.0
+                };
+                let hue = [
+                    hash3(q[0].floor() as i32, 1, 2),
+                    hash3(2, q[1].floor() as i32, 3),
+                    hash3(3, 4, q[2].floor() as i32),
+                ];
                 mix(mix(self.base, hue, 0.35), self.accent, t)
             }
             Pattern::Fabric => {
