@@ -12,3 +12,11 @@ tsdf:
   truncation_m: 0.02
   max_weight: 128.0
   memory_budget_mb: 4096
+tracking:
+  iterations: [6, 6, 8]
+  max_distance_m: 0.03
+  max_normal_angle_deg: 30
+  min_inlier_fraction: 0.2
+  max_step_m: 0.1
+  max_step_deg: 20
+  photometric_weight: 0.0

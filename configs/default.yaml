@@ -13,3 +13,11 @@ tsdf:
   truncation_m: 0.03      # 5 voxels
   max_weight: 128.0
   memory_budget_mb: 4096
+tracking:                 # frame-to-model point-to-plane ICP inside fragments
+  iterations: [6, 6, 8]   # per pyramid level, finest first (3 levels)
+  max_distance_m: 0.05    # correspondence gate at the finest level (x2 per coarser level)
+  max_normal_angle_deg: 30
+  min_inlier_fraction: 0.25   # a frame with fewer matched pixels fails and is skipped
+  max_step_m: 0.2         # a frame moving farther than this from the previous one fails
+  max_step_deg: 20
+  photometric_weight: 0.0 # > 0 adds an intensity term (helps on flat textured walls)

@@ -13,6 +13,8 @@ pub mod io;
 pub mod report;
 pub mod stages;
 pub mod synth;
+pub mod tracking;
+pub mod tsdf;
 pub mod util;
 
 pub use error::{Error, Result};

@@ -64,6 +64,29 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Fuse a sequence into one TSDF mesh (+ PNG preview) with given or tracked poses
+    Fuse {
+        /// A scene file, or a dataset folder
+        input: PathBuf,
+        /// Frame range A..B (B exclusive), e.g. 0..50
+        #[arg(long)]
+        frames: Option<String>,
+        /// Voxel size in metres (default: the pipeline's tsdf.voxel_size_m)
+        #[arg(long)]
+        voxel: Option<f64>,
+        /// Truncation in metres (default: the pipeline's tsdf.truncation_m)
+        #[arg(long)]
+        trunc: Option<f64>,
+        /// given | track
+        #[arg(long, default_value = "given")]
+        poses: String,
+        /// Output mesh (.ply or .obj); the preview is written beside it
+        #[arg(long, default_value = "mesh.ply")]
+        out: PathBuf,
+        /// Print the statistics as one JSON object
+        #[arg(long)]
+        json: bool,
+    },
     /// Load and validate a scene or pipeline config and print the resolved values
     Check {
         /// Scene file, or a pipeline config with --pipeline
@@ -196,6 +219,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     r.pairs.len()
                 );
             }
+        }
+        Command::Fuse { input, frames, voxel, trunc, poses, out, json } => {
+            let opts = matchfuse::stages::fuse_cmd::FuseOptions { frames, voxel, trunc, poses, out, json };
+            matchfuse::stages::fuse_cmd::run(&input, &opts)?;
         }
         Command::Check { file, pipeline } => {
             if pipeline {

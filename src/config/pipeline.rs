@@ -14,6 +14,7 @@ pub struct PipelineConfig {
     pub ingest: IngestConfig,
     pub fragment: FragmentConfig,
     pub tsdf: TsdfConfig,
+    pub tracking: TrackingConfig,
 }
 
 impl Default for PipelineConfig {
@@ -22,6 +23,42 @@ impl Default for PipelineConfig {
             ingest: IngestConfig::default(),
             fragment: FragmentConfig::default(),
             tsdf: TsdfConfig::default(),
+            tracking: TrackingConfig::default(),
+        }
+    }
+}
+
+/// Frame-to-model tracking inside fragments (KinectFusion-style
+/// point-to-plane ICP against the TSDF raycast, coarse to fine).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrackingConfig {
+    /// Gauss-Newton iterations per pyramid level, finest first; its length is the number of levels. Default [6, 6, 8].
+    pub iterations: Vec<usize>,
+    /// Correspondences farther apart are rejected (metres, finest level; doubled per coarser level). Default 0.05.
+    pub max_distance_m: f64,
+    /// Correspondences whose normals differ more are rejected (degrees). Default 30.
+    pub max_normal_angle_deg: f64,
+    /// A frame fails when fewer of its valid pixels find a correspondence. Default 0.25.
+    pub min_inlier_fraction: f64,
+    /// A frame fails when it moves farther than this from the previous one (metres). Default 0.2.
+    pub max_step_m: f64,
+    /// ... or turns more than this (degrees). Default 20.
+    pub max_step_deg: f64,
+    /// Weight of the photometric residual (intensity in [0, 1] against metres); 0 = geometry only. Default 0.
+    pub photometric_weight: f64,
+}
+
+impl Default for TrackingConfig {
+    fn default() -> Self {
+        TrackingConfig {
+            iterations: vec![6, 6, 8],
+            max_distance_m: 0.05,
+            max_normal_angle_deg: 30.0,
+            min_inlier_fraction: 0.25,
+            max_step_m: 0.2,
+            max_step_deg: 20.0,
+            photometric_weight: 0.0,
         }
     }
 }
@@ -119,6 +156,42 @@ impl PipelineConfig {
             );
             c.at_least("max_weight", t.max_weight, 1.0);
             c.at_least("memory_budget_mb", t.memory_budget_mb, 16);
+        });
+        c.section("tracking", |c| {
+            let t = &self.tracking;
+            c.rule(
+                (1..=5).contains(&t.iterations.len()),
+                "iterations",
+                format!("{:?}", t.iterations),
+                "must list 1 to 5 pyramid levels",
+            );
+            c.rule(
+                t.iterations.iter().all(|&n| (1..=100).contains(&n)),
+                "iterations",
+                format!("{:?}", t.iterations),
+                "each level needs 1 to 100 iterations",
+            );
+            c.positive("max_distance_m", t.max_distance_m);
+            c.rule(
+                t.max_normal_angle_deg > 0.0 && t.max_normal_angle_deg <= 90.0,
+                "max_normal_angle_deg",
+                t.max_normal_angle_deg,
+                "must be in (0, 90]",
+            );
+            c.rule(
+                t.min_inlier_fraction > 0.0 && t.min_inlier_fraction < 1.0,
+                "min_inlier_fraction",
+                t.min_inlier_fraction,
+                "must be in (0, 1)",
+            );
+            c.positive("max_step_m", t.max_step_m);
+            c.positive("max_step_deg", t.max_step_deg);
+            c.rule(
+                t.photometric_weight >= 0.0 && t.photometric_weight.is_finite(),
+                "photometric_weight",
+                t.photometric_weight,
+                "must be >= 0",
+            );
         });
     }
 }

@@ -3,6 +3,7 @@
 //! Readers take `impl Read`/`&str`, with path wrappers for errors.
 
 pub mod images;
+pub mod obj;
 pub mod ply;
 pub mod text;
 pub mod trajectory;

@@ -8,7 +8,11 @@ use std::io::Write;
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct Mesh {
     pub vertices: Vec<[f32; 3]>,
+    /// Empty, or one per vertex.
     pub colors: Vec<[u8; 3]>,
+    /// Empty, or one per vertex.
+    pub normals: Vec<[f32; 3]>,
+    /// Empty for a point cloud.
     pub triangles: Vec<[u32; 3]>,
 }
 
@@ -20,7 +24,9 @@ pub enum PlyFormat {
 
 pub fn write_mesh(w: &mut dyn Write, mesh: &Mesh, format: PlyFormat) -> std::io::Result<()> {
     let has_color = !mesh.colors.is_empty();
+    let has_normal = !mesh.normals.is_empty();
     assert!(!has_color || mesh.colors.len() == mesh.vertices.len(), "one colour per vertex");
+    assert!(!has_normal || mesh.normals.len() == mesh.vertices.len(), "one normal per vertex");
     let fmt = match format {
         PlyFormat::BinaryLittleEndian => "binary_little_endian",
         PlyFormat::Ascii => "ascii",
@@ -28,30 +34,45 @@ pub fn write_mesh(w: &mut dyn Write, mesh: &Mesh, format: PlyFormat) -> std::io:
     writeln!(w, "ply\nformat {fmt} 1.0\ncomment matchfuse")?;
     writeln!(w, "element vertex {}", mesh.vertices.len())?;
     writeln!(w, "property float x\nproperty float y\nproperty float z")?;
+    if has_normal {
+        writeln!(w, "property float nx\nproperty float ny\nproperty float nz")?;
+    }
     if has_color {
         writeln!(w, "property uchar red\nproperty uchar green\nproperty uchar blue")?;
     }
-    writeln!(w, "element face {}\nproperty list uchar int vertex_indices\nend_header", mesh.triangles.len())?;
+    if !mesh.triangles.is_empty() {
+        writeln!(w, "element face {}\nproperty list uchar int vertex_indices", mesh.triangles.len())?;
+    }
+    writeln!(w, "end_header")?;
     match format {
         PlyFormat::Ascii => {
             for (k, v) in mesh.vertices.iter().enumerate() {
+                write!(w, "{} {} {}", v[0], v[1], v[2])?;
+                if has_normal {
+                    let n = mesh.normals[k];
+                    write!(w, " {} {} {}", n[0], n[1], n[2])?;
+                }
                 if has_color {
                     let c = mesh.colors[k];
-                    writeln!(w, "{} {} {} {} {} {}", v[0], v[1], v[2], c[0], c[1], c[2])?;
-                } else {
-                    writeln!(w, "{} {} {}", v[0], v[1], v[2])?;
+                    write!(w, " {} {} {}", c[0], c[1], c[2])?;
                 }
+                writeln!(w)?;
             }
             for t in &mesh.triangles {
                 writeln!(w, "3 {} {} {}", t[0], t[1], t[2])?;
             }
         }
         PlyFormat::BinaryLittleEndian => {
-            let stride = 12 + if has_color { 3 } else { 0 };
+            let stride = 12 + if has_normal { 12 } else { 0 } + if has_color { 3 } else { 0 };
             let mut buf = Vec::with_capacity(mesh.vertices.len() * stride + mesh.triangles.len() * 13);
             for (k, v) in mesh.vertices.iter().enumerate() {
                 for c in v {
                     buf.extend_from_slice(&c.to_le_bytes());
+                }
+                if has_normal {
+                    for c in &mesh.normals[k] {
+                        buf.extend_from_slice(&c.to_le_bytes());
+                    }
                 }
                 if has_color {
                     buf.extend_from_slice(&mesh.colors[k]);
@@ -210,6 +231,7 @@ pub fn read_mesh(bytes: &[u8]) -> Result<Mesh, String> {
         let idx = |n: &str| e.props.iter().position(|p| p.name == n);
         let (ix, iy, iz) = (idx("x"), idx("y"), idx("z"));
         let (ir, ig, ib) = (idx("red"), idx("green"), idx("blue"));
+        let (inx, iny, inz) = (idx("nx"), idx("ny"), idx("nz"));
         let mut vals = vec![0.0; e.props.len()];
         for _ in 0..e.count {
             let mut face: Vec<u32> = Vec::new();
@@ -234,6 +256,9 @@ pub fn read_mesh(bytes: &[u8]) -> Result<Mesh, String> {
                 if let (Some(r), Some(g), Some(b)) = (ir, ig, ib) {
                     mesh.colors.push([vals[r] as u8, vals[g] as u8, vals[b] as u8]);
                 }
+                if let (Some(a), Some(b), Some(c)) = (inx, iny, inz) {
+                    mesh.normals.push([vals[a] as f32, vals[b] as f32, vals[c] as f32]);
+                }
             } else if e.name == "face" {
                 for k in 1..face.len().saturating_sub(1) {
                     mesh.triangles.push([face[0], face[k], face[k + 1]]);
@@ -255,6 +280,7 @@ mod tests {
         Mesh {
             vertices: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.5], [0.25, 1.0, -2.0]],
             colors: vec![[1, 2, 3], [250, 0, 7], [9, 9, 9]],
+            normals: vec![[0.0, 0.0, 1.0], [0.6, 0.8, 0.0], [-1.0, 0.0, 0.0]],
             triangles: vec![[0, 1, 2]],
         }
     }

@@ -91,7 +91,7 @@ impl SynthScene {
                 colors[vi as usize] = [(a[0] * 255.0) as u8, (a[1] * 255.0) as u8, (a[2] * 255.0) as u8];
             }
         }
-        Mesh { vertices, colors, triangles: m.triangles.clone() }
+        Mesh { vertices, colors, normals: Vec::new(), triangles: m.triangles.clone() }
     }
 }
 

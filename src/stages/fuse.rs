@@ -1,0 +1,139 @@
+//! Fusion of a frame sequence with known poses into one TSDF, mesh export
+//! (binary PLY with colours and normals, OBJ) and PNG previews (raycasts from
+//! above and from a top corner). Used by `matchfuse fuse`, by the fragment
+//! stage, and later for the global model after bundle adjustment.
+
+use crate::datasets::Dataset;
+use crate::error::{Error, Result};
+use crate::geometry::pose::look_at;
+use crate::geometry::{Intrinsics, Pose};
+use crate::io::ply::{write_mesh, Mesh, PlyFormat};
+use crate::tsdf::{raycast, TsdfParams, TsdfVolume};
+use crate::util::atomic::{write_bytes, write_file};
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FuseStats {
+    pub frames: usize,
+    pub blocks: usize,
+    pub memory_mb: f64,
+    /// Integration only (decoding excluded).
+    pub integrate_ms_median: f64,
+    pub integrate_ms_mean: f64,
+    pub frames_per_second: f64,
+    pub decode_seconds: f64,
+}
+
+pub fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[v.len() / 2]
+}
+
+/// Integrate `frames` (indices into `ds`) with `world_from_camera` poses.
+pub fn fuse_frames(
+    ds: &Dataset,
+    frames: &[usize],
+    poses: &[Pose],
+    params: TsdfParams,
+    pb: Option<&indicatif::ProgressBar>,
+) -> Result<(TsdfVolume, FuseStats)> {
+    assert_eq!(frames.len(), poses.len());
+    let mut vol = TsdfVolume::new(params);
+    let mut times = Vec::with_capacity(frames.len());
+    let mut decode = 0.0;
+    for (&i, pose) in frames.iter().zip(poses) {
+        let t = Instant::now();
+        let f = ds.read_frame(i)?;
+        decode += t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        vol.integrate(&f.depth_m, &f.color, &ds.intrinsics, pose)?;
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+        if let Some(pb) = pb {
+            pb.inc(1);
+        }
+    }
+    let total: f64 = times.iter().sum();
+    let stats = FuseStats {
+        frames: frames.len(),
+        blocks: vol.block_count(),
+        memory_mb: vol.memory_bytes() as f64 / (1024.0 * 1024.0),
+        integrate_ms_mean: total / times.len().max(1) as f64,
+        integrate_ms_median: median(&mut times),
+        frames_per_second: frames.len() as f64 / (total / 1e3).max(1e-9),
+        decode_seconds: decode,
+    };
+    Ok((vol, stats))
+}
+
+/// Write a mesh as binary PLY, or OBJ when the path ends in `.obj`.
+pub fn write_mesh_file(path: &Path, mesh: &Mesh) -> Result<()> {
+    let obj = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj"));
+    write_file(path, |w| {
+        if obj { crate::io::obj::write_obj(w, mesh) } else { write_mesh(w, mesh, PlyFormat::BinaryLittleEndian) }
+            .map_err(|e| Error::io(path, e))
+    })
+}
+
+/// Bounds of a mesh's vertices.
+pub fn bounds(mesh: &Mesh) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let mut it = mesh.vertices.iter();
+    let first = Vector3::from(*it.next()?).cast::<f64>();
+    let (mut lo, mut hi) = (first, first);
+    for v in it {
+        let p = Vector3::from(*v).cast::<f64>();
+        lo = lo.inf(&p);
+        hi = hi.sup(&p);
+    }
+    Some((lo, hi))
+}
+
+/// Two raycast views side by side (from above, and from a top corner),
+/// written as a PNG. `up` is the scene's up direction.
+pub fn write_preview(path: &Path, vol: &TsdfVolume, mesh: &Mesh, up: Vector3<f64>) -> Result<()> {
+    let Some((lo, hi)) = bounds(mesh) else {
+        return Err(Error::Usage(
+            "the mesh is empty: nothing to preview (no valid depth, or all frames failed)".into(),
+        ));
+    };
+    let (w, h) = (480u32, 360u32);
+    let k =
+        Intrinsics { width: w, height: h, fx: 300.0, fy: 300.0, cx: w as f64 / 2.0 - 0.5, cy: h as f64 / 2.0 - 0.5 };
+    let c = (lo + hi) / 2.0;
+    let ext = (hi - lo).norm().max(0.1);
+    // A stable horizontal direction orthogonal to up.
+    let side = if up.cross(&Vector3::x()).norm() > 0.5 {
+        up.cross(&Vector3::x()).normalize()
+    } else {
+        up.cross(&Vector3::y()).normalize()
+    };
+    let views =
+        [look_at(c + up * ext * 1.2 + side * 1e-3 * ext, c, side), look_at(c + (hi - c) * 1.6 + up * ext * 0.3, c, up)];
+    let mut canvas = vec![255u8; (2 * w * h * 3) as usize];
+    for (n, pose) in views.iter().enumerate() {
+        let maps = raycast::raycast(vol, &k, pose, 0.05, 4.0 * ext, None);
+        let light = (pose.rotation * Vector3::new(-0.3, -0.5, -1.0)).normalize().cast::<f32>();
+        let img = raycast::shade_normals(&maps, &light);
+        for y in 0..h as usize {
+            let dst = (y * 2 * w as usize + n * w as usize) * 3;
+            canvas[dst..dst + 3 * w as usize].copy_from_slice(&img[y * 3 * w as usize..(y + 1) * 3 * w as usize]);
+        }
+    }
+    write_bytes(path, &crate::io::images::encode_png_rgb(2 * w, h, &canvas)?)
+}
+
+/// Estimate the scene's up direction from camera poses: cameras' −y axes
+/// (image up) averaged.
+pub fn up_from_poses(poses: &[Pose]) -> Vector3<f64> {
+    let s: Vector3<f64> = poses.iter().map(|p| p.rotation * -Vector3::y()).sum();
+    if s.norm() < 1e-9 {
+        Vector3::z()
+    } else {
+        s.normalize()
+    }
+}

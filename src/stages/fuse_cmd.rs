@@ -1,0 +1,110 @@
+//! `matchfuse fuse`: integrate a scene's or a dataset folder's frames with
+//! given (or tracked) poses into one mesh, with a preview PNG and frames/s.
+
+use super::fuse::{fuse_frames, up_from_poses, write_mesh_file, write_preview};
+use crate::config::{self, PipelineConfig};
+use crate::datasets::Dataset;
+use crate::error::{Error, Result};
+use crate::tsdf::{marching_cubes, TsdfParams};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+pub struct FuseOptions {
+    pub frames: Option<String>,
+    pub voxel: Option<f64>,
+    pub trunc: Option<f64>,
+    pub poses: String,
+    pub out: PathBuf,
+    pub json: bool,
+}
+
+/// Parse `A..B` (B exclusive; either side may be empty).
+pub fn parse_range(s: &str, n: usize) -> Result<(usize, usize)> {
+    let bad = || Error::Usage(format!("--frames {s}: expected A..B with A < B (e.g. 0..50)"));
+    let (a, b) = s.split_once("..").ok_or_else(bad)?;
+    let a = if a.is_empty() { 0 } else { a.parse().map_err(|_| bad())? };
+    let b = if b.is_empty() { n } else { b.parse::<usize>().map_err(|_| bad())?.min(n) };
+    if a >= b {
+        return Err(bad());
+    }
+    Ok((a, b))
+}
+
+pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
+    let (ds, pipeline) = if input.is_file() {
+        let scene = config::load_scene(input)?;
+        if let config::Source::Synthetic { spec, dir } = &scene.source {
+            if !crate::synth::is_synthesized(spec, dir) {
+                crate::synth::synthesize(spec, dir)?;
+            }
+        }
+        (super::ingest::open_dataset(&scene)?, scene.pipeline.clone())
+    } else {
+        (Dataset::open(input, None, None)?, PipelineConfig::default())
+    };
+    let mut tsdf = pipeline.tsdf.clone();
+    if let Some(v) = o.voxel {
+        tsdf.voxel_size_m = v;
+    }
+    if let Some(t) = o.trunc {
+        tsdf.truncation_m = t;
+    }
+    if !(tsdf.voxel_size_m > 0.0 && tsdf.truncation_m > tsdf.voxel_size_m) {
+        return Err(Error::Usage(format!(
+            "--voxel {} --trunc {}: need voxel > 0 and trunc > voxel",
+            tsdf.voxel_size_m, tsdf.truncation_m
+        )));
+    }
+    let (a, b) = match &o.frames {
+        Some(r) => parse_range(r, ds.len())?,
+        None => (0, ds.len()),
+    };
+    let frames: Vec<usize> = (a..b).collect();
+    let params = TsdfParams::from_config(&tsdf, &pipeline.ingest);
+    let poses = match o.poses.as_str() {
+        "given" => {
+            if !ds.has_poses() {
+                return Err(Error::input(
+                    &ds.root,
+                    "--poses given: the dataset has no poses for every frame (use --poses track)",
+                ));
+            }
+            frames
+                .iter()
+                .map(|&i| ds.read_frame(i).map(|f| f.world_from_camera.expect("has poses")))
+                .collect::<Result<Vec<_>>>()?
+        }
+        "track" => {
+            let tr = crate::tracking::track_sequence(&ds, &frames, &pipeline.tracking, params)?;
+            eprintln!("tracking: {} of {} frames tracked, {} failed", tr.tracked(), frames.len(), tr.failed.len());
+            tr.poses
+        }
+        other => return Err(Error::Usage(format!("--poses {other}: expected given or track"))),
+    };
+    let pb = crate::synth::progress_bar(frames.len() as u64, "fuse");
+    let (vol, stats) = fuse_frames(&ds, &frames, &poses, params, Some(&pb))?;
+    pb.finish_and_clear();
+    let t = Instant::now();
+    let mesh = marching_cubes::extract(&vol);
+    let mc_seconds = t.elapsed().as_secs_f64();
+    write_mesh_file(&o.out, &mesh)?;
+    let preview = o.out.with_extension("preview.png");
+    write_preview(&preview, &vol, &mesh, up_from_poses(&poses))?;
+    if o.json {
+        let v = serde_json::json!({
+            "frames": stats.frames, "voxel_size_m": tsdf.voxel_size_m, "truncation_m": tsdf.truncation_m,
+            "integrate_ms_median": stats.integrate_ms_median, "integrate_ms_mean": stats.integrate_ms_mean,
+            "frames_per_second": stats.frames_per_second, "marching_cubes_seconds": mc_seconds,
+            "blocks": stats.blocks, "memory_mb": stats.memory_mb, "vertices": mesh.vertices.len(), "triangles": mesh.triangles.len(),
+            "mesh": o.out.display().to_string(), "preview": preview.display().to_string(),
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "fused {} frames at {:.1} frames/s (median {:.1} ms/frame, voxel {} m, trunc {} m; {} blocks, {:.0} MiB); marching cubes {:.2} s: {} vertices, {} triangles -> {} (preview {})",
+            stats.frames, stats.frames_per_second, stats.integrate_ms_median, tsdf.voxel_size_m, tsdf.truncation_m, stats.blocks, stats.memory_mb, mc_seconds,
+            mesh.vertices.len(), mesh.triangles.len(), o.out.display(), preview.display()
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,235 @@
+//! Frame-to-model point-to-plane ICP (Chen & Medioni 1992; projective data
+//! association as in KinectFusion, Newcombe et al. 2011), optionally with a
+//! photometric term on the model's raycast intensity (as in dense RGB-D
+//! odometry, Steinbrücker et al. 2011). Gauss-Newton on a left se(3)
+//! increment `T ← exp(ξ)·T`, ξ = [v; ω], with Huber weights.
+
+use super::pyramid::{vertices, Level};
+use crate::geometry::{Intrinsics, Pose};
+use nalgebra::{Matrix6, Translation3, UnitQuaternion, Vector3, Vector6};
+use rayon::prelude::*;
+
+/// The model seen from `world_from_model_camera`: world points/normals and
+/// intensity per pixel, at one pyramid level.
+pub struct ModelLevel {
+    pub k: Intrinsics,
+    pub points: Vec<Vector3<f32>>,
+    pub normals: Vec<Vector3<f32>>,
+    pub intensity: Vec<f32>,
+    /// d intensity / d(u, v).
+    pub grad: Vec<[f32; 2]>,
+}
+
+pub struct IcpParams {
+    pub max_distance_m: f64,
+    pub min_normal_cos: f64,
+    pub huber_m: f64,
+    pub photometric_weight: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+pub struct IcpOutcome {
+    pub inliers: usize,
+    pub valid: usize,
+    pub rmse_m: f64,
+    /// Smallest eigenvalue of the normalised geometric normal matrix (degeneracy).
+    pub min_eigen: f64,
+}
+
+#[derive(Clone, Copy)]
+struct Acc {
+    a: [f64; 21],
+    b: [f64; 6],
+    n: usize,
+    sq: f64,
+}
+
+impl Acc {
+    fn zero() -> Self {
+        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0 }
+    }
+    #[inline]
+    fn add(&mut self, j: &[f64; 6], r: f64, w: f64) {
+        let mut k = 0;
+        for i in 0..6 {
+            for l in 0..=i {
+                self.a[k] += w * j[i] * j[l];
+                k += 1;
+            }
+            self.b[i] += w * j[i] * r;
+        }
+    }
+    fn merge(mut self, o: Acc) -> Acc {
+        for k in 0..21 {
+            self.a[k] += o.a[k];
+        }
+        for k in 0..6 {
+            self.b[k] += o.b[k];
+        }
+        self.n += o.n;
+        self.sq += o.sq;
+        self
+    }
+    fn matrix(&self) -> Matrix6<f64> {
+        let mut m = Matrix6::zeros();
+        let mut k = 0;
+        for i in 0..6 {
+            for l in 0..=i {
+                m[(i, l)] = self.a[k];
+                m[(l, i)] = self.a[k];
+                k += 1;
+            }
+        }
+        m
+    }
+}
+
+pub fn exp_se3(xi: &Vector6<f64>) -> Pose {
+    let v = Vector3::new(xi[0], xi[1], xi[2]);
+    let w = Vector3::new(xi[3], xi[4], xi[5]);
+    Pose::from_parts(Translation3::from(v), UnitQuaternion::from_scaled_axis(w))
+}
+
+/// Normals of a camera-frame vertex map by central differences.
+pub fn normals(vs: &[Vector3<f32>], w: usize, h: usize) -> Vec<Vector3<f32>> {
+    crate::tsdf::raycast::vertex_map_normals(vs, w, h, &Vector3::zeros())
+}
+
+/// One Gauss-Newton accumulation at a level.
+#[allow(clippy::too_many_arguments)]
+fn accumulate(
+    cur_v: &[Vector3<f32>],
+    cur_n: &[Vector3<f32>],
+    cur_i: &[f32],
+    w: usize,
+    model: &ModelLevel,
+    model_from_world: &Pose,
+    world_from_camera: &Pose,
+    p: &IcpParams,
+    dist: f64,
+) -> Acc {
+    let rot = world_from_camera.rotation.to_rotation_matrix();
+    let t = world_from_camera.translation.vector;
+    let mrot = model_from_world.rotation.to_rotation_matrix();
+    let mt = model_from_world.translation.vector;
+    let (mw, mh) = (model.k.width as i64, model.k.height as i64);
+    let mk = model.k;
+    let photo = p.photometric_weight > 0.0 && !cur_i.is_empty() && !model.intensity.is_empty();
+    let h = cur_v.len() / w;
+    (0..h)
+        .into_par_iter()
+        .fold(Acc::zero, |mut acc, v| {
+            for u in 0..w {
+                let i = v * w + u;
+                let vc = cur_v[i];
+                if vc.x.is_nan() {
+                    continue;
+                }
+                let pw = rot * vc.cast::<f64>() + t;
+                let q = mrot * pw + mt;
+                if q.z <= 1e-6 {
+                    continue;
+                }
+                let (uf, vf) = (mk.fx * q.x / q.z + mk.cx, mk.fy * q.y / q.z + mk.cy);
+                let (ui, vi) = ((uf + 0.5).floor() as i64, (vf + 0.5).floor() as i64);
+                if ui < 1 || vi < 1 || ui >= mw - 1 || vi >= mh - 1 {
+                    continue;
+                }
+                let mi = (vi * mw + ui) as usize;
+                let m = model.points[mi];
+                let nm = model.normals[mi];
+                if m.x.is_nan() || nm.x.is_nan() {
+                    continue;
+                }
+                let (m, nm) = (m.cast::<f64>(), nm.cast::<f64>());
+                let diff = pw - m;
+                if diff.norm() > dist {
+                    continue;
+                }
+                let nc = cur_n[i];
+                if !nc.x.is_nan() && (rot * nc.cast::<f64>()).dot(&nm) < p.min_normal_cos {
+                    continue;
+                }
+                let r = nm.dot(&diff);
+                let wgt = if r.abs() <= p.huber_m { 1.0 } else { p.huber_m / r.abs() };
+                let c = pw.cross(&nm);
+                let j = [nm.x, nm.y, nm.z, c.x, c.y, c.z];
+                acc.add(&j, r, wgt);
+                acc.n += 1;
+                acc.sq += r * r;
+                if photo {
+                    let g = model.grad[mi];
+                    let ic = cur_i[i] as f64;
+                    let im = model.intensity[mi] as f64;
+                    let rp = ic - im;
+                    if rp.abs() < 0.3 && (g[0] != 0.0 || g[1] != 0.0) {
+                        // d(π(q))/dq, then dq/dp = mrot, dp/dξ = [I | −[p]×].
+                        let (iz, iz2) = (1.0 / q.z, 1.0 / (q.z * q.z));
+                        let gu = g[0] as f64;
+                        let gv = g[1] as f64;
+                        let dq = Vector3::new(
+                            gu * mk.fx * iz,
+                            gv * mk.fy * iz,
+                            -(gu * mk.fx * q.x + gv * mk.fy * q.y) * iz2,
+                        );
+                        // r_p = I_c − I_m(π(q)): d r_p / dξ = −∇I_m · dπ/dq · mrot · [I | −[p]×].
+                        let dp = -(mrot.transpose() * dq);
+                        let dw = pw.cross(&dp);
+                        let s = p.photometric_weight;
+                        let jp = [s * dp.x, s * dp.y, s * dp.z, s * dw.x, s * dw.y, s * dw.z];
+                        acc.add(&jp, s * rp, 1.0);
+                    }
+                }
+            }
+            acc
+        })
+        .reduce(Acc::zero, Acc::merge)
+}
+
+/// Align the current frame's pyramid to the model; returns the refined
+/// `world_from_camera` and the finest level's outcome.
+pub fn align(
+    cur: &[Level],
+    model: &[ModelLevel],
+    world_from_model_camera: &Pose,
+    init: &Pose,
+    iterations: &[usize],
+    p: &IcpParams,
+) -> (Pose, IcpOutcome) {
+    let model_from_world = world_from_model_camera.inverse();
+    let mut pose = *init;
+    let mut outcome = IcpOutcome::default();
+    for level in (0..cur.len()).rev() {
+        let c = &cur[level];
+        let w = c.k.width as usize;
+        let cv = vertices(&c.k, &c.depth);
+        let cn = normals(&cv, w, c.k.height as usize);
+        let dist = p.max_distance_m * (1 << level) as f64;
+        for _ in 0..iterations[level] {
+            let acc = accumulate(&cv, &cn, &c.intensity, w, &model[level], &model_from_world, &pose, p, dist);
+            if acc.n < 6 {
+                break;
+            }
+            let mut a = acc.matrix();
+            let b = Vector6::from_column_slice(&acc.b);
+            // Tiny Levenberg damping keeps degenerate (planar) views stable.
+            let damp = 1e-6 * a.trace() / 6.0;
+            for k in 0..6 {
+                a[(k, k)] += damp;
+            }
+            let Some(ch) = a.cholesky() else { break };
+            let xi = -ch.solve(&b);
+            pose = exp_se3(&xi) * pose;
+            if level == 0 {
+                let valid = cv.iter().filter(|v| !v.x.is_nan()).count();
+                let geo = acc.matrix() / acc.n.max(1) as f64;
+                let ev = geo.fixed_view::<3, 3>(0, 0).symmetric_eigen().eigenvalues.min();
+                outcome = IcpOutcome { inliers: acc.n, valid, rmse_m: (acc.sq / acc.n as f64).sqrt(), min_eigen: ev };
+            }
+            if xi.norm() < 1e-7 {
+                break;
+            }
+        }
+    }
+    (pose, outcome)
+}

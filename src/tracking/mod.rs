@@ -1,0 +1,205 @@
+//! Camera tracking inside a fragment: each frame is aligned to the TSDF
+//! built from the frames before it (frame-to-model, coarse to fine), then
+//! fused. A frame whose alignment fails the checks (too few matched pixels,
+//! an implausible jump) is reported and skipped — never silently fused.
+
+pub mod icp;
+pub mod pyramid;
+
+use crate::config::pipeline::TrackingConfig;
+use crate::datasets::Dataset;
+use crate::error::Result;
+use crate::geometry::{Intrinsics, Pose};
+use crate::tsdf::{raycast, TsdfParams, TsdfVolume};
+use icp::{IcpOutcome, IcpParams, ModelLevel};
+use nalgebra::Vector3;
+use serde::Serialize;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameTrack {
+    pub frame: usize,
+    pub ok: bool,
+    pub inlier_fraction: f64,
+    pub rmse_m: f64,
+    pub reason: Option<String>,
+}
+
+/// Poses (`first_camera_from_camera`, the first frame is the identity) and per-frame outcomes.
+pub struct TrackResult {
+    pub poses: Vec<Pose>,
+    pub frames: Vec<FrameTrack>,
+    /// Positions (into `frames`) of frames that failed and were not fused.
+    pub failed: Vec<usize>,
+    /// The fused model (every tracked frame integrated).
+    pub volume: TsdfVolume,
+}
+
+impl TrackResult {
+    pub fn tracked(&self) -> usize {
+        self.frames.len() - self.failed.len()
+    }
+}
+
+fn model_levels(maps: &raycast::RaycastMaps, k: &Intrinsics, levels: usize) -> Vec<ModelLevel> {
+    let (w, h) = (k.width as usize, k.height as usize);
+    let inten: Vec<f32> =
+        maps.color.iter().map(|c| (0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32) / 255.0).collect();
+    let mut out = Vec::new();
+    let mut kl = *k;
+    for l in 0..levels {
+        let points = pyramid::subsample(&maps.points, w, h, l);
+        let normals = pyramid::subsample(&maps.normals, w, h, l);
+        let intensity = pyramid::subsample(&inten, w, h, l);
+        let (lw, lh) = (kl.width as usize, kl.height as usize);
+        let mut grad = vec![[0f32; 2]; lw * lh];
+        for v in 1..lh.saturating_sub(1) {
+            for u in 1..lw.saturating_sub(1) {
+                let i = v * lw + u;
+                if points[i - 1].x.is_nan()
+                    || points[i + 1].x.is_nan()
+                    || points[i - lw].x.is_nan()
+                    || points[i + lw].x.is_nan()
+                {
+                    continue;
+                }
+                grad[i] = [0.5 * (intensity[i + 1] - intensity[i - 1]), 0.5 * (intensity[i + lw] - intensity[i - lw])];
+            }
+        }
+        out.push(ModelLevel { k: kl, points, normals, intensity, grad });
+        kl = pyramid::half_intrinsics(&kl);
+    }
+    out
+}
+
+/// A tracker holding the model of one fragment.
+pub struct Tracker {
+    pub volume: TsdfVolume,
+    cfg: TrackingConfig,
+    k: Intrinsics,
+    /// Raycast of the model at the last good pose, and that pose.
+    last_maps: Option<raycast::RaycastMaps>,
+    last_pose: Pose,
+    prev_pose: Pose,
+    near: f64,
+    far: f64,
+}
+
+impl Tracker {
+    pub fn new(k: Intrinsics, params: TsdfParams, cfg: TrackingConfig) -> Self {
+        Tracker {
+            volume: TsdfVolume::new(params),
+            cfg,
+            k,
+            last_maps: None,
+            last_pose: Pose::identity(),
+            prev_pose: Pose::identity(),
+            near: params.depth_min_m as f64 * 0.9,
+            far: params.depth_max_m as f64 * 1.1,
+        }
+    }
+
+    fn refresh_model(&mut self) {
+        let hint = self.last_maps.as_ref().map(|m| m.depth.as_slice());
+        let maps = raycast::raycast(&self.volume, &self.k, &self.last_pose, self.near, self.far, hint);
+        self.last_maps = Some(maps);
+    }
+
+    /// Start the model with the first frame at `pose`.
+    pub fn start(&mut self, depth: &[f32], color: &[u8], pose: Pose) -> Result<()> {
+        self.volume.integrate(depth, color, &self.k, &pose)?;
+        self.last_pose = pose;
+        self.prev_pose = pose;
+        self.refresh_model();
+        Ok(())
+    }
+
+    /// Align a frame without fusing it (e.g. the next fragment's first frame).
+    pub fn align(&self, depth: &[f32], color: &[u8]) -> (Pose, IcpOutcome, Option<String>) {
+        let levels = self.cfg.iterations.len();
+        let inten = if color.is_empty() || self.cfg.photometric_weight == 0.0 {
+            Vec::new()
+        } else {
+            pyramid::intensity_of(color)
+        };
+        let mut filtered = depth.to_vec();
+        let (lo, hi) = (self.volume.params.depth_min_m, self.volume.params.depth_max_m);
+        for d in &mut filtered {
+            if !(*d >= lo && *d <= hi) {
+                *d = 0.0;
+            }
+        }
+        let cur = pyramid::build(&self.k, &filtered, inten, levels);
+        let maps = self.last_maps.as_ref().expect("tracker started");
+        let model = model_levels(maps, &self.k, levels);
+        // Constant-velocity prediction.
+        let velocity = self.prev_pose.inverse() * self.last_pose;
+        let predicted = self.last_pose * velocity;
+        let p = IcpParams {
+            max_distance_m: self.cfg.max_distance_m,
+            min_normal_cos: self.cfg.max_normal_angle_deg.to_radians().cos(),
+            huber_m: 0.01,
+            photometric_weight: self.cfg.photometric_weight,
+        };
+        let (pose, out) = icp::align(&cur, &model, &self.last_pose, &predicted, &self.cfg.iterations, &p);
+        let step = self.last_pose.inverse() * pose;
+        let frac = out.inliers as f64 / out.valid.max(1) as f64;
+        let reason = if out.valid == 0 {
+            Some("no valid depth".to_string())
+        } else if frac < self.cfg.min_inlier_fraction {
+            Some(format!(
+                "only {:.0}% of pixels matched the model (< {:.0}%)",
+                100.0 * frac,
+                100.0 * self.cfg.min_inlier_fraction
+            ))
+        } else if step.translation.vector.norm() > self.cfg.max_step_m {
+            Some(format!("implausible jump of {:.2} m", step.translation.vector.norm()))
+        } else if step.rotation.angle().to_degrees() > self.cfg.max_step_deg {
+            Some(format!("implausible turn of {:.1}°", step.rotation.angle().to_degrees()))
+        } else {
+            None
+        };
+        (pose, out, reason)
+    }
+
+    /// Track and fuse one frame.
+    pub fn track(&mut self, frame: usize, depth: &[f32], color: &[u8]) -> Result<(Pose, FrameTrack)> {
+        let (pose, out, reason) = self.align(depth, color);
+        let frac = out.inliers as f64 / out.valid.max(1) as f64;
+        let ok = reason.is_none();
+        if ok {
+            self.volume.integrate(depth, color, &self.k, &pose)?;
+            self.prev_pose = self.last_pose;
+            self.last_pose = pose;
+            self.refresh_model();
+        }
+        Ok((
+            if ok { pose } else { self.last_pose },
+            FrameTrack { frame, ok, inlier_fraction: frac, rmse_m: out.rmse_m, reason },
+        ))
+    }
+}
+
+/// Track `frames` of `ds` (first frame at the identity) and fuse them.
+pub fn track_sequence(ds: &Dataset, frames: &[usize], cfg: &TrackingConfig, params: TsdfParams) -> Result<TrackResult> {
+    let mut tr = Tracker::new(ds.intrinsics, params, cfg.clone());
+    let mut poses = Vec::with_capacity(frames.len());
+    let mut out = Vec::with_capacity(frames.len());
+    let mut failed = Vec::new();
+    for (n, &i) in frames.iter().enumerate() {
+        let f = ds.read_frame(i)?;
+        if n == 0 {
+            tr.start(&f.depth_m, &f.color, Pose::identity())?;
+            poses.push(Pose::identity());
+            out.push(FrameTrack { frame: i, ok: true, inlier_fraction: 1.0, rmse_m: 0.0, reason: None });
+            continue;
+        }
+        let (pose, ft) = tr.track(i, &f.depth_m, &f.color)?;
+        if !ft.ok {
+            failed.push(n);
+        }
+        poses.push(pose);
+        out.push(ft);
+    }
+    let _ = Vector3::<f64>::zeros();
+    Ok(TrackResult { poses, frames: out, failed, volume: tr.volume })
+}

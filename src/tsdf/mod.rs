@@ -1,0 +1,380 @@
+//! Sparse voxel-block TSDF (Nießner et al. 2013's voxel hashing; the update
+//! rule is 3DMatch's `fuseSceneFragments`): hashed 8³ blocks allocated only
+//! around observed surfaces inside the camera frustum, the along-ray signed
+//! distance `diff = (d − z)·sqrt(1 + (x/z)² + (y/z)²)`, skip when
+//! `diff ≤ −trunc`, `tsdf = min(1, diff/trunc)`, a running average with
+//! weight +1 up to a cap, RGB colour, nearest-pixel projection. Voxel `g`
+//! (integer grid coordinates) sits at `g · voxel_size` in the world.
+//! Integration is parallel over blocks (rayon); a memory budget turns
+//! unbounded growth into a clear error.
+
+pub mod hash;
+pub mod marching_cubes;
+pub mod points;
+pub mod raycast;
+
+use crate::error::{Error, Result};
+use crate::geometry::{Intrinsics, Pose};
+use hash::{pack, unpack, KeyMap};
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+
+pub const BLOCK: usize = 8;
+pub const BLOCK_VOXELS: usize = BLOCK * BLOCK * BLOCK;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[repr(C)]
+pub struct Voxel {
+    /// Normalised signed distance in [−1, 1] (positive in front of the surface).
+    pub tsdf: f32,
+    /// 0 = never observed.
+    pub weight: f32,
+    pub color: [u8; 3],
+    pub _pad: u8,
+}
+
+impl Default for Voxel {
+    fn default() -> Self {
+        Voxel { tsdf: 1.0, weight: 0.0, color: [0; 3], _pad: 0 }
+    }
+}
+
+/// Volume parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TsdfParams {
+    pub voxel_size_m: f64,
+    pub truncation_m: f64,
+    pub max_weight: f32,
+    /// Depth outside this range is ignored.
+    pub depth_min_m: f32,
+    pub depth_max_m: f32,
+    /// Memory budget for voxels (bytes).
+    pub memory_budget_bytes: usize,
+}
+
+impl TsdfParams {
+    pub fn from_config(t: &crate::config::pipeline::TsdfConfig, i: &crate::config::pipeline::IngestConfig) -> Self {
+        TsdfParams {
+            voxel_size_m: t.voxel_size_m,
+            truncation_m: t.truncation_m,
+            max_weight: t.max_weight as f32,
+            depth_min_m: i.depth_min_m as f32,
+            depth_max_m: i.depth_max_m as f32,
+            memory_budget_bytes: t.memory_budget_mb * 1024 * 1024,
+        }
+    }
+}
+
+/// Per-block bookkeeping.
+#[derive(Debug, Clone, Copy)]
+pub struct BlockMeta {
+    pub key: [i32; 3],
+    /// The last integration that touched the block.
+    pub stamp: u32,
+}
+
+pub struct TsdfVolume {
+    pub params: TsdfParams,
+    map: KeyMap<u32>,
+    pub meta: Vec<BlockMeta>,
+    /// `BLOCK_VOXELS` voxels per block, block `b` at `b * BLOCK_VOXELS`, x fastest.
+    pub voxels: Vec<Voxel>,
+    frames: u32,
+}
+
+/// What one integration did.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct IntegrateStats {
+    pub new_blocks: usize,
+    pub touched_blocks: usize,
+}
+
+#[inline]
+pub fn local_index(x: usize, y: usize, z: usize) -> usize {
+    x + BLOCK * (y + BLOCK * z)
+}
+
+impl TsdfVolume {
+    pub fn new(params: TsdfParams) -> Self {
+        TsdfVolume { params, map: KeyMap::default(), meta: Vec::new(), voxels: Vec::new(), frames: 0 }
+    }
+
+    pub fn block_count(&self) -> usize {
+        self.meta.len()
+    }
+
+    pub fn memory_bytes(&self) -> usize {
+        self.voxels.capacity() * std::mem::size_of::<Voxel>()
+            + self.meta.capacity() * std::mem::size_of::<BlockMeta>()
+            + self.map.capacity() * 16
+    }
+
+    pub fn block_size_m(&self) -> f64 {
+        self.params.voxel_size_m * BLOCK as f64
+    }
+
+    /// Index of block `key`, if allocated.
+    #[inline]
+    pub fn block_index(&self, key: [i32; 3]) -> Option<usize> {
+        self.map.get(&pack(key)).map(|&i| i as usize)
+    }
+
+    pub fn block_voxels(&self, b: usize) -> &[Voxel] {
+        &self.voxels[b * BLOCK_VOXELS..(b + 1) * BLOCK_VOXELS]
+    }
+
+    /// The voxel at integer grid coordinates `g`, if its block exists.
+    #[inline]
+    pub fn voxel(&self, g: [i32; 3]) -> Option<&Voxel> {
+        let key = [g[0].div_euclid(BLOCK as i32), g[1].div_euclid(BLOCK as i32), g[2].div_euclid(BLOCK as i32)];
+        let b = self.block_index(key)?;
+        let l = local_index(
+            g[0].rem_euclid(BLOCK as i32) as usize,
+            g[1].rem_euclid(BLOCK as i32) as usize,
+            g[2].rem_euclid(BLOCK as i32) as usize,
+        );
+        Some(&self.voxels[b * BLOCK_VOXELS + l])
+    }
+
+    /// Allocate `key` (or find it). Fails when the memory budget would be exceeded.
+    fn allocate(&mut self, key: [i32; 3]) -> Result<usize> {
+        let packed = pack(key);
+        if let Some(&i) = self.map.get(&packed) {
+            return Ok(i as usize);
+        }
+        let per_block = BLOCK_VOXELS * std::mem::size_of::<Voxel>() + std::mem::size_of::<BlockMeta>() + 16;
+        if (self.meta.len() + 1) * per_block > self.params.memory_budget_bytes {
+            return Err(Error::Usage(format!(
+                "the TSDF needs more than tsdf.memory_budget_mb = {} MiB ({} blocks of {}³ voxels at {} m): raise the budget, use larger voxels or fewer frames",
+                self.params.memory_budget_bytes / (1024 * 1024),
+                self.meta.len(),
+                BLOCK,
+                self.params.voxel_size_m
+            )));
+        }
+        let i = self.meta.len();
+        self.meta.push(BlockMeta { key, stamp: 0 });
+        self.voxels.resize(self.voxels.len() + BLOCK_VOXELS, Voxel::default());
+        self.map.insert(packed, i as u32);
+        Ok(i)
+    }
+
+    /// Block keys within the truncation band of every valid pixel
+    /// (sampled every `stride` pixels), deduplicated.
+    pub fn touched_keys(&self, depth: &[f32], k: &Intrinsics, world_from_camera: &Pose) -> Vec<u64> {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let p = &self.params;
+        let block = self.block_size_m();
+        let inv_block = 1.0 / block;
+        let trunc = p.truncation_m;
+        let steps = ((2.0 * trunc) / (0.5 * block)).ceil().max(1.0) as usize;
+        // Pixel spacing at the far limit stays below half a block.
+        let stride = ((0.5 * block * k.fx / p.depth_max_m as f64).floor() as usize).clamp(1, 4);
+        let rows: Vec<usize> = (0..h).step_by(stride).collect();
+        let mut keys: Vec<u64> = rows
+            .par_iter()
+            .fold(Vec::new, |mut acc, &v| {
+                let mut recent = [u64::MAX; 8];
+                let mut slot = 0;
+                for u in (0..w).step_by(stride) {
+                    let d = depth[v * w + u];
+                    if !(d >= p.depth_min_m && d <= p.depth_max_m) {
+                        continue;
+                    }
+                    let pc = k.backproject(u as f64, v as f64, d as f64);
+                    let ray = pc / pc.norm();
+                    let a = (world_from_camera * Point3::from(pc - ray * trunc)).coords * inv_block;
+                    let b = (world_from_camera * Point3::from(pc + ray * trunc)).coords * inv_block;
+                    for s in 0..=steps {
+                        let q = a + (b - a) * (s as f64 / steps as f64);
+                        let key = [fast_floor(q.x), fast_floor(q.y), fast_floor(q.z)];
+                        let kk = pack(key);
+                        if !recent.contains(&kk) {
+                            recent[slot] = kk;
+                            slot = (slot + 1) % recent.len();
+                            acc.push(kk);
+                        }
+                    }
+                }
+                acc
+            })
+            .reduce(Vec::new, |mut a, mut b| {
+                a.append(&mut b);
+                a
+            });
+        keys.par_sort_unstable();
+        keys.dedup();
+        keys
+    }
+
+    /// Fuse one depth frame (metres, 0 = invalid) with optional RGB8 colour.
+    pub fn integrate(
+        &mut self,
+        depth: &[f32],
+        color: &[u8],
+        k: &Intrinsics,
+        world_from_camera: &Pose,
+    ) -> Result<IntegrateStats> {
+        assert_eq!(depth.len(), (k.width * k.height) as usize, "depth size");
+        assert!(color.is_empty() || color.len() == 3 * depth.len(), "colour size");
+        self.frames += 1;
+        let stamp = self.frames;
+        let keys = self.touched_keys(depth, k, world_from_camera);
+        let before = self.meta.len();
+        for &kk in &keys {
+            let b = self.allocate(unpack(kk))?;
+            self.meta[b].stamp = stamp;
+        }
+        let stats = IntegrateStats { new_blocks: self.meta.len() - before, touched_blocks: keys.len() };
+        let camera_from_world = world_from_camera.inverse();
+        let rot = camera_from_world.rotation.to_rotation_matrix();
+        let vs = self.params.voxel_size_m;
+        let (dx, dy, dz) =
+            (rot * Vector3::new(vs, 0.0, 0.0), rot * Vector3::new(0.0, vs, 0.0), rot * Vector3::new(0.0, 0.0, vs));
+        let params = self.params;
+        let (w, h) = (k.width as i64, k.height as i64);
+        let kk = *k;
+        let meta = &self.meta;
+        self.voxels.par_chunks_mut(BLOCK_VOXELS).zip(meta.par_iter()).filter(|(_, m)| m.stamp == stamp).for_each(
+            |(vox, m)| {
+                let origin = Vector3::new(m.key[0] as f64, m.key[1] as f64, m.key[2] as f64) * (BLOCK as f64 * vs);
+                let base = camera_from_world * Point3::from(origin);
+                integrate_block(vox, base.coords, dx, dy, dz, depth, color, &kk, w, h, &params);
+            },
+        );
+        Ok(stats)
+    }
+
+    /// Fill blocks covering `[lo, hi]` from a signed distance function (tests,
+    /// analytic shapes): tsdf = clamp(sdf/trunc, −1, 1), weight 1.
+    pub fn fill_from_sdf(
+        &mut self,
+        lo: Vector3<f64>,
+        hi: Vector3<f64>,
+        sdf: impl Fn(&Vector3<f64>) -> f64 + Sync,
+    ) -> Result<()> {
+        let bs = self.block_size_m();
+        let k0 = (lo / bs).map(|v| v.floor() as i32);
+        let k1 = (hi / bs).map(|v| v.floor() as i32);
+        for z in k0.z..=k1.z {
+            for y in k0.y..=k1.y {
+                for x in k0.x..=k1.x {
+                    self.allocate([x, y, z])?;
+                }
+            }
+        }
+        let vs = self.params.voxel_size_m;
+        let trunc = self.params.truncation_m;
+        let meta = &self.meta;
+        self.voxels.par_chunks_mut(BLOCK_VOXELS).zip(meta.par_iter()).for_each(|(vox, m)| {
+            for z in 0..BLOCK {
+                for y in 0..BLOCK {
+                    for x in 0..BLOCK {
+                        let g = Vector3::new(
+                            (m.key[0] * 8 + x as i32) as f64,
+                            (m.key[1] * 8 + y as i32) as f64,
+                            (m.key[2] * 8 + z as i32) as f64,
+                        );
+                        let d = sdf(&(g * vs));
+                        let v = &mut vox[local_index(x, y, z)];
+                        v.tsdf = (d / trunc).clamp(-1.0, 1.0) as f32;
+                        v.weight = 1.0;
+                        v.color = [200, 200, 200];
+                    }
+                }
+            }
+        });
+        Ok(())
+    }
+
+    pub fn frames_integrated(&self) -> u32 {
+        self.frames
+    }
+}
+
+/// floor() without a libm call on baseline x86-64.
+#[inline]
+pub fn fast_floor(x: f64) -> i32 {
+    let t = x as i32;
+    if (t as f64) > x {
+        t - 1
+    } else {
+        t
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+#[inline]
+fn integrate_block(
+    vox: &mut [Voxel],
+    base: Vector3<f64>,
+    dx: Vector3<f64>,
+    dy: Vector3<f64>,
+    dz: Vector3<f64>,
+    depth: &[f32],
+    color: &[u8],
+    k: &Intrinsics,
+    w: i64,
+    h: i64,
+    p: &TsdfParams,
+) {
+    let trunc = p.truncation_m as f32;
+    let inv_trunc = 1.0 / trunc;
+    let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32 + 0.5, k.cy as f32 + 0.5);
+    let (wf, hf) = (w as f32, h as f32);
+    let (dx, dy, dz) = (dx.cast::<f32>(), dy.cast::<f32>(), dz.cast::<f32>());
+    let base = base.cast::<f32>();
+    let mut pix = [0u32; BLOCK];
+    let mut zs = [0f32; BLOCK];
+    let mut ray = [0f32; BLOCK];
+    for z in 0..BLOCK {
+        for y in 0..BLOCK {
+            let row = base + dy * y as f32 + dz * z as f32;
+            // Pass 1, branch-free (vectorises over the 8 voxels of the row):
+            // pixel index (u32::MAX outside), depth along the axis, ray factor.
+            for x in 0..BLOCK {
+                let (px, py, pz) = (row.x + dx.x * x as f32, row.y + dx.y * x as f32, row.z + dx.z * x as f32);
+                let iz = 1.0 / pz;
+                let (xz, yz) = (px * iz, py * iz);
+                let uf = fx * xz + cx;
+                let vf = fy * yz + cy;
+                let inside = pz > 1e-4 && uf >= 0.0 && vf >= 0.0 && uf < wf && vf < hf;
+                let idx = (vf as u32).wrapping_mul(w as u32).wrapping_add(uf as u32);
+                pix[x] = if inside { idx } else { u32::MAX };
+                zs[x] = pz;
+                ray[x] = (1.0 + xz * xz + yz * yz).sqrt();
+            }
+            // Pass 2: the updates.
+            let vrow = &mut vox[BLOCK * (y + BLOCK * z)..BLOCK * (y + BLOCK * z) + BLOCK];
+            for x in 0..BLOCK {
+                let pi = pix[x];
+                if pi == u32::MAX {
+                    continue;
+                }
+                let pi = pi as usize;
+                let d = depth[pi];
+                if !(d >= p.depth_min_m && d <= p.depth_max_m) {
+                    continue;
+                }
+                let diff = (d - zs[x]) * ray[x];
+                if diff <= -trunc {
+                    continue;
+                }
+                let t = (diff * inv_trunc).min(1.0);
+                let vx = &mut vrow[x];
+                let wgt = vx.weight;
+                let nw = wgt + 1.0;
+                let inv = 1.0 / nw;
+                vx.tsdf += (t - vx.tsdf) * inv;
+                if !color.is_empty() && diff < trunc {
+                    let c = &color[3 * pi..3 * pi + 3];
+                    for ch in 0..3 {
+                        let old = vx.color[ch] as f32;
+                        vx.color[ch] = (old + (c[ch] as f32 - old) * inv + 0.5) as u8;
+                    }
+                }
+                vx.weight = nw.min(p.max_weight);
+            }
+        }
+    }
+}
