@@ -19,4 +19,4 @@ tracking:
   min_inlier_fraction: 0.2
   max_step_m: 0.1
   max_step_deg: 20
-  photometric_weight: 0.0
+  photometric_weight: 0.2

@@ -22,6 +22,11 @@ enum Command {
         /// Scene file (YAML)
         scene: PathBuf,
     },
+    /// Build the scene's fragments (tracked or given poses) into <output>/fragments
+    Fragments {
+        /// Scene file (YAML)
+        scene: PathBuf,
+    },
     /// Write a synthetic RGB-D sequence with exact ground truth
     Synth {
         /// Scene file with `source: synthetic: …`
@@ -111,6 +116,29 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let scene = config::load_scene(&scene)?;
             let s = matchfuse::stages::run::run(&scene)?;
             println!("{}", s.line);
+        }
+        Command::Fragments { scene } => {
+            let scene = config::load_scene(&scene)?;
+            if let Source::Synthetic { spec, dir } = &scene.source {
+                if !matchfuse::synth::is_synthesized(spec, dir) {
+                    matchfuse::synth::synthesize(spec, dir)?;
+                }
+            }
+            let ds = matchfuse::stages::ingest::open_dataset(&scene)?;
+            let r = matchfuse::stages::fragments::run(&scene, &ds)?;
+            for l in matchfuse::stages::fragments::summary_lines(&r) {
+                println!("{l}");
+            }
+            println!(
+                "{}: {} fragments of {} frames ({:?} poses), {} frames failed, {:.1} s -> {}",
+                scene.name,
+                r.fragments.len(),
+                r.frames_per_fragment,
+                r.poses,
+                r.failed_frames,
+                r.seconds,
+                scene.output.join("fragments").display()
+            );
         }
         Command::Synth { scene, out } => {
             let sc = config::load_scene(&scene)?;

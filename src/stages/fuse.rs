@@ -80,15 +80,20 @@ pub fn write_mesh_file(path: &Path, mesh: &Mesh) -> Result<()> {
     })
 }
 
-/// Bounds of a mesh's vertices.
+/// Robust bounds of a mesh's vertices (1st–99th percentile per axis, so a
+/// few far surfaces seen through a window do not shrink the preview).
 pub fn bounds(mesh: &Mesh) -> Option<(Vector3<f64>, Vector3<f64>)> {
-    let mut it = mesh.vertices.iter();
-    let first = Vector3::from(*it.next()?).cast::<f64>();
-    let (mut lo, mut hi) = (first, first);
-    for v in it {
-        let p = Vector3::from(*v).cast::<f64>();
-        lo = lo.inf(&p);
-        hi = hi.sup(&p);
+    if mesh.vertices.is_empty() {
+        return None;
+    }
+    let step = (mesh.vertices.len() / 20_000).max(1);
+    let mut lo = Vector3::zeros();
+    let mut hi = Vector3::zeros();
+    for a in 0..3 {
+        let mut v: Vec<f32> = mesh.vertices.iter().step_by(step).map(|p| p[a]).collect();
+        v.sort_by(|x, y| x.total_cmp(y));
+        lo[a] = v[v.len() / 100] as f64;
+        hi[a] = v[(v.len() * 99 / 100).min(v.len() - 1)] as f64;
     }
     Some((lo, hi))
 }
@@ -116,7 +121,7 @@ pub fn write_preview(path: &Path, vol: &TsdfVolume, mesh: &Mesh, up: Vector3<f64
         [look_at(c + up * ext * 1.2 + side * 1e-3 * ext, c, side), look_at(c + (hi - c) * 1.6 + up * ext * 0.3, c, up)];
     let mut canvas = vec![255u8; (2 * w * h * 3) as usize];
     for (n, pose) in views.iter().enumerate() {
-        let maps = raycast::raycast(vol, &k, pose, 0.05, 4.0 * ext, None);
+        let maps = raycast::raycast_with(vol, &k, pose, 0.05, 4.0 * ext, None, true);
         let light = (pose.rotation * Vector3::new(-0.3, -0.5, -1.0)).normalize().cast::<f32>();
         let img = raycast::shade_normals(&maps, &light);
         for y in 0..h as usize {

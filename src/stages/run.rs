@@ -1,6 +1,6 @@
 //! `matchfuse run`: the staged pipeline. For now: load the scene, synthesise
-//! it when it is synthetic and not on disk, ingest every frame, and write
-//! `report.json`. Later issues add fragments, descriptors, matching, bundle
+//! it when it is synthetic and not on disk, ingest every frame, build the
+//! fragments, and write `report.json`. Later issues add fragments, descriptors, matching, bundle
 //! adjustment and fusion as further stages.
 
 use crate::config::{Scene, Source};
@@ -49,18 +49,27 @@ pub fn run(scene: &Scene) -> Result<RunSummary> {
     report.section("frames", ing.frames);
     report.section("depth", &ing.depth);
     report.section("ingest", &ing);
+    let fr = crate::stages::fragments::run(scene, &ds)?;
+    for l in crate::stages::fragments::summary_lines(&fr) {
+        eprintln!("{l}");
+    }
+    report.stage("fragments", fr.seconds);
+    report.section("fragments", &fr);
     std::fs::create_dir_all(&scene.output).map_err(|e| crate::Error::io(&scene.output, e))?;
     let path = scene.output.join("report.json");
     report.section("total_seconds", t0.elapsed().as_secs_f64());
     report.write(&path)?;
     let line = format!(
-        "{}: {} frames ({}) ingested at {:.0} frames/s, depth valid {:.0}%, median {:.2} m; report {}",
+        "{}: {} frames ({}) ingested at {:.0} frames/s, depth valid {:.0}%, median {:.2} m; {} fragments ({} frames failed tracking) in {:.1} s; report {}",
         scene.name,
         ing.frames,
         ds.layout.name(),
         ing.frames_per_second,
         100.0 * ing.depth.valid_fraction,
         ing.depth.median_m,
+        fr.fragments.len(),
+        fr.failed_frames,
+        fr.seconds,
         path.display()
     );
     Ok(RunSummary { report, line })

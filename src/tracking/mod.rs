@@ -113,8 +113,28 @@ impl Tracker {
         Ok(())
     }
 
+    /// Fuse a frame at a known pose and make it the tracking reference.
+    pub fn fuse_at(&mut self, depth: &[f32], color: &[u8], pose: Pose) -> Result<()> {
+        self.volume.integrate(depth, color, &self.k, &pose)?;
+        self.prev_pose = self.last_pose;
+        self.last_pose = pose;
+        self.refresh_model();
+        Ok(())
+    }
+
     /// Align a frame without fusing it (e.g. the next fragment's first frame).
     pub fn align(&self, depth: &[f32], color: &[u8]) -> (Pose, IcpOutcome, Option<String>) {
+        // Start from the last pose, as KinectFusion does. (A constant-velocity
+        // prediction made the model and the pose drift together where the
+        // geometry constrains a direction only weakly: measured on test-01,
+        // frames 33–39, the error doubled every frame.)
+        let start = self.last_pose;
+        self.align_from(depth, color, &start)
+    }
+
+    /// Align a frame starting from `predicted`.
+    pub fn align_from(&self, depth: &[f32], color: &[u8], predicted: &Pose) -> (Pose, IcpOutcome, Option<String>) {
+        let predicted = *predicted;
         let levels = self.cfg.iterations.len();
         let inten = if color.is_empty() || self.cfg.photometric_weight == 0.0 {
             Vec::new()
@@ -131,9 +151,6 @@ impl Tracker {
         let cur = pyramid::build(&self.k, &filtered, inten, levels);
         let maps = self.last_maps.as_ref().expect("tracker started");
         let model = model_levels(maps, &self.k, levels);
-        // Constant-velocity prediction.
-        let velocity = self.prev_pose.inverse() * self.last_pose;
-        let predicted = self.last_pose * velocity;
         let p = IcpParams {
             max_distance_m: self.cfg.max_distance_m,
             min_normal_cos: self.cfg.max_normal_angle_deg.to_radians().cos(),

@@ -30,12 +30,13 @@ pub struct Voxel {
     /// 0 = never observed.
     pub weight: f32,
     pub color: [u8; 3],
-    pub _pad: u8,
+    /// Observations averaged into `color` (saturates at 255).
+    pub color_weight: u8,
 }
 
 impl Default for Voxel {
     fn default() -> Self {
-        Voxel { tsdf: 1.0, weight: 0.0, color: [0; 3], _pad: 0 }
+        Voxel { tsdf: 1.0, weight: 0.0, color: [0; 3], color_weight: 0 }
     }
 }
 
@@ -367,11 +368,14 @@ fn integrate_block(
                 let inv = 1.0 / nw;
                 vx.tsdf += (t - vx.tsdf) * inv;
                 if !color.is_empty() && diff < trunc {
+                    // Colour has its own count: free-space updates must not darken it.
                     let c = &color[3 * pi..3 * pi + 3];
+                    let cinv = 1.0 / (vx.color_weight as f32 + 1.0);
                     for ch in 0..3 {
                         let old = vx.color[ch] as f32;
-                        vx.color[ch] = (old + (c[ch] as f32 - old) * inv + 0.5) as u8;
+                        vx.color[ch] = (old + (c[ch] as f32 - old) * cinv + 0.5) as u8;
                     }
+                    vx.color_weight = vx.color_weight.saturating_add(1);
                 }
                 vx.weight = nw.min(p.max_weight);
             }

@@ -94,7 +94,17 @@ impl<'a> Sampler<'a> {
 
 /// Cast one ray from `o` along unit `dir` between `t0` and `t1`; returns the
 /// distance to the first +→− crossing.
-fn cast(s: &mut Sampler, o: &Vector3<f64>, dir: &Vector3<f64>, t0: f64, t1: f64, vs: f64, trunc: f64) -> Option<f64> {
+#[allow(clippy::too_many_arguments)]
+fn cast(
+    s: &mut Sampler,
+    o: &Vector3<f64>,
+    dir: &Vector3<f64>,
+    t0: f64,
+    t1: f64,
+    vs: f64,
+    trunc: f64,
+    through_back: bool,
+) -> Option<f64> {
     let block = vs * BLOCK as f64;
     let mut t = t0;
     let mut prev: Option<(f64, f32)> = None;
@@ -122,7 +132,7 @@ fn cast(s: &mut Sampler, o: &Vector3<f64>, dir: &Vector3<f64>, t0: f64, t1: f64,
                 };
                 return Some(hit);
             }
-            if pv < 0.0 && v.tsdf > 0.0 {
+            if pv < 0.0 && v.tsdf > 0.0 && !through_back {
                 return None; // leaving a surface from behind: we started inside
             }
         }
@@ -142,6 +152,20 @@ pub fn raycast(
     near: f64,
     far: f64,
     hint: Option<&[f32]>,
+) -> RaycastMaps {
+    raycast_with(vol, k, world_from_camera, near, far, hint, false)
+}
+
+/// `raycast`, optionally looking through back faces (cut-away previews of
+/// rooms seen from outside).
+pub fn raycast_with(
+    vol: &TsdfVolume,
+    k: &Intrinsics,
+    world_from_camera: &Pose,
+    near: f64,
+    far: f64,
+    hint: Option<&[f32]>,
+    through_back: bool,
 ) -> RaycastMaps {
     let (w, h) = (k.width as usize, k.height as usize);
     let vs = vol.params.voxel_size_m;
@@ -170,10 +194,11 @@ pub fn raycast(
                         (th + 3.0 * trunc).min(far * len),
                         vs,
                         trunc,
+                        through_back,
                     );
                 }
                 if found.is_none() {
-                    found = cast(&mut s, &o, &dir, near * len, far * len, vs, trunc);
+                    found = cast(&mut s, &o, &dir, near * len, far * len, vs, trunc, through_back);
                 }
                 if let Some(t) = found {
                     let p = o + dir * t;

@@ -1,5 +1,6 @@
 mod cli;
 mod common;
 mod config;
+mod fusion;
 mod readers;
 mod synth;

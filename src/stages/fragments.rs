@@ -1,0 +1,293 @@
+//! The fragment stage (3DMatch §3, Open3D's `make_fragments`): split the
+//! sequence into fragments of N frames, get each frame's pose inside its
+//! fragment (frame-to-model tracking, or the dataset's poses exactly as
+//! 3DMatch built its benchmark), fuse each fragment into a TSDF and write
+//! `cloud_bin_K.ply` (3DMatch surface points), `mesh_K.ply`, the frame poses
+//! relative to the fragment (`fragment_K.log`) and all fragments' base poses
+//! (`fragments.log`, world_from_fragment). Fragments run in parallel.
+//!
+//! Cost: tracking is O(frames · pixels · ICP iterations) plus one raycast per
+//! frame; fusion O(frames · touched blocks · 512). Memory: one TSDF per
+//! fragment in flight (≈ 100–250 MiB at 6 mm for 50 indoor frames).
+
+use crate::config::pipeline::FragmentPoses;
+use crate::config::Scene;
+use crate::datasets::Dataset;
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+use crate::io::ply::{write_mesh, PlyFormat};
+use crate::io::trajectory::{write_log, LogEntry};
+use crate::tracking::{FrameTrack, Tracker};
+use crate::tsdf::{marching_cubes, points, TsdfParams, TsdfVolume};
+use crate::util::atomic::{write_bytes, write_dir, write_file};
+use indicatif::ParallelProgressIterator;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
+
+/// Frame index lists of each fragment: `frames` long, consecutive ones
+/// sharing `overlap` frames; a short remainder joins the last fragment.
+pub fn plan(n: usize, frames: usize, overlap: usize) -> Vec<Vec<usize>> {
+    let step = frames - overlap;
+    let mut out: Vec<Vec<usize>> = Vec::new();
+    let mut s = 0;
+    while s < n {
+        let e = (s + frames).min(n);
+        if e - s < frames.div_ceil(2) && !out.is_empty() {
+            let last = out.last_mut().unwrap();
+            for i in s..e {
+                if !last.contains(&i) {
+                    last.push(i);
+                }
+            }
+            break;
+        }
+        out.push((s..e).collect());
+        if e == n {
+            break;
+        }
+        s += step;
+    }
+    out
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FragmentSummary {
+    pub index: usize,
+    pub first_frame: String,
+    pub last_frame: String,
+    pub frames: usize,
+    pub tracked: usize,
+    pub failed: Vec<FrameTrack>,
+    pub points: usize,
+    pub mesh_vertices: usize,
+    pub blocks: usize,
+    pub seconds: f64,
+    /// With poses in the dataset and `poses: track`: tracked vs given,
+    /// after aligning the fragments' first frames.
+    pub ate_vs_given_mean_m: Option<f64>,
+    pub ate_vs_given_max_m: Option<f64>,
+    /// Whether the link to the next fragment (its first frame aligned to this model) succeeded.
+    pub link_ok: Option<bool>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct FragmentsReport {
+    pub fragments: Vec<FragmentSummary>,
+    pub frames_per_fragment: usize,
+    pub poses: FragmentPoses,
+    pub seconds: f64,
+    pub failed_frames: usize,
+}
+
+struct Built {
+    summary: FragmentSummary,
+    /// The next fragment's first frame in this fragment's coordinates.
+    link: Option<Pose>,
+    given_first: Option<Pose>,
+}
+
+fn build_one(
+    ds: &Dataset,
+    k: usize,
+    frames: &[usize],
+    next_first: Option<usize>,
+    scene: &Scene,
+    params: TsdfParams,
+    dir: &Path,
+) -> Result<Built> {
+    let t0 = Instant::now();
+    let mode = scene.pipeline.fragment.poses;
+    let mut tracker = Tracker::new(ds.intrinsics, params, scene.pipeline.tracking.clone());
+    let mut poses = Vec::with_capacity(frames.len());
+    let mut failed = Vec::new();
+    let mut given: Vec<Option<Pose>> = Vec::new();
+    for (n, &i) in frames.iter().enumerate() {
+        let f = ds.read_frame(i)?;
+        given.push(f.world_from_camera);
+        match mode {
+            FragmentPoses::Given => {
+                let g0 = given[0].expect("checked: dataset has poses");
+                let p = g0.inverse() * f.world_from_camera.expect("checked: dataset has poses");
+                if n == 0 {
+                    tracker.start(&f.depth_m, &f.color, p)?;
+                } else {
+                    tracker.volume.integrate(&f.depth_m, &f.color, &ds.intrinsics, &p)?;
+                }
+                poses.push(p);
+            }
+            FragmentPoses::Track => {
+                if n == 0 {
+                    tracker.start(&f.depth_m, &f.color, Pose::identity())?;
+                    poses.push(Pose::identity());
+                } else {
+                    let (p, ft) = tracker.track(i, &f.depth_m, &f.color)?;
+                    if !ft.ok {
+                        failed.push(ft);
+                    }
+                    poses.push(p);
+                }
+            }
+        }
+    }
+    // Link to the next fragment: align its first frame to this model.
+    let (link, link_ok) = match (mode, next_first) {
+        (FragmentPoses::Track, Some(j)) => {
+            let f = ds.read_frame(j)?;
+            let (p, _, reason) = tracker.align(&f.depth_m, &f.color);
+            (Some(if reason.is_none() { p } else { *poses.last().unwrap() }), Some(reason.is_none()))
+        }
+        _ => (None, None),
+    };
+    let vol: &TsdfVolume = &tracker.volume;
+    let cloud = points::surface_points(vol, 0.2, 1.0);
+    let mesh = marching_cubes::extract(vol);
+    let cloud_path = dir.join(format!("cloud_bin_{k}.ply"));
+    write_file(&cloud_path, |w| {
+        write_mesh(w, &cloud, PlyFormat::BinaryLittleEndian).map_err(|e| Error::io(&cloud_path, e))
+    })?;
+    let mesh_path = dir.join(format!("mesh_{k}.ply"));
+    write_file(&mesh_path, |w| {
+        write_mesh(w, &mesh, PlyFormat::BinaryLittleEndian).map_err(|e| Error::io(&mesh_path, e))
+    })?;
+    let log_path = dir.join(format!("fragment_{k}.log"));
+    let entries: Vec<LogEntry> = frames
+        .iter()
+        .zip(&poses)
+        .map(|(&i, p)| LogEntry { i, j: i, n: ds.len(), matrix: p.to_homogeneous() })
+        .collect();
+    write_file(&log_path, |w| write_log(w, &entries).map_err(|e| Error::io(&log_path, e)))?;
+    // Tracked against given poses, when the dataset has them.
+    let (mut ate_mean, mut ate_max) = (None, None);
+    if mode == FragmentPoses::Track && given.iter().all(|g| g.is_some()) {
+        let g0 = given[0].unwrap().inverse();
+        let errs: Vec<f64> = poses
+            .iter()
+            .zip(&given)
+            .map(|(p, g)| ((g0 * g.unwrap()).inverse() * p).translation.vector.norm())
+            .collect();
+        ate_mean = Some(errs.iter().sum::<f64>() / errs.len() as f64);
+        ate_max = Some(errs.iter().cloned().fold(0.0, f64::max));
+    }
+    let summary = FragmentSummary {
+        index: k,
+        first_frame: ds.frames[frames[0]].name.clone(),
+        last_frame: ds.frames[*frames.last().unwrap()].name.clone(),
+        frames: frames.len(),
+        tracked: frames.len() - failed.len(),
+        failed,
+        points: cloud.vertices.len(),
+        mesh_vertices: mesh.vertices.len(),
+        blocks: vol.block_count(),
+        seconds: t0.elapsed().as_secs_f64(),
+        ate_vs_given_mean_m: ate_mean,
+        ate_vs_given_max_m: ate_max,
+        link_ok,
+    };
+    Ok(Built { summary, link, given_first: given[0] })
+}
+
+/// Build all fragments of `ds` into `<output>/fragments`.
+pub fn run(scene: &Scene, ds: &Dataset) -> Result<FragmentsReport> {
+    let t0 = Instant::now();
+    let fc = &scene.pipeline.fragment;
+    if fc.poses == FragmentPoses::Given && !ds.has_poses() {
+        return Err(Error::input(
+            &scene.file,
+            "fragment.poses = given: the dataset has no poses for every frame (use `track`)",
+        ));
+    }
+    let params = TsdfParams::from_config(&scene.pipeline.tsdf, &scene.pipeline.ingest);
+    let plan = plan(ds.len(), fc.frames, fc.overlap);
+    let dir = scene.output.join("fragments");
+    let pb = crate::synth::progress_bar(plan.len() as u64, "fragments");
+    let built: Vec<Built> = write_dir(&dir, |tmp| {
+        let built: Vec<Built> = (0..plan.len())
+            .into_par_iter()
+            .progress_with(pb.clone())
+            .map(|k| {
+                let next = plan.get(k + 1).map(|f| f[0]);
+                build_one(ds, k, &plan[k], next, scene, params, tmp)
+            })
+            .collect::<Result<_>>()?;
+        // Base poses: the dataset's (given) or chained links (track; the first fragment at its given pose or the origin).
+        let mut bases: Vec<Pose> = Vec::with_capacity(built.len());
+        for (k, b) in built.iter().enumerate() {
+            let base = match fc.poses {
+                FragmentPoses::Given => b.given_first.expect("has poses"),
+                FragmentPoses::Track => {
+                    if k == 0 {
+                        b.given_first.unwrap_or_else(Pose::identity)
+                    } else {
+                        bases[k - 1] * built[k - 1].link.expect("every fragment but the last has a link")
+                    }
+                }
+            };
+            bases.push(base);
+        }
+        let n = bases.len();
+        let entries: Vec<LogEntry> =
+            bases.iter().enumerate().map(|(k, p)| LogEntry { i: k, j: k, n, matrix: p.to_homogeneous() }).collect();
+        let p = tmp.join("fragments.log");
+        write_file(&p, |w| write_log(w, &entries).map_err(|e| Error::io(&p, e)))?;
+        let summaries: Vec<&FragmentSummary> = built.iter().map(|b| &b.summary).collect();
+        write_bytes(&tmp.join("fragments.json"), serde_json::to_string_pretty(&summaries).expect("json").as_bytes())?;
+        Ok(built)
+    })?;
+    pb.finish_and_clear();
+    let fragments: Vec<FragmentSummary> = built.into_iter().map(|b| b.summary).collect();
+    let failed_frames = fragments.iter().map(|f| f.failed.len()).sum();
+    Ok(FragmentsReport {
+        fragments,
+        frames_per_fragment: fc.frames,
+        poses: fc.poses,
+        seconds: t0.elapsed().as_secs_f64(),
+        failed_frames,
+    })
+}
+
+/// One line per fragment for the terminal.
+pub fn summary_lines(r: &FragmentsReport) -> Vec<String> {
+    r.fragments
+        .iter()
+        .map(|f| {
+            let mut s = format!(
+                "fragment {:>3}: {}..{} ({} frames), {} tracked, {} failed, {} points, {:.1} s",
+                f.index,
+                f.first_frame,
+                f.last_frame,
+                f.frames,
+                f.tracked,
+                f.failed.len(),
+                f.points,
+                f.seconds
+            );
+            if let (Some(m), Some(x)) = (f.ate_vs_given_mean_m, f.ate_vs_given_max_m) {
+                s.push_str(&format!(", vs given poses mean {:.2} cm max {:.2} cm", 100.0 * m, 100.0 * x));
+            }
+            for ft in &f.failed {
+                s.push_str(&format!("\n    frame {} failed: {}", ft.frame, ft.reason.as_deref().unwrap_or("?")));
+            }
+            s
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::plan;
+
+    #[test]
+    fn plans_fragments() {
+        assert_eq!(plan(100, 50, 0), vec![(0..50).collect::<Vec<_>>(), (50..100).collect()]);
+        let p = plan(120, 50, 0);
+        assert_eq!(p.len(), 2);
+        assert_eq!(p[1], (50..120).collect::<Vec<_>>(), "a short remainder joins the last fragment");
+        let p = plan(130, 50, 10);
+        assert_eq!(p[0][0], 0);
+        assert_eq!(p[1][0], 40);
+        assert_eq!(p[2][0], 80);
+        assert_eq!(plan(10, 50, 0), vec![(0..10).collect::<Vec<_>>()]);
+    }
+}

@@ -1,0 +1,183 @@
+//! TSDF fusion, marching cubes, mesh I/O, tracking and the fragment stage
+//! against ground truth.
+
+use super::common::{data, matchfuse};
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use matchfuse::config::pipeline::PipelineConfig;
+use matchfuse::config::scene::SynthSpec;
+use matchfuse::datasets::Dataset;
+use matchfuse::geometry::mesh_distance::MeshDistance;
+use matchfuse::io::ply::read_mesh;
+use matchfuse::stages::fuse::fuse_frames;
+use matchfuse::synth::synthesize;
+use matchfuse::tsdf::{marching_cubes, TsdfParams};
+use nalgebra::Point3;
+
+fn spec(yaml: &str) -> SynthSpec {
+    serde_yaml::from_str(yaml).unwrap()
+}
+
+fn params(voxel: f64, trunc: f64) -> TsdfParams {
+    let c = PipelineConfig::default();
+    TsdfParams { voxel_size_m: voxel, truncation_m: trunc, ..TsdfParams::from_config(&c.tsdf, &c.ingest) }
+}
+
+#[test]
+fn fused_noise_free_mesh_lies_on_and_covers_the_ground_truth() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    synthesize(&spec("seed: 41\nframes: 20\nnoise: none"), &dir).unwrap();
+    let ds = Dataset::open(&dir, None, None).unwrap();
+    let frames: Vec<usize> = (0..ds.len()).collect();
+    let poses: Vec<_> = frames.iter().map(|&i| ds.read_frame(i).unwrap().world_from_camera.unwrap()).collect();
+    let voxel = 0.006;
+    let (vol, _) = fuse_frames(&ds, &frames, &poses, params(voxel, 0.03), None).unwrap();
+    let mesh = marching_cubes::extract(&vol);
+    assert!(mesh.vertices.len() > 50_000);
+    // Accuracy: vertices against gt_mesh.ply.
+    let gt = read_mesh(&std::fs::read(dir.join("gt_mesh.ply")).unwrap()).unwrap();
+    let md = MeshDistance::new(&gt.vertices, &gt.triangles, 0.1);
+    let mut d: Vec<f64> =
+        mesh.vertices.iter().step_by(13).map(|v| md.distance(&Point3::from(*v).coords.cast::<f64>(), 0.2)).collect();
+    d.sort_by(|a, b| a.total_cmp(b));
+    let median = d[d.len() / 2];
+    assert!(median < 0.5 * voxel, "median vertex distance {median} m (voxel {voxel})");
+    // Completeness: surface points seen by the cameras (back-projected
+    // exact depth) with a mesh vertex within 1.5 voxels.
+    let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&mesh.vertices).unwrap();
+    let (mut seen, mut covered) = (0usize, 0usize);
+    for (n, &i) in frames.iter().enumerate().step_by(4) {
+        let f = ds.read_frame(i).unwrap();
+        let w = f.width as usize;
+        for (k, &z) in f.depth_m.iter().enumerate().step_by(11) {
+            if !(0.3..=6.0).contains(&z) {
+                continue;
+            }
+            let p = poses[n] * Point3::from(ds.intrinsics.backproject((k % w) as f64, (k / w) as f64, z as f64));
+            let q = [p.x as f32, p.y as f32, p.z as f32];
+            let d2 = tree.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute().distance;
+            seen += 1;
+            covered += usize::from(d2.sqrt() <= 1.5 * voxel as f32);
+        }
+    }
+    let completeness = covered as f64 / seen as f64;
+    assert!(completeness >= 0.95, "completeness {completeness:.3} over {seen} seen points");
+}
+
+fn ate(ds: &Dataset, frames: &[usize], poses: &[matchfuse::geometry::Pose]) -> (f64, f64) {
+    let gt: Vec<_> = frames.iter().map(|&i| ds.read_frame(i).unwrap().world_from_camera.unwrap()).collect();
+    let g0 = gt[0].inverse();
+    let e: Vec<f64> = poses.iter().zip(&gt).map(|(p, g)| ((g0 * g).inverse() * p).translation.vector.norm()).collect();
+    (e.iter().sum::<f64>() / e.len() as f64, e.iter().cloned().fold(0.0, f64::max))
+}
+
+/// Frame-to-model tracking on a noisy held-out-style sequence: a 50-frame
+/// fragment stays within 1 cm mean / 2 cm max of the ground truth.
+#[test]
+fn tracking_a_noisy_fragment() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    // 50 frames at the speed of a 600-frame loop (about 0.6°/frame, hand-held-like).
+    synthesize(&spec("seed: 42\nframes: 50\nnoise: kinect\ntrajectory: {loops: 0.083333}"), &dir).unwrap();
+    let ds = Dataset::open(&dir, None, None).unwrap();
+    let frames: Vec<usize> = (0..50).collect();
+    let c = PipelineConfig::default();
+    let tr =
+        matchfuse::tracking::track_sequence(&ds, &frames, &c.tracking, TsdfParams::from_config(&c.tsdf, &c.ingest))
+            .unwrap();
+    assert!(tr.failed.is_empty(), "failed frames: {:?}", tr.frames.iter().filter(|f| !f.ok).collect::<Vec<_>>());
+    let (mean, max) = ate(&ds, &frames, &tr.poses);
+    assert!(mean < 0.01 && max < 0.02, "ATE mean {mean} max {max}");
+}
+
+/// TUM fr1/xyz case_1 against motion capture: relative pose error < 1 cm, < 1°.
+#[test]
+fn tracking_real_tum_pair() {
+    let ds = Dataset::open(&data("tum-fr1-pairs"), None, None).unwrap();
+    let mut c = PipelineConfig::default();
+    c.ingest.depth_max_m = 4.0;
+    let tr =
+        matchfuse::tracking::track_sequence(&ds, &[0, 1], &c.tracking, TsdfParams::from_config(&c.tsdf, &c.ingest))
+            .unwrap();
+    assert!(tr.failed.is_empty());
+    let g0 = ds.read_frame(0).unwrap().world_from_camera.unwrap();
+    let g1 = ds.read_frame(1).unwrap().world_from_camera.unwrap();
+    let e = (g0.inverse() * g1).inverse() * tr.poses[1];
+    let (t, r) = (e.translation.vector.norm(), e.rotation.angle().to_degrees());
+    assert!(t < 0.01 && r < 1.0, "RPE {t} m, {r} deg");
+}
+
+#[test]
+fn fragments_command_writes_fragments() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(
+        tmp.path().join("s.yaml"),
+        "name: frag\nsource:\n  synthetic:\n    seed: 43\n    frames: 40\n    camera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\n    trajectory: {loops: 0.1}\noutput: out\noverrides:\n  fragment: {frames: 20}\n  tsdf: {voxel_size_m: 0.01, truncation_m: 0.04}\n",
+    )
+    .unwrap();
+    let o = matchfuse(&["fragments", "s.yaml"], tmp.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(o.stdout.contains("2 fragments of 20 frames"), "{}", o.stdout);
+    let d = tmp.path().join("out/fragments");
+    for k in 0..2 {
+        let cloud = read_mesh(&std::fs::read(d.join(format!("cloud_bin_{k}.ply"))).unwrap()).unwrap();
+        assert!(cloud.vertices.len() > 1000 && cloud.triangles.is_empty());
+        let mesh = read_mesh(&std::fs::read(d.join(format!("mesh_{k}.ply"))).unwrap()).unwrap();
+        assert!(mesh.triangles.len() > 1000 && mesh.normals.len() == mesh.vertices.len());
+        let log = matchfuse::io::trajectory::read_log(&d.join(format!("fragment_{k}.log"))).unwrap();
+        assert_eq!(log.len(), 20);
+    }
+    // Base poses: chained tracking against the ground truth of the fragments' first frames.
+    let bases = matchfuse::io::trajectory::read_log(&d.join("fragments.log")).unwrap();
+    assert_eq!(bases.len(), 2);
+    let ds = Dataset::open(&tmp.path().join("out/sequence"), None, None).unwrap();
+    let g0 = ds.read_frame(0).unwrap().world_from_camera.unwrap();
+    let g20 = ds.read_frame(20).unwrap().world_from_camera.unwrap();
+    let b0 = matchfuse::geometry::pose_from_matrix(&bases[0].matrix).unwrap();
+    let b1 = matchfuse::geometry::pose_from_matrix(&bases[1].matrix).unwrap();
+    let e = (g0.inverse() * g20).inverse() * (b0.inverse() * b1);
+    assert!(e.translation.vector.norm() < 0.02, "fragment link error {} m", e.translation.vector.norm());
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(d.join("fragments.json")).unwrap()).unwrap();
+    assert!(json[0]["ate_vs_given_mean_m"].as_f64().unwrap() < 0.01);
+}
+
+#[test]
+fn fuse_command_writes_mesh_and_preview() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = matchfuse(
+        &["fuse", data("realsense-tote-50").to_str().unwrap(), "--voxel", "0.004", "--trunc", "0.02", "--out", "m.ply"],
+        tmp.path(),
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(o.stdout.contains("frames/s"), "{}", o.stdout);
+    let m = read_mesh(&std::fs::read(tmp.path().join("m.ply")).unwrap()).unwrap();
+    assert!(m.triangles.len() > 3_000, "{} triangles", m.triangles.len());
+    let png = image::open(tmp.path().join("m.preview.png")).unwrap();
+    assert_eq!(png.width(), 960);
+    let o = matchfuse(
+        &["fuse", data("realsense-tote-50").to_str().unwrap(), "--out", "m.obj", "--frames", "0..1"],
+        tmp.path(),
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(std::fs::read_to_string(tmp.path().join("m.obj")).unwrap().contains("\nf "));
+    let o = matchfuse(&["fuse", data("realsense-tote-50").to_str().unwrap(), "--frames", "5..2"], tmp.path());
+    assert_eq!(o.code, 2);
+    assert!(o.stderr.contains("--frames 5..2"), "{}", o.stderr);
+}
+
+#[test]
+fn reads_matlab_style_3dmatch_cloud() {
+    // 3DMatch's cloud_bin_*.ply come from MATLAB's pcwrite: binary little
+    // endian, float xyz, uchar rgb, a comment line.
+    let mut bytes = b"ply\nformat binary_little_endian 1.0\ncomment Created by MATLAB\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n".to_vec();
+    for (p, c) in [([1.0f32, 2.0, 3.0], [10u8, 20, 30]), ([-1.5, 0.25, 4.0], [1, 2, 3])] {
+        for v in p {
+            bytes.extend_from_slice(&v.to_le_bytes());
+        }
+        bytes.extend_from_slice(&c);
+    }
+    let m = read_mesh(&bytes).unwrap();
+    assert_eq!(m.vertices, vec![[1.0, 2.0, 3.0], [-1.5, 0.25, 4.0]]);
+    assert_eq!(m.colors, vec![[10, 20, 30], [1, 2, 3]]);
+}
