@@ -133,6 +133,7 @@ fn accumulate(
     world_from_camera: &Pose,
     p: &IcpParams,
     dist: f64,
+    stride: usize,
 ) -> Acc {
     let rot = world_from_camera.rotation.to_rotation_matrix();
     let t = world_from_camera.translation.vector;
@@ -144,8 +145,9 @@ fn accumulate(
     let h = cur_v.len() / w;
     (0..h)
         .into_par_iter()
+        .step_by(stride)
         .fold(Acc::zero, |mut acc, v| {
-            for u in 0..w {
+            for u in (0..w).step_by(stride) {
                 let i = v * w + u;
                 let vc = cur_v[i];
                 if vc.x.is_nan() {
@@ -228,11 +230,16 @@ pub fn align(
     for level in (0..cur.len()).rev() {
         let c = &cur[level];
         let w = c.k.width as usize;
+        let t0 = std::time::Instant::now();
         let cv = vertices(&c.k, &c.depth);
         let cn = normals(&cv, w, c.k.height as usize);
+        let t1 = std::time::Instant::now();
         let dist = p.max_distance_m * (1 << level) as f64;
         for _ in 0..iterations[level] {
-            let acc = accumulate(&cv, &cn, &c.intensity, w, &model[level], &model_from_world, &pose, p, dist);
+            // The finest level uses every second pixel in each direction: a
+            // quarter of the cost, and the coarser levels have done the rest.
+            let stride = if level == 0 && w >= 320 { 2 } else { 1 };
+            let acc = accumulate(&cv, &cn, &c.intensity, w, &model[level], &model_from_world, &pose, p, dist, stride);
             if acc.n < 6 {
                 break;
             }
@@ -247,7 +254,10 @@ pub fn align(
             let xi = -ch.solve(&b);
             pose = exp_se3(&xi) * pose;
             if level == 0 {
-                let valid = cv.iter().filter(|v| !v.x.is_nan()).count();
+                let stride = if w >= 320 { 2 } else { 1 };
+                let valid = (0..cv.len())
+                    .filter(|&i| (i % w) % stride == 0 && (i / w) % stride == 0 && !cv[i].x.is_nan())
+                    .count();
                 let geo = acc.matrix() / acc.n.max(1) as f64;
                 let ev = geo.fixed_view::<3, 3>(0, 0).symmetric_eigen().eigenvalues.min();
                 outcome = IcpOutcome { inliers: acc.n, valid, rmse_m: (acc.sq / acc.n as f64).sqrt(), min_eigen: ev };
@@ -255,6 +265,13 @@ pub fn align(
             if xi.norm() < 1e-7 {
                 break;
             }
+        }
+        if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
+            eprintln!(
+                "  level {level}: maps {:.1} ms, iterations {:.1} ms",
+                (t1 - t0).as_secs_f64() * 1e3,
+                t1.elapsed().as_secs_f64() * 1e3
+            );
         }
     }
     (pose, outcome)

@@ -40,13 +40,30 @@ impl TrackResult {
     }
 }
 
+/// Intrinsics of a top-left subsampling by 2^`level` (pixel (u, v) of the
+/// result is pixel (2^l·u, 2^l·v) of the original).
+fn subsampled(k: &Intrinsics, level: usize) -> Intrinsics {
+    let s = (1u32 << level) as f64;
+    Intrinsics {
+        width: k.width >> level,
+        height: k.height >> level,
+        fx: k.fx / s,
+        fy: k.fy / s,
+        cx: k.cx / s,
+        cy: k.cy / s,
+    }
+}
+
+/// Model maps per pyramid level from a raycast at `k` (the half-resolution
+/// raycast serves levels 0 and 1; coarser levels subsample it).
 fn model_levels(maps: &raycast::RaycastMaps, k: &Intrinsics, levels: usize) -> Vec<ModelLevel> {
     let (w, h) = (k.width as usize, k.height as usize);
     let inten: Vec<f32> =
         maps.color.iter().map(|c| (0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32) / 255.0).collect();
     let mut out = Vec::new();
-    let mut kl = *k;
-    for l in 0..levels {
+    for level in 0..levels {
+        let l = level.saturating_sub(1);
+        let kl = subsampled(k, l);
         let points = pyramid::subsample(&maps.points, w, h, l);
         let normals = pyramid::subsample(&maps.normals, w, h, l);
         let intensity = pyramid::subsample(&inten, w, h, l);
@@ -66,7 +83,6 @@ fn model_levels(maps: &raycast::RaycastMaps, k: &Intrinsics, levels: usize) -> V
             }
         }
         out.push(ModelLevel { k: kl, points, normals, intensity, grad });
-        kl = pyramid::half_intrinsics(&kl);
     }
     out
 }
@@ -98,9 +114,16 @@ impl Tracker {
         }
     }
 
+    /// Raycast the model at half resolution: a quarter of the rays, and the
+    /// finest ICP level samples every second pixel anyway.
+    fn model_intrinsics(&self) -> Intrinsics {
+        subsampled(&self.k, 1)
+    }
+
     fn refresh_model(&mut self) {
         let hint = self.last_maps.as_ref().map(|m| m.depth.as_slice());
-        let maps = raycast::raycast(&self.volume, &self.k, &self.last_pose, self.near, self.far, hint);
+        let mk = self.model_intrinsics();
+        let maps = raycast::raycast(&self.volume, &mk, &self.last_pose, self.near, self.far, hint);
         self.last_maps = Some(maps);
     }
 
@@ -148,9 +171,13 @@ impl Tracker {
                 *d = 0.0;
             }
         }
+        let t0 = std::time::Instant::now();
         let cur = pyramid::build(&self.k, &filtered, inten, levels);
         let maps = self.last_maps.as_ref().expect("tracker started");
-        let model = model_levels(maps, &self.k, levels);
+        let model = model_levels(maps, &self.model_intrinsics(), levels);
+        if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
+            eprintln!("  pyramids {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
+        }
         let p = IcpParams {
             max_distance_m: self.cfg.max_distance_m,
             min_normal_cos: self.cfg.max_normal_angle_deg.to_radians().cos(),
@@ -180,14 +207,25 @@ impl Tracker {
 
     /// Track and fuse one frame.
     pub fn track(&mut self, frame: usize, depth: &[f32], color: &[u8]) -> Result<(Pose, FrameTrack)> {
+        let t0 = std::time::Instant::now();
         let (pose, out, reason) = self.align(depth, color);
         let frac = out.inliers as f64 / out.valid.max(1) as f64;
         let ok = reason.is_none();
+        let t1 = std::time::Instant::now();
         if ok {
             self.volume.integrate(depth, color, &self.k, &pose)?;
+            let t2 = std::time::Instant::now();
             self.prev_pose = self.last_pose;
             self.last_pose = pose;
             self.refresh_model();
+            if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
+                eprintln!(
+                    "align {:.1} ms, integrate {:.1} ms, raycast {:.1} ms",
+                    (t1 - t0).as_secs_f64() * 1e3,
+                    (t2 - t1).as_secs_f64() * 1e3,
+                    t2.elapsed().as_secs_f64() * 1e3
+                );
+            }
         }
         Ok((
             if ok { pose } else { self.last_pose },
