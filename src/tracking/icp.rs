@@ -20,6 +20,7 @@ pub struct ModelLevel {
     pub grad: Vec<[f32; 2]>,
 }
 
+#[derive(Clone, Copy)]
 pub struct IcpParams {
     pub max_distance_m: f64,
     pub min_normal_cos: f64,
@@ -30,6 +31,7 @@ pub struct IcpParams {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct IcpOutcome {
     pub inliers: usize,
+    /// Current pixels that landed on a model point at the final pose.
     pub valid: usize,
     pub rmse_m: f64,
     /// Smallest eigenvalue of the normalised geometric normal matrix (degeneracy).
@@ -42,11 +44,13 @@ struct Acc {
     b: [f64; 6],
     n: usize,
     sq: f64,
+    /// Pixels that landed on a model point (matched or not).
+    overlap: usize,
 }
 
 impl Acc {
     fn zero() -> Self {
-        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0 }
+        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0, overlap: 0 }
     }
     #[inline]
     fn add(&mut self, j: &[f64; 6], r: f64, w: f64) {
@@ -68,6 +72,7 @@ impl Acc {
         }
         self.n += o.n;
         self.sq += o.sq;
+        self.overlap += o.overlap;
         self
     }
     fn matrix(&self) -> Matrix6<f64> {
@@ -121,6 +126,33 @@ pub fn normals(vs: &[Vector3<f32>], w: usize, h: usize) -> Vec<Vector3<f32>> {
         .collect()
 }
 
+/// 5×5 average of the valid depths within 3 % of the centre's (a box-kernel
+/// bilateral filter).
+pub fn smooth_depth(d: &[f32], w: usize, h: usize) -> Vec<f32> {
+    (0..h)
+        .into_par_iter()
+        .flat_map_iter(|v| {
+            (0..w).map(move |u| {
+                let c = d[v * w + u];
+                if c <= 0.0 {
+                    return 0.0;
+                }
+                let (mut s, mut n) = (0.0, 0.0);
+                for y in v.saturating_sub(2)..(v + 3).min(h) {
+                    for x in u.saturating_sub(2)..(u + 3).min(w) {
+                        let e = d[y * w + x];
+                        if e > 0.0 && (e - c).abs() < 0.03 * c {
+                            s += e;
+                            n += 1.0;
+                        }
+                    }
+                }
+                s / n
+            })
+        })
+        .collect()
+}
+
 /// One Gauss-Newton accumulation at a level.
 #[allow(clippy::too_many_arguments)]
 fn accumulate(
@@ -170,6 +202,7 @@ fn accumulate(
                     continue;
                 }
                 let (m, nm) = (m.cast::<f64>(), nm.cast::<f64>());
+                acc.overlap += 1;
                 let diff = pw - m;
                 if diff.norm() > dist {
                     continue;
@@ -232,14 +265,20 @@ pub fn align(
         let w = c.k.width as usize;
         let t0 = std::time::Instant::now();
         let cv = vertices(&c.k, &c.depth);
-        let cn = normals(&cv, w, c.k.height as usize);
+        // Normals from edge-preserving smoothed depth: raw sensor depth is
+        // too rough for the normal-angle gate.
+        let cn = normals(&vertices(&c.k, &smooth_depth(&c.depth, w, c.k.height as usize)), w, c.k.height as usize);
         let t1 = std::time::Instant::now();
         let dist = p.max_distance_m * (1 << level) as f64;
         for _ in 0..iterations[level] {
             // The finest level uses every second pixel in each direction: a
             // quarter of the cost, and the coarser levels have done the rest.
             let stride = if level == 0 && w >= 320 { 2 } else { 1 };
-            let acc = accumulate(&cv, &cn, &c.intensity, w, &model[level], &model_from_world, &pose, p, dist, stride);
+            // Intensity only once the coarsest level has aligned the geometry
+            // (real exposure changes pull a far-off start the wrong way).
+            let pl =
+                IcpParams { photometric_weight: if level + 1 < cur.len() { p.photometric_weight } else { 0.0 }, ..*p };
+            let acc = accumulate(&cv, &cn, &c.intensity, w, &model[level], &model_from_world, &pose, &pl, dist, stride);
             if acc.n < 6 {
                 break;
             }

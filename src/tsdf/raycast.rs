@@ -116,10 +116,19 @@ fn cast(
             continue;
         }
         let Some(v) = s.nearest(&p) else {
-            prev = None;
+            // An unobserved voxel inside an allocated block (a hole in
+            // speckled depth): keep the last observation, so a +, hole, −
+            // sequence still counts as the surface instead of letting the
+            // ray run on into whatever lies behind it.
+            if prev.is_some_and(|(pt, _)| t - pt > 2.0 * trunc) {
+                prev = None;
+            }
             t += vs;
             continue;
         };
+        if prev.is_none() && v.tsdf < 0.0 && !through_back {
+            return None; // entered the back of a surface band: nothing seen from here
+        }
         if let Some((pt, pv)) = prev {
             if pv > 0.0 && v.tsdf <= 0.0 {
                 // Refine with trilinear values where available.
@@ -225,8 +234,55 @@ pub fn raycast_with(
         maps.points.extend(p);
         maps.color.extend(c);
     }
-    maps.normals = vertex_map_normals(&maps.points, w, h, &o.cast::<f32>());
+    // Normals from the TSDF gradient (central differences of voxels around
+    // the hit), falling back to the vertex map where a neighbour is missing:
+    // holey real depth leaves too few complete 4-neighbourhoods.
+    let vm = vertex_map_normals(&maps.points, w, h, &o.cast::<f32>());
+    let eye = o.cast::<f32>();
+    maps.normals = maps
+        .points
+        .par_iter()
+        .zip(vm.par_iter())
+        .map(|(p, fallback)| {
+            if p.x.is_nan() {
+                return *fallback;
+            }
+            let mut s = Sampler::new(vol);
+            match gradient(&mut s, &p.cast::<f64>()) {
+                Some(g) => {
+                    let n = g.cast::<f32>();
+                    if n.dot(&(eye - p)) < 0.0 {
+                        -n
+                    } else {
+                        n
+                    }
+                }
+                None => *fallback,
+            }
+        })
+        .collect();
     maps
+}
+
+/// Unit TSDF gradient at the voxel nearest `p` (None if a neighbour is unobserved).
+fn gradient(s: &mut Sampler, p: &Vector3<f64>) -> Option<Vector3<f64>> {
+    let q = p * s.inv_vs;
+    let g = [q.x.round() as i32, q.y.round() as i32, q.z.round() as i32];
+    let mut d = [0f64; 3];
+    for (a, da) in d.iter_mut().enumerate() {
+        let mut lo = g;
+        let mut hi = g;
+        lo[a] -= 1;
+        hi[a] += 1;
+        let (vl, vh) = (s.voxel(lo)?, s.voxel(hi)?);
+        if vl.weight <= 0.0 || vh.weight <= 0.0 {
+            return None;
+        }
+        *da = (vh.tsdf - vl.tsdf) as f64;
+    }
+    let n = Vector3::new(d[0], d[1], d[2]);
+    let len = n.norm();
+    (len > 1e-6).then(|| n / len)
 }
 
 /// Normals of a vertex map by central differences, facing the viewer at `eye`.
