@@ -95,6 +95,32 @@ fn median_of(v: &mut [f32]) -> f64 {
     v[m] as f64
 }
 
+/// Replace frame poses with those of `.log` files (headers `i i n`, `i` the
+/// dataset frame index); frames named in no file lose their pose. Frames of
+/// one file share its frame, so only pairs inside one file are comparable:
+/// each file becomes its own sequence.
+pub fn override_poses(ds: &mut Dataset, logs: &[std::path::PathBuf]) -> Result<()> {
+    for f in &mut ds.frames {
+        f.pose = crate::datasets::PoseRef::None;
+    }
+    let mut names = Vec::new();
+    let n_frames = ds.frames.len();
+    for (s, path) in logs.iter().enumerate() {
+        let entries = crate::io::trajectory::read_log(path)?;
+        for e in entries {
+            let pose = crate::geometry::pose_from_matrix(&e.matrix).map_err(|err| Error::input(path, format!("frame {}: {err}", e.i)))?;
+            let f = ds.frames.get_mut(e.i).ok_or_else(|| Error::input(path, format!("frame index {} is beyond the dataset's {} frames", e.i, n_frames)))?;
+            f.pose = crate::datasets::PoseRef::Inline(pose);
+            f.sequence = s;
+        }
+        names.push(path.display().to_string());
+    }
+    ds.frames.retain(|f| f.pose != crate::datasets::PoseRef::None);
+    ds.sequences = names;
+    ds.natural_pairs = None;
+    Ok(())
+}
+
 pub fn check(ds: &Dataset, gap: usize, every: usize, tolerance_m: f64) -> Result<ConsistencyReport> {
     if !ds.has_poses() {
         return Err(Error::input(&ds.root, "the dataset has no poses (or not for every frame): nothing to check"));

@@ -62,6 +62,10 @@ enum Command {
         /// Start a pair every N frames (1 = every frame)
         #[arg(long, default_value_t = 1)]
         every: usize,
+        /// Use these poses instead of the dataset's: `.log` files whose
+        /// block headers `i i n` name dataset frame indices (e.g. fragment_K.log)
+        #[arg(long, num_args = 1..)]
+        poses: Vec<PathBuf>,
         /// Force a layout instead of detecting it
         #[arg(long)]
         layout: Option<String>,
@@ -202,11 +206,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 println!("  poses       {}", if ds.has_poses() { "yes" } else { "no" });
             }
         }
-        Command::CheckPoses { dir, gap, tolerance, every, layout, json } => {
+        Command::CheckPoses { dir, gap, tolerance, every, poses, layout, json } => {
             if gap == 0 {
                 return Err(Error::Usage("--gap must be >= 1".into()).into());
             }
-            let ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
+            let mut ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
+            if !poses.is_empty() {
+                matchfuse::consistency::override_poses(&mut ds, &poses)?;
+            }
             let r = matchfuse::consistency::check(&ds, gap, every, tolerance)?;
             if json {
                 println!("{}", serde_json::to_string(&r)?);
