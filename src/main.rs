@@ -96,6 +96,11 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Read a PLY mesh or point cloud and print its counts and bounds as JSON
+    PlyInfo {
+        /// PLY file (ASCII or binary little-endian)
+        file: PathBuf,
+    },
     /// Load and validate a scene or pipeline config and print the resolved values
     Check {
         /// Scene file, or a pipeline config with --pipeline
@@ -258,6 +263,20 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Fuse { input, frames, voxel, trunc, poses, out, json } => {
             let opts = matchfuse::stages::fuse_cmd::FuseOptions { frames, voxel, trunc, poses, out, json };
             matchfuse::stages::fuse_cmd::run(&input, &opts)?;
+        }
+        Command::PlyInfo { file } => {
+            let bytes = std::fs::read(&file).map_err(|e| Error::io(&file, e))?;
+            let m = matchfuse::io::ply::read_mesh(&bytes).map_err(|e| Error::input(&file, e))?;
+            let b = matchfuse::stages::fuse::bounds(&m);
+            let v = serde_json::json!({
+                "file": file.display().to_string(),
+                "vertices": m.vertices.len(),
+                "triangles": m.triangles.len(),
+                "has_colors": !m.colors.is_empty(),
+                "has_normals": !m.normals.is_empty(),
+                "bounds_p1_p99": b.map(|(lo, hi)| [lo.as_slice().to_vec(), hi.as_slice().to_vec()]),
+            });
+            println!("{v}");
         }
         Command::Check { file, pipeline } => {
             if pipeline {
