@@ -5,7 +5,7 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let vs: f64 = args[1].parse().unwrap();
     let tr: f64 = args[2].parse().unwrap();
-    let ds = Dataset::open(std::path::Path::new("out/demo/sequence"), None, None).unwrap();
+    let ds = Dataset::open(std::path::Path::new("out/test-01/sequence"), None, None).unwrap();
     let params = TsdfParams {
         voxel_size_m: vs,
         truncation_m: tr,

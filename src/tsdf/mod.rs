@@ -170,7 +170,10 @@ impl TsdfVolume {
         let trunc = p.truncation_m;
         let steps = ((2.0 * trunc) / (0.5 * block)).ceil().max(1.0) as usize;
         // Pixel spacing at the far limit stays below half a block.
-        let stride = ((0.5 * block * k.fx / p.depth_max_m as f64).floor() as usize).clamp(1, 4);
+        // Pixel spacing at the frame's far depth (99th percentile of a
+        // sample) stays below half a block, so no block in the band is missed.
+        let far = depth_quantile(depth, 0.99, p.depth_min_m, p.depth_max_m).unwrap_or(p.depth_max_m) as f64;
+        let stride = ((0.5 * block * k.fx / far).floor() as usize).clamp(1, 8);
         let rows: Vec<usize> = (0..h).step_by(stride).collect();
         let mut keys: Vec<u64> = rows
             .par_iter()
@@ -293,6 +296,18 @@ impl TsdfVolume {
     }
 }
 
+/// Quantile `q` of valid depth, from about 2 000 evenly spread pixels.
+fn depth_quantile(depth: &[f32], q: f64, lo: f32, hi: f32) -> Option<f32> {
+    let step = (depth.len() / 2000).max(1);
+    let mut v: Vec<f32> = depth.iter().step_by(step).copied().filter(|&d| d >= lo && d <= hi).collect();
+    if v.is_empty() {
+        return None;
+    }
+    let k = ((v.len() - 1) as f64 * q) as usize;
+    v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
+    Some(v[k])
+}
+
 /// floor() without a libm call on baseline x86-64.
 #[inline]
 pub fn fast_floor(x: f64) -> i32 {
@@ -345,29 +360,25 @@ fn integrate_block(
                 zs[x] = pz;
                 ray[x] = (1.0 + xz * xz + yz * yz).sqrt();
             }
-            // Pass 2: the updates.
+            // Pass 2: the updates, branch-free except for colour (which only
+            // near-surface voxels take): mispredicted branches at the band's
+            // edges cost more than the arithmetic.
             let vrow = &mut vox[BLOCK * (y + BLOCK * z)..BLOCK * (y + BLOCK * z) + BLOCK];
             for x in 0..BLOCK {
-                let pi = pix[x];
-                if pi == u32::MAX {
-                    continue;
-                }
-                let pi = pi as usize;
+                let inside = pix[x] != u32::MAX;
+                let pi = if inside { pix[x] as usize } else { 0 };
                 let d = depth[pi];
-                if !(d >= p.depth_min_m && d <= p.depth_max_m) {
-                    continue;
-                }
                 let diff = (d - zs[x]) * ray[x];
-                if diff <= -trunc {
-                    continue;
-                }
+                let update = inside && d >= p.depth_min_m && d <= p.depth_max_m && diff > -trunc;
                 let t = (diff * inv_trunc).min(1.0);
                 let vx = &mut vrow[x];
                 let wgt = vx.weight;
                 let nw = wgt + 1.0;
                 let inv = 1.0 / nw;
-                vx.tsdf += (t - vx.tsdf) * inv;
-                if !color.is_empty() && diff < trunc {
+                let new_tsdf = vx.tsdf + (t - vx.tsdf) * inv;
+                vx.tsdf = if update { new_tsdf } else { vx.tsdf };
+                vx.weight = if update { nw.min(p.max_weight) } else { wgt };
+                if update && !color.is_empty() && diff < trunc {
                     // Colour has its own count: free-space updates must not darken it.
                     let c = &color[3 * pi..3 * pi + 3];
                     let cinv = 1.0 / (vx.color_weight as f32 + 1.0);
@@ -377,7 +388,6 @@ fn integrate_block(
                     }
                     vx.color_weight = vx.color_weight.saturating_add(1);
                 }
-                vx.weight = nw.min(p.max_weight);
             }
         }
     }
