@@ -108,8 +108,11 @@ pub fn override_poses(ds: &mut Dataset, logs: &[std::path::PathBuf]) -> Result<(
     for (s, path) in logs.iter().enumerate() {
         let entries = crate::io::trajectory::read_log(path)?;
         for e in entries {
-            let pose = crate::geometry::pose_from_matrix(&e.matrix).map_err(|err| Error::input(path, format!("frame {}: {err}", e.i)))?;
-            let f = ds.frames.get_mut(e.i).ok_or_else(|| Error::input(path, format!("frame index {} is beyond the dataset's {} frames", e.i, n_frames)))?;
+            let pose = crate::geometry::pose_from_matrix(&e.matrix)
+                .map_err(|err| Error::input(path, format!("frame {}: {err}", e.i)))?;
+            let f = ds.frames.get_mut(e.i).ok_or_else(|| {
+                Error::input(path, format!("frame index {} is beyond the dataset's {} frames", e.i, n_frames))
+            })?;
             f.pose = crate::datasets::PoseRef::Inline(pose);
             f.sequence = s;
         }

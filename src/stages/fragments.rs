@@ -26,6 +26,9 @@ use serde::Serialize;
 use std::path::Path;
 use std::time::Instant;
 
+/// Memory the fragments in flight may use together (their TSDF budgets).
+pub const FRAGMENT_MEMORY_BYTES: usize = 12 << 30;
+
 /// Frame index lists of each fragment: `frames` long, consecutive ones
 /// sharing `overlap` frames; a short remainder joins the last fragment.
 pub fn plan(n: usize, frames: usize, overlap: usize) -> Vec<Vec<usize>> {
@@ -203,14 +206,24 @@ pub fn run(scene: &Scene, ds: &Dataset) -> Result<FragmentsReport> {
     let dir = scene.output.join("fragments");
     let pb = crate::synth::progress_bar(plan.len() as u64, "fragments");
     let built: Vec<Built> = write_dir(&dir, |tmp| {
-        let built: Vec<Built> = (0..plan.len())
-            .into_par_iter()
-            .progress_with(pb.clone())
-            .map(|k| {
-                let next = plan.get(k + 1).map(|f| f[0]);
-                build_one(ds, k, &plan[k], next, scene, params, tmp)
-            })
-            .collect::<Result<_>>()?;
+        // As many fragments in flight as their TSDF budgets fit in
+        // FRAGMENT_MEMORY_BYTES (each TSDF stops at its own budget).
+        let in_flight =
+            (FRAGMENT_MEMORY_BYTES / params.memory_budget_bytes.max(1)).clamp(1, rayon::current_num_threads().max(1));
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(in_flight)
+            .build()
+            .map_err(|e| Error::Internal(e.to_string()))?;
+        let built: Vec<Built> = pool.install(|| {
+            (0..plan.len())
+                .into_par_iter()
+                .progress_with(pb.clone())
+                .map(|k| {
+                    let next = plan.get(k + 1).map(|f| f[0]);
+                    build_one(ds, k, &plan[k], next, scene, params, tmp)
+                })
+                .collect::<Result<_>>()
+        })?;
         // Base poses: the dataset's (given) or chained links (track; the first fragment at its given pose or the origin).
         let mut bases: Vec<Pose> = Vec::with_capacity(built.len());
         for (k, b) in built.iter().enumerate() {

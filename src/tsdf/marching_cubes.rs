@@ -311,7 +311,12 @@ mod tests {
         let errs: Vec<f32> = m.vertices.iter().map(|v| ((Vector3::from(*v) - c).norm() - r as f32).abs()).collect();
         let max = errs.iter().cloned().fold(0.0, f32::max);
         let mean = errs.iter().sum::<f32>() / errs.len() as f32;
-        assert!(mean < 0.1 * voxel as f32 && max < 0.2 * voxel as f32, "radius error mean {mean} max {max}");
+        eprintln!(
+            "sphere r = {r} m, voxel {voxel} m: radius error mean {:.4} voxel, max {:.4} voxel",
+            mean / voxel as f32,
+            max / voxel as f32
+        );
+        assert!(max < 0.1 * voxel as f32, "radius error mean {mean} max {max}");
         // Closed and consistently oriented: every directed edge once, its reverse once.
         let mut directed: HashMap<(u32, u32), u32> = HashMap::new();
         for t in &m.triangles {

@@ -308,6 +308,17 @@ fn depth_quantile(depth: &[f32], q: f64, lo: f32, hi: f32) -> Option<f32> {
     Some(v[k])
 }
 
+/// 65536 / (n + 1) for colour counts n = 0..=255.
+const COLOR_RECIP: [i32; 256] = {
+    let mut t = [0i32; 256];
+    let mut n = 0;
+    while n < 256 {
+        t[n] = 65536 / (n as i32 + 1);
+        n += 1;
+    }
+    t
+};
+
 /// floor() without a libm call on baseline x86-64.
 #[inline]
 pub fn fast_floor(x: f64) -> i32 {
@@ -337,35 +348,42 @@ fn integrate_block(
     let trunc = p.truncation_m as f32;
     let inv_trunc = 1.0 / trunc;
     let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32 + 0.5, k.cy as f32 + 0.5);
-    let (wf, hf) = (w as f32, h as f32);
     let (dx, dy, dz) = (dx.cast::<f32>(), dy.cast::<f32>(), dz.cast::<f32>());
     let base = base.cast::<f32>();
-    let mut pix = [0u32; BLOCK];
+    const XS: [f32; BLOCK] = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0];
+    let (wi, hi) = (w as i32, h as i32);
+    let mut pix = [0i32; BLOCK];
     let mut zs = [0f32; BLOCK];
     let mut ray = [0f32; BLOCK];
     for z in 0..BLOCK {
         for y in 0..BLOCK {
             let row = base + dy * y as f32 + dz * z as f32;
-            // Pass 1, branch-free (vectorises over the 8 voxels of the row):
-            // pixel index (u32::MAX outside), depth along the axis, ray factor.
+            // Pass 1, branch-free and in lane-shaped steps so it vectorises
+            // over the 8 voxels of the row: pixel index (-1 outside), depth
+            // along the axis, ray factor.
+            let mut uf = [0f32; BLOCK];
+            let mut vf = [0f32; BLOCK];
             for x in 0..BLOCK {
-                let (px, py, pz) = (row.x + dx.x * x as f32, row.y + dx.y * x as f32, row.z + dx.z * x as f32);
+                let xf = XS[x];
+                let (px, py, pz) = (row.x + dx.x * xf, row.y + dx.y * xf, row.z + dx.z * xf);
                 let iz = 1.0 / pz;
                 let (xz, yz) = (px * iz, py * iz);
-                let uf = fx * xz + cx;
-                let vf = fy * yz + cy;
-                let inside = pz > 1e-4 && uf >= 0.0 && vf >= 0.0 && uf < wf && vf < hf;
-                let idx = (vf as u32).wrapping_mul(w as u32).wrapping_add(uf as u32);
-                pix[x] = if inside { idx } else { u32::MAX };
+                uf[x] = fx * xz + cx;
+                vf[x] = fy * yz + cy;
                 zs[x] = pz;
                 ray[x] = (1.0 + xz * xz + yz * yz).sqrt();
+            }
+            for x in 0..BLOCK {
+                let (ui, vi) = (uf[x] as i32, vf[x] as i32);
+                let inside = (zs[x] > 1e-4) & (uf[x] >= 0.0) & (vf[x] >= 0.0) & (ui < wi) & (vi < hi);
+                pix[x] = if inside { vi * wi + ui } else { -1 };
             }
             // Pass 2: the updates, branch-free except for colour (which only
             // near-surface voxels take): mispredicted branches at the band's
             // edges cost more than the arithmetic.
             let vrow = &mut vox[BLOCK * (y + BLOCK * z)..BLOCK * (y + BLOCK * z) + BLOCK];
             for x in 0..BLOCK {
-                let inside = pix[x] != u32::MAX;
+                let inside = pix[x] >= 0;
                 let pi = if inside { pix[x] as usize } else { 0 };
                 let d = depth[pi];
                 let diff = (d - zs[x]) * ray[x];
@@ -380,11 +398,12 @@ fn integrate_block(
                 vx.weight = if update { nw.min(p.max_weight) } else { wgt };
                 if update && !color.is_empty() && diff < trunc {
                     // Colour has its own count: free-space updates must not darken it.
+                    // Integer running mean: old + (c − old)/(n + 1) in 16.16 fixed point.
                     let c = &color[3 * pi..3 * pi + 3];
-                    let cinv = 1.0 / (vx.color_weight as f32 + 1.0);
+                    let r = COLOR_RECIP[vx.color_weight as usize];
                     for ch in 0..3 {
-                        let old = vx.color[ch] as f32;
-                        vx.color[ch] = (old + (c[ch] as f32 - old) * cinv + 0.5) as u8;
+                        let old = vx.color[ch] as i32;
+                        vx.color[ch] = (old + (((c[ch] as i32 - old) * r + 32768) >> 16)) as u8;
                     }
                     vx.color_weight = vx.color_weight.saturating_add(1);
                 }
