@@ -56,13 +56,13 @@ fn subsampled(k: &Intrinsics, level: usize) -> Intrinsics {
 
 /// Model maps per pyramid level from a raycast at `k` (the half-resolution
 /// raycast serves levels 0 and 1; coarser levels subsample it).
-fn model_levels(maps: &raycast::RaycastMaps, k: &Intrinsics, levels: usize) -> Vec<ModelLevel> {
+fn model_levels(maps: &raycast::RaycastMaps, k: &Intrinsics, levels: usize, half_res: bool) -> Vec<ModelLevel> {
     let (w, h) = (k.width as usize, k.height as usize);
     let inten: Vec<f32> =
         maps.color.iter().map(|c| (0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32) / 255.0).collect();
     let mut out = Vec::new();
     for level in 0..levels {
-        let l = level.saturating_sub(1);
+        let l = if half_res { level.saturating_sub(1) } else { level };
         let kl = subsampled(k, l);
         let points = pyramid::subsample(&maps.points, w, h, l);
         let normals = pyramid::subsample(&maps.normals, w, h, l);
@@ -117,7 +117,12 @@ impl Tracker {
     /// Raycast the model at half resolution: a quarter of the rays, and the
     /// finest ICP level samples every second pixel anyway.
     fn model_intrinsics(&self) -> Intrinsics {
-        subsampled(&self.k, 1)
+        subsampled(&self.k, usize::from(self.half_res_model()))
+    }
+
+    /// Only VGA-sized and larger frames: smaller ones keep every pixel.
+    fn half_res_model(&self) -> bool {
+        self.k.width >= 320
     }
 
     fn refresh_model(&mut self) {
@@ -174,7 +179,7 @@ impl Tracker {
         let t0 = std::time::Instant::now();
         let cur = pyramid::build(&self.k, &filtered, inten, levels);
         let maps = self.last_maps.as_ref().expect("tracker started");
-        let model = model_levels(maps, &self.model_intrinsics(), levels);
+        let model = model_levels(maps, &self.model_intrinsics(), levels, self.half_res_model());
         if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
             eprintln!("  pyramids {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
         }

@@ -112,7 +112,7 @@ fn fragments_command_writes_fragments() {
     let tmp = tempfile::tempdir().unwrap();
     std::fs::write(
         tmp.path().join("s.yaml"),
-        "name: frag\nsource:\n  synthetic:\n    seed: 43\n    frames: 40\n    camera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\n    trajectory: {loops: 0.1}\noutput: out\noverrides:\n  fragment: {frames: 20}\n  tsdf: {voxel_size_m: 0.01, truncation_m: 0.04}\n",
+        "name: frag\nsource:\n  synthetic:\n    seed: 43\n    frames: 40\n    camera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\n    trajectory: {loops: 0.1}\noutput: out\noverrides:\n  fragment: {frames: 20}\n",
     )
     .unwrap();
     let o = matchfuse(&["fragments", "s.yaml"], tmp.path());
