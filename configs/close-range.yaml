@@ -20,3 +20,4 @@ tracking:
   max_step_m: 0.1
   max_step_deg: 20
   photometric_weight: 0.2
+  photometric_from_level: 1  # auto-exposure close range: fine levels only

@@ -48,6 +48,9 @@ pub struct TrackingConfig {
     /// Weight of the photometric residual (intensity in [0, 1] against metres); 0 = geometry only. Default 0.2:
     /// without it, ICP slides along walls with little relief (measured on test-01 frames 50–99: 18 cm drift).
     pub photometric_weight: f64,
+    /// Coarsest pyramid level (0 = finest) that uses the photometric term. Default 2 (all three levels);
+    /// close-range captures with auto-exposure do better with 1.
+    pub photometric_from_level: usize,
 }
 
 impl Default for TrackingConfig {
@@ -60,6 +63,7 @@ impl Default for TrackingConfig {
             max_step_m: 0.2,
             max_step_deg: 20.0,
             photometric_weight: 0.2,
+            photometric_from_level: 2,
         }
     }
 }

@@ -26,6 +26,8 @@ pub struct IcpParams {
     pub min_normal_cos: f64,
     pub huber_m: f64,
     pub photometric_weight: f64,
+    /// Coarsest pyramid level (0 = finest) that uses the photometric term.
+    pub photometric_from_level: usize,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -276,8 +278,10 @@ pub fn align(
             let stride = if level == 0 && w >= 320 { 2 } else { 1 };
             // Intensity only once the coarsest level has aligned the geometry
             // (real exposure changes pull a far-off start the wrong way).
-            let pl =
-                IcpParams { photometric_weight: if level + 1 < cur.len() { p.photometric_weight } else { 0.0 }, ..*p };
+            let pl = IcpParams {
+                photometric_weight: if level <= p.photometric_from_level { p.photometric_weight } else { 0.0 },
+                ..*p
+            };
             let acc = accumulate(&cv, &cn, &c.intensity, w, &model[level], &model_from_world, &pose, &pl, dist, stride);
             if acc.n < 6 {
                 break;

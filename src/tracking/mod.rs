@@ -177,8 +177,8 @@ impl Tracker {
             }
         }
         let t0 = std::time::Instant::now();
-        let cur = pyramid::build(&self.k, &filtered, inten, levels);
         let maps = self.last_maps.as_ref().expect("tracker started");
+        let cur = pyramid::build(&self.k, &filtered, inten, levels);
         let model = model_levels(maps, &self.model_intrinsics(), levels, self.half_res_model());
         if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
             eprintln!("  pyramids {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
@@ -188,6 +188,7 @@ impl Tracker {
             min_normal_cos: self.cfg.max_normal_angle_deg.to_radians().cos(),
             huber_m: 0.01,
             photometric_weight: self.cfg.photometric_weight,
+            photometric_from_level: self.cfg.photometric_from_level,
         };
         let (pose, out) = icp::align(&cur, &model, &self.last_pose, &predicted, &self.cfg.iterations, &p);
         let step = self.last_pose.inverse() * pose;

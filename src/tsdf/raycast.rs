@@ -234,18 +234,19 @@ pub fn raycast_with(
         maps.points.extend(p);
         maps.color.extend(c);
     }
-    // Normals from the TSDF gradient (central differences of voxels around
-    // the hit), falling back to the vertex map where a neighbour is missing:
-    // holey real depth leaves too few complete 4-neighbourhoods.
+    // Normals from the vertex map; where a neighbour is missing (holes in
+    // speckled real depth), from the TSDF gradient around the hit. (The
+    // gradient everywhere was worse: at voxel resolution it rounds corners,
+    // and tracking drifted on synthetic rooms, 13 cm over test-01 frames 350–399.)
     let vm = vertex_map_normals(&maps.points, w, h, &o.cast::<f32>());
     let eye = o.cast::<f32>();
     maps.normals = maps
         .points
         .par_iter()
         .zip(vm.par_iter())
-        .map(|(p, fallback)| {
-            if p.x.is_nan() {
-                return *fallback;
+        .map(|(p, vn)| {
+            if p.x.is_nan() || !vn.x.is_nan() {
+                return *vn;
             }
             let mut s = Sampler::new(vol);
             match gradient(&mut s, &p.cast::<f64>()) {
@@ -257,7 +258,7 @@ pub fn raycast_with(
                         n
                     }
                 }
-                None => *fallback,
+                None => *vn,
             }
         })
         .collect();
