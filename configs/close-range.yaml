@@ -13,7 +13,7 @@ tsdf:
   max_weight: 128.0
   memory_budget_mb: 4096
 tracking:
-  iterations: [6, 6, 8]
+  iterations: [6, 10, 20]
   max_distance_m: 0.03
   max_normal_angle_deg: 30
   min_inlier_fraction: 0.2

@@ -14,7 +14,7 @@ tsdf:
   max_weight: 128.0
   memory_budget_mb: 4096
 tracking:                 # frame-to-model point-to-plane ICP inside fragments
-  iterations: [6, 6, 8]   # per pyramid level, finest first (3 levels)
+  iterations: [6, 10, 20] # per pyramid level, finest first (3 levels)
   max_distance_m: 0.05    # correspondence gate at the finest level (x2 per coarser level)
   max_normal_angle_deg: 30
   min_inlier_fraction: 0.25   # a frame with fewer matched pixels fails and is skipped

@@ -11,6 +11,7 @@ fn main() {
     if let Ok(it) = std::env::var("ITERS") {
         cfg.tracking.iterations = it.split(",").map(|x| x.parse().unwrap()).collect();
     }
+    if let Ok(v) = std::env::var("PFL") { cfg.tracking.photometric_from_level = v.parse().unwrap(); }
     cfg.tracking.photometric_weight = std::env::var("PW").ok().and_then(|v| v.parse().ok()).unwrap_or(0.2);
     let params = TsdfParams::from_config(&cfg.tsdf, &cfg.ingest);
     let frames: Vec<usize> = (start..(start + n).min(ds.len())).collect();

@@ -33,7 +33,7 @@ impl Default for PipelineConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackingConfig {
-    /// Gauss-Newton iterations per pyramid level, finest first; its length is the number of levels. Default [6, 6, 8].
+    /// Gauss-Newton iterations per pyramid level, finest first; its length is the number of levels. Default [6, 10, 20] (the coarsest level needs many: at 1.2°/frame, 8 left 3 cm errors).
     pub iterations: Vec<usize>,
     /// Correspondences farther apart are rejected (metres, finest level; doubled per coarser level). Default 0.05.
     pub max_distance_m: f64,
@@ -56,7 +56,7 @@ pub struct TrackingConfig {
 impl Default for TrackingConfig {
     fn default() -> Self {
         TrackingConfig {
-            iterations: vec![6, 6, 8],
+            iterations: vec![6, 10, 20],
             max_distance_m: 0.05,
             max_normal_angle_deg: 30.0,
             min_inlier_fraction: 0.25,
