@@ -100,32 +100,7 @@ pub fn exp_se3(xi: &Vector6<f64>) -> Pose {
 /// Normals of a camera-frame vertex map by central differences over ±2
 /// pixels (sensor noise makes ±1 px normals too rough for the angle test).
 pub fn normals(vs: &[Vector3<f32>], w: usize, h: usize) -> Vec<Vector3<f32>> {
-    let nan = Vector3::repeat(f32::NAN);
-    let s = 2;
-    (0..w * h)
-        .into_par_iter()
-        .map(|i| {
-            let (u, v) = (i % w, i / w);
-            if u < s || v < s || u + s >= w || v + s >= h || vs[i].x.is_nan() {
-                return nan;
-            }
-            let (l, r, t, b) = (vs[i - s], vs[i + s], vs[i - s * w], vs[i + s * w]);
-            if l.x.is_nan() || r.x.is_nan() || t.x.is_nan() || b.x.is_nan() {
-                return nan;
-            }
-            let n = (r - l).cross(&(b - t));
-            let len = n.norm();
-            if len < 1e-12 {
-                return nan;
-            }
-            let n = n / len;
-            if n.dot(&vs[i]) > 0.0 {
-                -n
-            } else {
-                n
-            }
-        })
-        .collect()
+    crate::tsdf::raycast::vertex_map_normals(vs, w, h, &Vector3::zeros(), 2)
 }
 
 /// 5×5 average of the valid depths within 3 % of the centre's (a box-kernel

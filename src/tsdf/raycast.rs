@@ -238,7 +238,7 @@ pub fn raycast_with(
     // speckled real depth), from the TSDF gradient around the hit. (The
     // gradient everywhere was worse: at voxel resolution it rounds corners,
     // and tracking drifted on synthetic rooms, 13 cm over test-01 frames 350–399.)
-    let vm = vertex_map_normals(&maps.points, w, h, &o.cast::<f32>());
+    let vm = vertex_map_normals(&maps.points, w, h, &o.cast::<f32>(), 1);
     let eye = o.cast::<f32>();
     maps.normals = maps
         .points
@@ -286,17 +286,25 @@ fn gradient(s: &mut Sampler, p: &Vector3<f64>) -> Option<Vector3<f64>> {
     (len > 1e-6).then(|| n / len)
 }
 
-/// Normals of a vertex map by central differences, facing the viewer at `eye`.
-pub fn vertex_map_normals(points: &[Vector3<f32>], w: usize, h: usize, eye: &Vector3<f32>) -> Vec<Vector3<f32>> {
+/// Normals of a vertex map by central differences over ±`step` pixels,
+/// facing the viewer at `eye` (NaN where a neighbour is missing).
+pub fn vertex_map_normals(
+    points: &[Vector3<f32>],
+    w: usize,
+    h: usize,
+    eye: &Vector3<f32>,
+    step: usize,
+) -> Vec<Vector3<f32>> {
     let nan = Vector3::repeat(f32::NAN);
+    let s = step.max(1);
     (0..w * h)
         .into_par_iter()
         .map(|i| {
             let (u, v) = (i % w, i / w);
-            if u == 0 || v == 0 || u + 1 >= w || v + 1 >= h || points[i].x.is_nan() {
+            if u < s || v < s || u + s >= w || v + s >= h || points[i].x.is_nan() {
                 return nan;
             }
-            let (l, r, t, b) = (points[i - 1], points[i + 1], points[i - w], points[i + w]);
+            let (l, r, t, b) = (points[i - s], points[i + s], points[i - s * w], points[i + s * w]);
             if l.x.is_nan() || r.x.is_nan() || t.x.is_nan() || b.x.is_nan() {
                 return nan;
             }
@@ -305,11 +313,12 @@ pub fn vertex_map_normals(points: &[Vector3<f32>], w: usize, h: usize, eye: &Vec
             if len < 1e-12 {
                 return nan;
             }
-            let mut n = n / len;
+            let n = n / len;
             if n.dot(&(eye - points[i])) < 0.0 {
-                n = -n;
+                -n
+            } else {
+                n
             }
-            n
         })
         .collect()
 }
