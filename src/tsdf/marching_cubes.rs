@@ -112,10 +112,10 @@ fn neighbour_blocks(vol: &TsdfVolume, key: [i32; 3]) -> [Option<usize>; 8] {
 /// The voxel at local coordinates `l` (each in 0..=8) relative to a block
 /// with neighbourhood `nb`.
 #[inline]
-fn voxel_at<'a>(vol: &'a TsdfVolume, nb: &[Option<usize>; 8], l: [usize; 3]) -> Option<&'a Voxel> {
+fn voxel_at(vol: &TsdfVolume, nb: &[Option<usize>; 8], l: [usize; 3]) -> Option<Voxel> {
     let c = (l[0] / BLOCK) | (l[1] / BLOCK) << 1 | (l[2] / BLOCK) << 2;
     let b = nb[c]?;
-    Some(&vol.voxels[b * BLOCK_VOXELS + local_index(l[0] % BLOCK, l[1] % BLOCK, l[2] % BLOCK)])
+    Some(vol.voxel_at(b * BLOCK_VOXELS + local_index(l[0] % BLOCK, l[1] % BLOCK, l[2] % BLOCK)))
 }
 
 struct BlockVerts {
@@ -137,12 +137,12 @@ pub fn extract(vol: &TsdfVolume) -> Mesh {
             let key = vol.meta[b].key;
             let nb = neighbour_blocks(vol, key);
             let mut bv = BlockVerts { ids: Vec::new(), pos: Vec::new(), col: Vec::new() };
-            let own = vol.block_voxels(b);
+
             for z in 0..BLOCK {
                 for y in 0..BLOCK {
                     for x in 0..BLOCK {
                         let li = local_index(x, y, z);
-                        let v0 = &own[li];
+                        let v0 = vol.voxel_at(b * BLOCK_VOXELS + li);
                         if v0.weight <= 0.0 {
                             continue;
                         }

@@ -78,8 +78,12 @@ pub struct TsdfVolume {
     pub params: TsdfParams,
     map: KeyMap<u32>,
     pub meta: Vec<BlockMeta>,
-    /// `BLOCK_VOXELS` voxels per block, block `b` at `b * BLOCK_VOXELS`, x fastest.
-    pub voxels: Vec<Voxel>,
+    /// Voxel fields as separate arrays (so the update loop vectorises),
+    /// `BLOCK_VOXELS` per block, block `b` at `b * BLOCK_VOXELS`, x fastest.
+    pub tsdf: Vec<f32>,
+    pub weight: Vec<f32>,
+    /// RGB and the colour count.
+    pub color: Vec<[u8; 4]>,
     frames: u32,
 }
 
@@ -97,7 +101,15 @@ pub fn local_index(x: usize, y: usize, z: usize) -> usize {
 
 impl TsdfVolume {
     pub fn new(params: TsdfParams) -> Self {
-        TsdfVolume { params, map: KeyMap::default(), meta: Vec::new(), voxels: Vec::new(), frames: 0 }
+        TsdfVolume {
+            params,
+            map: KeyMap::default(),
+            meta: Vec::new(),
+            tsdf: Vec::new(),
+            weight: Vec::new(),
+            color: Vec::new(),
+            frames: 0,
+        }
     }
 
     pub fn block_count(&self) -> usize {
@@ -105,7 +117,9 @@ impl TsdfVolume {
     }
 
     pub fn memory_bytes(&self) -> usize {
-        self.voxels.capacity() * std::mem::size_of::<Voxel>()
+        self.tsdf.capacity() * 4
+            + self.weight.capacity() * 4
+            + self.color.capacity() * 4
             + self.meta.capacity() * std::mem::size_of::<BlockMeta>()
             + self.map.capacity() * 16
     }
@@ -120,13 +134,16 @@ impl TsdfVolume {
         self.map.get(&pack(key)).map(|&i| i as usize)
     }
 
-    pub fn block_voxels(&self, b: usize) -> &[Voxel] {
-        &self.voxels[b * BLOCK_VOXELS..(b + 1) * BLOCK_VOXELS]
+    /// The voxel at flat index `idx` (block · BLOCK_VOXELS + local).
+    #[inline]
+    pub fn voxel_at(&self, idx: usize) -> Voxel {
+        let c = self.color[idx];
+        Voxel { tsdf: self.tsdf[idx], weight: self.weight[idx], color: [c[0], c[1], c[2]], color_weight: c[3] }
     }
 
     /// The voxel at integer grid coordinates `g`, if its block exists.
     #[inline]
-    pub fn voxel(&self, g: [i32; 3]) -> Option<&Voxel> {
+    pub fn voxel(&self, g: [i32; 3]) -> Option<Voxel> {
         let key = [g[0].div_euclid(BLOCK as i32), g[1].div_euclid(BLOCK as i32), g[2].div_euclid(BLOCK as i32)];
         let b = self.block_index(key)?;
         let l = local_index(
@@ -134,7 +151,7 @@ impl TsdfVolume {
             g[1].rem_euclid(BLOCK as i32) as usize,
             g[2].rem_euclid(BLOCK as i32) as usize,
         );
-        Some(&self.voxels[b * BLOCK_VOXELS + l])
+        Some(self.voxel_at(b * BLOCK_VOXELS + l))
     }
 
     /// Allocate `key` (or find it). Fails when the memory budget would be exceeded.
@@ -155,7 +172,9 @@ impl TsdfVolume {
         }
         let i = self.meta.len();
         self.meta.push(BlockMeta { key, stamp: 0 });
-        self.voxels.resize(self.voxels.len() + BLOCK_VOXELS, Voxel::default());
+        self.tsdf.resize(self.tsdf.len() + BLOCK_VOXELS, 1.0);
+        self.weight.resize(self.weight.len() + BLOCK_VOXELS, 0.0);
+        self.color.resize(self.color.len() + BLOCK_VOXELS, [0; 4]);
         self.map.insert(packed, i as u32);
         Ok(i)
     }
@@ -239,13 +258,18 @@ impl TsdfVolume {
         let (w, h) = (k.width as i64, k.height as i64);
         let kk = *k;
         let meta = &self.meta;
-        self.voxels.par_chunks_mut(BLOCK_VOXELS).zip(meta.par_iter()).filter(|(_, m)| m.stamp == stamp).for_each(
-            |(vox, m)| {
+        self.tsdf
+            .par_chunks_mut(BLOCK_VOXELS)
+            .zip(self.weight.par_chunks_mut(BLOCK_VOXELS))
+            .zip(self.color.par_chunks_mut(BLOCK_VOXELS))
+            .zip(meta.par_iter())
+            .filter(|(_, m)| m.stamp == stamp)
+            .for_each(|(((ts, ws), cs), m)| {
                 let origin = Vector3::new(m.key[0] as f64, m.key[1] as f64, m.key[2] as f64) * (BLOCK as f64 * vs);
                 let base = camera_from_world * Point3::from(origin);
-                integrate_block(vox, base.coords, dx, dy, dz, depth, color, &kk, w, h, &params);
-            },
-        );
+                let mut block = BlockMut { tsdf: ts, weight: ws, color: cs };
+                integrate_block(&mut block, base.coords, dx, dy, dz, depth, color, &kk, w, h, &params);
+            });
         Ok(stats)
     }
 
@@ -270,24 +294,29 @@ impl TsdfVolume {
         let vs = self.params.voxel_size_m;
         let trunc = self.params.truncation_m;
         let meta = &self.meta;
-        self.voxels.par_chunks_mut(BLOCK_VOXELS).zip(meta.par_iter()).for_each(|(vox, m)| {
-            for z in 0..BLOCK {
-                for y in 0..BLOCK {
-                    for x in 0..BLOCK {
-                        let g = Vector3::new(
-                            (m.key[0] * 8 + x as i32) as f64,
-                            (m.key[1] * 8 + y as i32) as f64,
-                            (m.key[2] * 8 + z as i32) as f64,
-                        );
-                        let d = sdf(&(g * vs));
-                        let v = &mut vox[local_index(x, y, z)];
-                        v.tsdf = (d / trunc).clamp(-1.0, 1.0) as f32;
-                        v.weight = 1.0;
-                        v.color = [200, 200, 200];
+        self.tsdf
+            .par_chunks_mut(BLOCK_VOXELS)
+            .zip(self.weight.par_chunks_mut(BLOCK_VOXELS))
+            .zip(self.color.par_chunks_mut(BLOCK_VOXELS))
+            .zip(meta.par_iter())
+            .for_each(|(((ts, ws), cs), m)| {
+                for z in 0..BLOCK {
+                    for y in 0..BLOCK {
+                        for x in 0..BLOCK {
+                            let g = Vector3::new(
+                                (m.key[0] * 8 + x as i32) as f64,
+                                (m.key[1] * 8 + y as i32) as f64,
+                                (m.key[2] * 8 + z as i32) as f64,
+                            );
+                            let d = sdf(&(g * vs));
+                            let li = local_index(x, y, z);
+                            ts[li] = (d / trunc).clamp(-1.0, 1.0) as f32;
+                            ws[li] = 1.0;
+                            cs[li] = [200, 200, 200, 1];
+                        }
                     }
                 }
-            }
-        });
+            });
         Ok(())
     }
 
@@ -306,6 +335,13 @@ fn depth_quantile(depth: &[f32], q: f64, lo: f32, hi: f32) -> Option<f32> {
     let k = ((v.len() - 1) as f64 * q) as usize;
     v.select_nth_unstable_by(k, |a, b| a.total_cmp(b));
     Some(v[k])
+}
+
+/// One block's voxel arrays, borrowed for an update.
+pub struct BlockMut<'a> {
+    pub tsdf: &'a mut [f32],
+    pub weight: &'a mut [f32],
+    pub color: &'a mut [[u8; 4]],
 }
 
 /// 65536 / (n + 1) for colour counts n = 0..=255.
@@ -333,7 +369,7 @@ pub fn fast_floor(x: f64) -> i32 {
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn integrate_block(
-    vox: &mut [Voxel],
+    vox: &mut BlockMut,
     base: Vector3<f64>,
     dx: Vector3<f64>,
     dy: Vector3<f64>,
@@ -378,34 +414,47 @@ fn integrate_block(
                 let inside = (zs[x] > 1e-4) & (uf[x] >= 0.0) & (vf[x] >= 0.0) & (ui < wi) & (vi < hi);
                 pix[x] = if inside { vi * wi + ui } else { -1 };
             }
-            // Pass 2: the updates, branch-free except for colour (which only
-            // near-surface voxels take): mispredicted branches at the band's
-            // edges cost more than the arithmetic.
-            let vrow = &mut vox[BLOCK * (y + BLOCK * z)..BLOCK * (y + BLOCK * z) + BLOCK];
+            // Pass 2, vectorised: gather depth, then branch-free tsdf/weight
+            // updates on the row's 8 lanes (mispredicted branches at the
+            // band's edges cost more than the arithmetic).
+            let r0 = BLOCK * (y + BLOCK * z);
+            let mut dd = [0f32; BLOCK];
             for x in 0..BLOCK {
-                let inside = pix[x] >= 0;
-                let pi = if inside { pix[x] as usize } else { 0 };
-                let d = depth[pi];
-                let diff = (d - zs[x]) * ray[x];
-                let update = inside && d >= p.depth_min_m && d <= p.depth_max_m && diff > -trunc;
-                let t = (diff * inv_trunc).min(1.0);
-                let vx = &mut vrow[x];
-                let wgt = vx.weight;
-                let nw = wgt + 1.0;
-                let inv = 1.0 / nw;
-                let new_tsdf = vx.tsdf + (t - vx.tsdf) * inv;
-                vx.tsdf = if update { new_tsdf } else { vx.tsdf };
-                vx.weight = if update { nw.min(p.max_weight) } else { wgt };
-                if update && !color.is_empty() && diff < trunc {
-                    // Colour has its own count: free-space updates must not darken it.
-                    // Integer running mean: old + (c − old)/(n + 1) in 16.16 fixed point.
-                    let c = &color[3 * pi..3 * pi + 3];
-                    let r = COLOR_RECIP[vx.color_weight as usize];
-                    for ch in 0..3 {
-                        let old = vx.color[ch] as i32;
-                        vx.color[ch] = (old + (((c[ch] as i32 - old) * r + 32768) >> 16)) as u8;
+                dd[x] = depth[pix[x].max(0) as usize];
+            }
+            let mut upd = [false; BLOCK];
+            let mut near = [false; BLOCK];
+            {
+                let ts = &mut vox.tsdf[r0..r0 + BLOCK];
+                let ws = &mut vox.weight[r0..r0 + BLOCK];
+                for x in 0..BLOCK {
+                    let d = dd[x];
+                    let diff = (d - zs[x]) * ray[x];
+                    let update = (pix[x] >= 0) & (d >= p.depth_min_m) & (d <= p.depth_max_m) & (diff > -trunc);
+                    let t = (diff * inv_trunc).min(1.0);
+                    let nw = ws[x] + 1.0;
+                    let new_tsdf = ts[x] + (t - ts[x]) / nw;
+                    ts[x] = if update { new_tsdf } else { ts[x] };
+                    ws[x] = if update { nw.min(p.max_weight) } else { ws[x] };
+                    upd[x] = update;
+                    near[x] = diff < trunc;
+                }
+            }
+            if !color.is_empty() {
+                let cs = &mut vox.color[r0..r0 + BLOCK];
+                for x in 0..BLOCK {
+                    if upd[x] & near[x] {
+                        // Integer running mean in 16.16 fixed point; colour has its own
+                        // count so free-space updates never darken it.
+                        let pi = pix[x] as usize;
+                        let c = &color[3 * pi..3 * pi + 3];
+                        let r = COLOR_RECIP[cs[x][3] as usize];
+                        for ch in 0..3 {
+                            let old = cs[x][ch] as i32;
+                            cs[x][ch] = (old + (((c[ch] as i32 - old) * r + 32768) >> 16)) as u8;
+                        }
+                        cs[x][3] = cs[x][3].saturating_add(1);
                     }
-                    vx.color_weight = vx.color_weight.saturating_add(1);
                 }
             }
         }

@@ -2,7 +2,7 @@
 //! |tsdf| < 0.2 and weight > 1, as `cloud_bin_K.ply`) and a dense grid
 //! export of the TSDF for the descriptor stage.
 
-use super::{local_index, TsdfVolume, BLOCK};
+use super::{local_index, TsdfVolume, BLOCK, BLOCK_VOXELS};
 use crate::io::ply::Mesh;
 use rayon::prelude::*;
 
@@ -13,12 +13,11 @@ pub fn surface_points(vol: &TsdfVolume, max_abs_tsdf: f32, min_weight: f32) -> M
         .into_par_iter()
         .map(|b| {
             let key = vol.meta[b].key;
-            let vox = vol.block_voxels(b);
             let (mut p, mut c) = (Vec::new(), Vec::new());
             for z in 0..BLOCK {
                 for y in 0..BLOCK {
                     for x in 0..BLOCK {
-                        let v = &vox[local_index(x, y, z)];
+                        let v = vol.voxel_at(b * BLOCK_VOXELS + local_index(x, y, z));
                         if v.weight > min_weight && v.tsdf.abs() < max_abs_tsdf {
                             p.push([
                                 (key[0] * 8 + x as i32) as f32 * vs,
@@ -69,11 +68,10 @@ pub fn dense_grid(vol: &TsdfVolume) -> DenseGrid {
     let dims = [0, 1, 2].map(|a| ((hi[a] - lo[a] + 1) as usize) * BLOCK);
     let mut values = vec![1.0f32; dims[0] * dims[1] * dims[2]];
     for (b, m) in vol.meta.iter().enumerate() {
-        let vox = vol.block_voxels(b);
         for z in 0..BLOCK {
             for y in 0..BLOCK {
                 for x in 0..BLOCK {
-                    let v = &vox[local_index(x, y, z)];
+                    let v = vol.voxel_at(b * BLOCK_VOXELS + local_index(x, y, z));
                     if v.weight > 0.0 {
                         let g = [
                             (m.key[0] - lo[0]) as usize * BLOCK + x,

@@ -50,7 +50,7 @@ impl<'a> Sampler<'a> {
         let key = [g[0].div_euclid(b), g[1].div_euclid(b), g[2].div_euclid(b)];
         let bi = self.block(key)?;
         let l = local_index(g[0].rem_euclid(b) as usize, g[1].rem_euclid(b) as usize, g[2].rem_euclid(b) as usize);
-        Some(self.vol.voxels[bi * BLOCK_VOXELS + l])
+        Some(self.vol.voxel_at(bi * BLOCK_VOXELS + l))
     }
 
     /// Is the block containing `p` allocated?
