@@ -181,6 +181,7 @@ pub fn raycast_with(
     let trunc = vol.params.truncation_m;
     let o = world_from_camera.translation.vector;
     let rot = world_from_camera.rotation;
+    let bbox = volume_bounds(vol);
     let rows: Vec<(Vec<f32>, Vec<Vector3<f32>>, Vec<[u8; 3]>)> = (0..h)
         .into_par_iter()
         .map(|v| {
@@ -207,7 +208,10 @@ pub fn raycast_with(
                     );
                 }
                 if found.is_none() {
-                    found = cast(&mut s, &o, &dir, near * len, far * len, vs, trunc, through_back);
+                    // Clip the march to the allocated volume's bounding box.
+                    if let Some((t0, t1)) = bbox.and_then(|b| clip_to_box(&o, &dir, &b, near * len, far * len)) {
+                        found = cast(&mut s, &o, &dir, t0, t1, vs, trunc, through_back);
+                    }
                 }
                 if let Some(t) = found {
                     let p = o + dir * t;
@@ -263,6 +267,45 @@ pub fn raycast_with(
         })
         .collect();
     maps
+}
+
+/// World-space box around every allocated block.
+fn volume_bounds(vol: &TsdfVolume) -> Option<(Vector3<f64>, Vector3<f64>)> {
+    let mut it = vol.meta.iter();
+    let first = it.next()?.key;
+    let (mut lo, mut hi) = (first, first);
+    for m in it {
+        for a in 0..3 {
+            lo[a] = lo[a].min(m.key[a]);
+            hi[a] = hi[a].max(m.key[a]);
+        }
+    }
+    let bs = vol.block_size_m();
+    let f = |k: [i32; 3], d: i32| Vector3::new((k[0] + d) as f64 * bs, (k[1] + d) as f64 * bs, (k[2] + d) as f64 * bs);
+    Some((f(lo, -1), f(hi, 2)))
+}
+
+/// The part of [t0, t1] along the ray inside the box (slab test).
+fn clip_to_box(
+    o: &Vector3<f64>,
+    dir: &Vector3<f64>,
+    b: &(Vector3<f64>, Vector3<f64>),
+    t0: f64,
+    t1: f64,
+) -> Option<(f64, f64)> {
+    let (mut lo, mut hi) = (t0, t1);
+    for a in 0..3 {
+        if dir[a].abs() < 1e-12 {
+            if o[a] < b.0[a] || o[a] > b.1[a] {
+                return None;
+            }
+            continue;
+        }
+        let (ta, tb) = ((b.0[a] - o[a]) / dir[a], (b.1[a] - o[a]) / dir[a]);
+        lo = lo.max(ta.min(tb));
+        hi = hi.min(ta.max(tb));
+    }
+    (lo < hi).then_some((lo, hi))
 }
 
 /// Unit TSDF gradient at the voxel nearest `p` (None if a neighbour is unobserved).
