@@ -225,7 +225,11 @@ impl TsdfVolume {
                 a.append(&mut b);
                 a
             });
-        keys.par_sort_unstable();
+        if keys.len() > 200_000 {
+            keys.par_sort_unstable();
+        } else {
+            keys.sort_unstable();
+        }
         keys.dedup();
         keys
     }
@@ -242,13 +246,16 @@ impl TsdfVolume {
         assert!(color.is_empty() || color.len() == 3 * depth.len(), "colour size");
         self.frames += 1;
         let stamp = self.frames;
+        let t0 = std::time::Instant::now();
         let keys = self.touched_keys(depth, k, world_from_camera);
+        let t1 = std::time::Instant::now();
         let before = self.meta.len();
         for &kk in &keys {
             let b = self.allocate(unpack(kk))?;
             self.meta[b].stamp = stamp;
         }
         let stats = IntegrateStats { new_blocks: self.meta.len() - before, touched_blocks: keys.len() };
+        let t2 = std::time::Instant::now();
         let camera_from_world = world_from_camera.inverse();
         let rot = camera_from_world.rotation.to_rotation_matrix();
         let vs = self.params.voxel_size_m;
@@ -258,18 +265,31 @@ impl TsdfVolume {
         let (w, h) = (k.width as i64, k.height as i64);
         let kk = *k;
         let meta = &self.meta;
-        self.tsdf
-            .par_chunks_mut(BLOCK_VOXELS)
-            .zip(self.weight.par_chunks_mut(BLOCK_VOXELS))
-            .zip(self.color.par_chunks_mut(BLOCK_VOXELS))
-            .zip(meta.par_iter())
+        // Collect the touched blocks first (a cheap sequential pass), so the
+        // parallel split is over touched blocks only and balanced: new blocks
+        // sit together at the end of the arrays.
+        let work: Vec<(BlockMut, &BlockMeta)> = self
+            .tsdf
+            .chunks_mut(BLOCK_VOXELS)
+            .zip(self.weight.chunks_mut(BLOCK_VOXELS))
+            .zip(self.color.chunks_mut(BLOCK_VOXELS))
+            .zip(meta.iter())
             .filter(|(_, m)| m.stamp == stamp)
-            .for_each(|(((ts, ws), cs), m)| {
-                let origin = Vector3::new(m.key[0] as f64, m.key[1] as f64, m.key[2] as f64) * (BLOCK as f64 * vs);
-                let base = camera_from_world * Point3::from(origin);
-                let mut block = BlockMut { tsdf: ts, weight: ws, color: cs };
-                integrate_block(&mut block, base.coords, dx, dy, dz, depth, color, &kk, w, h, &params);
-            });
+            .map(|(((ts, ws), cs), m)| (BlockMut { tsdf: ts, weight: ws, color: cs }, m))
+            .collect();
+        work.into_par_iter().for_each(|(mut block, m)| {
+            let origin = Vector3::new(m.key[0] as f64, m.key[1] as f64, m.key[2] as f64) * (BLOCK as f64 * vs);
+            let base = camera_from_world * Point3::from(origin);
+            integrate_block(&mut block, base.coords, dx, dy, dz, depth, color, &kk, w, h, &params);
+        });
+        if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
+            eprintln!(
+                "integrate: keys {:.2} ms, allocate {:.2} ms, voxels {:.2} ms",
+                (t1 - t0).as_secs_f64() * 1e3,
+                (t2 - t1).as_secs_f64() * 1e3,
+                t2.elapsed().as_secs_f64() * 1e3
+            );
+        }
         Ok(stats)
     }
 
