@@ -20,5 +20,5 @@ tracking:                 # frame-to-model point-to-plane ICP inside fragments
   min_inlier_fraction: 0.25   # a frame with fewer matched pixels fails and is skipped
   max_step_m: 0.2         # a frame moving farther than this from the previous one fails
   max_step_deg: 20
-  photometric_weight: 0.2 # intensity term; keeps ICP from sliding along flat textured walls (0 = off)
+  photometric_weight: 0.3 # intensity term; keeps ICP from sliding along flat textured walls (0 = off)
   photometric_from_level: 2  # coarsest level (0 = finest) with the intensity term
