@@ -10,22 +10,12 @@ pub const DEFAULT_PIPELINE_YAML: &str = include_str!("../../configs/default.yaml
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+#[derive(Default)]
 pub struct PipelineConfig {
     pub ingest: IngestConfig,
     pub fragment: FragmentConfig,
     pub tsdf: TsdfConfig,
     pub tracking: TrackingConfig,
-}
-
-impl Default for PipelineConfig {
-    fn default() -> Self {
-        PipelineConfig {
-            ingest: IngestConfig::default(),
-            fragment: FragmentConfig::default(),
-            tsdf: TsdfConfig::default(),
-            tracking: TrackingConfig::default(),
-        }
-    }
 }
 
 /// Frame-to-model tracking inside fragments (KinectFusion-style

@@ -25,7 +25,7 @@ pub struct LogEntry {
 pub fn parse_log(text: &str, path: &Path) -> Result<Vec<LogEntry>> {
     let lines: Vec<(usize, &str)> =
         text.lines().enumerate().map(|(k, l)| (k + 1, l.trim())).filter(|(_, l)| !l.is_empty()).collect();
-    if lines.len() % 5 != 0 {
+    if !lines.len().is_multiple_of(5) {
         return Err(Error::input_at(
             path,
             lines.last().map(|l| l.0).unwrap_or(1),

@@ -274,7 +274,7 @@ pub fn align(
             if level == 0 {
                 let stride = if w >= 320 { 2 } else { 1 };
                 let valid = (0..cv.len())
-                    .filter(|&i| (i % w) % stride == 0 && (i / w) % stride == 0 && !cv[i].x.is_nan())
+                    .filter(|&i| (i % w).is_multiple_of(stride) && (i / w).is_multiple_of(stride) && !cv[i].x.is_nan())
                     .count();
                 let geo = acc.matrix() / acc.n.max(1) as f64;
                 let ev = geo.fixed_view::<3, 3>(0, 0).symmetric_eigen().eigenvalues.min();

@@ -194,23 +194,33 @@ impl TsdfVolume {
         let far = depth_quantile(depth, 0.99, p.depth_min_m, p.depth_max_m).unwrap_or(p.depth_max_m) as f64;
         let stride = ((0.5 * block * k.fx / far).floor() as usize).clamp(1, 8);
         let rows: Vec<usize> = (0..h).step_by(stride).collect();
+        // World point of pixel (u, v) at depth z is z·(a_u + b_v) + t with
+        // a_u = R·e_x·(u − cx)/fx and b_v = R·e_y·(v − cy)/fy + R·e_z, so each
+        // sample costs three multiply-adds. Sampling z over d ± trunc covers
+        // the along-ray band d ± trunc (and a little more off-axis).
+        let r = world_from_camera.rotation.to_rotation_matrix();
+        let (c0, c1, c2) =
+            (r.matrix().column(0).into_owned(), r.matrix().column(1).into_owned(), r.matrix().column(2).into_owned());
+        let cols: Vec<Vector3<f32>> =
+            (0..w).map(|u| (c0 * ((u as f64 - k.cx) / k.fx) * inv_block).cast::<f32>()).collect();
+        let t = (world_from_camera.translation.vector * inv_block).cast::<f32>();
+        let trunc_f = trunc as f32;
         let mut keys: Vec<u64> = rows
             .par_iter()
             .fold(Vec::new, |mut acc, &v| {
                 let mut recent = [u64::MAX; 8];
                 let mut slot = 0;
+                let bv = ((c1 * ((v as f64 - k.cy) / k.fy) + c2) * inv_block).cast::<f32>();
                 for u in (0..w).step_by(stride) {
                     let d = depth[v * w + u];
                     if !(d >= p.depth_min_m && d <= p.depth_max_m) {
                         continue;
                     }
-                    let pc = k.backproject(u as f64, v as f64, d as f64);
-                    let ray = pc / pc.norm();
-                    let a = (world_from_camera * Point3::from(pc - ray * trunc)).coords * inv_block;
-                    let b = (world_from_camera * Point3::from(pc + ray * trunc)).coords * inv_block;
+                    let ray = cols[u] + bv;
                     for s in 0..=steps {
-                        let q = a + (b - a) * (s as f64 / steps as f64);
-                        let key = [fast_floor(q.x), fast_floor(q.y), fast_floor(q.z)];
+                        let z = d - trunc_f + 2.0 * trunc_f * s as f32 / steps as f32;
+                        let q = ray * z + t;
+                        let key = [fast_floor(q.x as f64), fast_floor(q.y as f64), fast_floor(q.z as f64)];
                         let kk = pack(key);
                         if !recent.contains(&kk) {
                             recent[slot] = kk;

@@ -79,7 +79,7 @@ impl<'a> Sampler<'a> {
         let mut acc = 0.0;
         for c in 0..8 {
             let o = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
-            let v = self.voxel([g0[0] + o[0] as i32, g0[1] + o[1] as i32, g0[2] + o[2] as i32])?;
+            let v = self.voxel([g0[0] + o[0], g0[1] + o[1], g0[2] + o[2]])?;
             if v.weight <= 0.0 {
                 return None;
             }
