@@ -206,11 +206,7 @@ impl Dataset {
             }
             None => Vec::new(),
         };
-        let world_from_camera = match &e.pose {
-            PoseRef::None => None,
-            PoseRef::Inline(p) => Some(*p),
-            PoseRef::File(p) => Some(read_pose_file(p)?),
-        };
+        let world_from_camera = self.pose(i)?;
         Ok(Frame {
             index: i,
             name: e.name.clone(),
@@ -221,6 +217,15 @@ impl Dataset {
             world_from_camera,
             timestamp: e.timestamp,
         })
+    }
+
+    /// The pose of frame `i` without decoding its images.
+    pub fn pose(&self, i: usize) -> Result<Option<Pose>> {
+        match &self.frames[i].pose {
+            PoseRef::None => Ok(None),
+            PoseRef::Inline(p) => Ok(Some(*p)),
+            PoseRef::File(p) => read_pose_file(p).map(Some),
+        }
     }
 
     /// Pairs (i, i + gap) inside each sequence, or the layout's own pairs.

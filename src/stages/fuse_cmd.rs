@@ -69,10 +69,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
                     "--poses given: the dataset has no poses for every frame (use --poses track)",
                 ));
             }
-            frames
-                .iter()
-                .map(|&i| ds.read_frame(i).map(|f| f.world_from_camera.expect("has poses")))
-                .collect::<Result<Vec<_>>>()?
+            frames.iter().map(|&i| ds.pose(i).map(|p| p.expect("has poses"))).collect::<Result<Vec<_>>>()?
         }
         "track" => {
             let tr = crate::tracking::track_sequence(&ds, &frames, &pipeline.tracking, params)?;

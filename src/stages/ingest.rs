@@ -107,6 +107,7 @@ pub fn open_dataset(scene: &Scene) -> Result<Dataset> {
         crate::config::Source::Synthetic { dir, .. } => (dir.clone(), Some(crate::datasets::Layout::ThreeDMatch)),
     };
     let mut ds = Dataset::open(&path, layout, scene.intrinsics_override())?;
+    let total = ds.len();
     ds.select(scene.frames.start, scene.frames.end, scene.frames.stride);
     if ds.is_empty() {
         return Err(crate::Error::input(
@@ -117,7 +118,7 @@ pub fn open_dataset(scene: &Scene) -> Result<Dataset> {
                 scene.frames.end,
                 scene.frames.stride,
                 path.display(),
-                Dataset::open(&path, layout, scene.intrinsics_override())?.len()
+                total
             ),
         ));
     }

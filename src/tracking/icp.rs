@@ -33,11 +33,9 @@ pub struct IcpParams {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct IcpOutcome {
     pub inliers: usize,
-    /// Current pixels that landed on a model point at the final pose.
+    /// Valid current pixels at the finest level (those the ICP samples).
     pub valid: usize,
     pub rmse_m: f64,
-    /// Smallest eigenvalue of the normalised geometric normal matrix (degeneracy).
-    pub min_eigen: f64,
 }
 
 #[derive(Clone, Copy)]
@@ -46,13 +44,11 @@ struct Acc {
     b: [f64; 6],
     n: usize,
     sq: f64,
-    /// Pixels that landed on a model point (matched or not).
-    overlap: usize,
 }
 
 impl Acc {
     fn zero() -> Self {
-        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0, overlap: 0 }
+        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0 }
     }
     #[inline]
     fn add(&mut self, j: &[f64; 6], r: f64, w: f64) {
@@ -74,7 +70,6 @@ impl Acc {
         }
         self.n += o.n;
         self.sq += o.sq;
-        self.overlap += o.overlap;
         self
     }
     fn matrix(&self) -> Matrix6<f64> {
@@ -179,7 +174,6 @@ fn accumulate(
                     continue;
                 }
                 let (m, nm) = (m.cast::<f64>(), nm.cast::<f64>());
-                acc.overlap += 1;
                 let diff = pw - m;
                 if diff.norm() > dist {
                     continue;
@@ -247,10 +241,17 @@ pub fn align(
         let cn = normals(&vertices(&c.k, &smooth_depth(&c.depth, w, c.k.height as usize)), w, c.k.height as usize);
         let t1 = std::time::Instant::now();
         let dist = p.max_distance_m * (1 << level) as f64;
+        // The finest level uses every second pixel in each direction: a
+        // quarter of the cost, and the coarser levels have done the rest.
+        let stride = if level == 0 && w >= 320 { 2 } else { 1 };
+        let valid_sampled = if level == 0 {
+            (0..cv.len())
+                .filter(|&i| (i % w).is_multiple_of(stride) && (i / w).is_multiple_of(stride) && !cv[i].x.is_nan())
+                .count()
+        } else {
+            0
+        };
         for _ in 0..iterations[level] {
-            // The finest level uses every second pixel in each direction: a
-            // quarter of the cost, and the coarser levels have done the rest.
-            let stride = if level == 0 && w >= 320 { 2 } else { 1 };
             // Intensity only once the coarsest level has aligned the geometry
             // (real exposure changes pull a far-off start the wrong way).
             let pl = IcpParams {
@@ -272,19 +273,13 @@ pub fn align(
             let xi = -ch.solve(&b);
             pose = exp_se3(&xi) * pose;
             if level == 0 {
-                let stride = if w >= 320 { 2 } else { 1 };
-                let valid = (0..cv.len())
-                    .filter(|&i| (i % w).is_multiple_of(stride) && (i / w).is_multiple_of(stride) && !cv[i].x.is_nan())
-                    .count();
-                let geo = acc.matrix() / acc.n.max(1) as f64;
-                let ev = geo.fixed_view::<3, 3>(0, 0).symmetric_eigen().eigenvalues.min();
-                outcome = IcpOutcome { inliers: acc.n, valid, rmse_m: (acc.sq / acc.n as f64).sqrt(), min_eigen: ev };
+                outcome = IcpOutcome { inliers: acc.n, valid: valid_sampled, rmse_m: (acc.sq / acc.n as f64).sqrt() };
             }
             if xi.norm() < 1e-7 {
                 break;
             }
         }
-        if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
+        if crate::util::profiling() {
             eprintln!(
                 "  level {level}: maps {:.1} ms, iterations {:.1} ms",
                 (t1 - t0).as_secs_f64() * 1e3,

@@ -12,7 +12,6 @@ use crate::error::Result;
 use crate::geometry::{Intrinsics, Pose};
 use crate::tsdf::{raycast, TsdfParams, TsdfVolume};
 use icp::{IcpOutcome, IcpParams, ModelLevel};
-use nalgebra::Vector3;
 use serde::Serialize;
 
 #[derive(Debug, Clone, Serialize)]
@@ -95,7 +94,6 @@ pub struct Tracker {
     /// Raycast of the model at the last good pose, and that pose.
     last_maps: Option<raycast::RaycastMaps>,
     last_pose: Pose,
-    prev_pose: Pose,
     near: f64,
     far: f64,
 }
@@ -108,7 +106,6 @@ impl Tracker {
             k,
             last_maps: None,
             last_pose: Pose::identity(),
-            prev_pose: Pose::identity(),
             near: params.depth_min_m as f64 * 0.9,
             far: params.depth_max_m as f64 * 1.1,
         }
@@ -136,7 +133,6 @@ impl Tracker {
     pub fn start(&mut self, depth: &[f32], color: &[u8], pose: Pose) -> Result<()> {
         self.volume.integrate(depth, color, &self.k, &pose)?;
         self.last_pose = pose;
-        self.prev_pose = pose;
         self.refresh_model();
         Ok(())
     }
@@ -144,7 +140,6 @@ impl Tracker {
     /// Fuse a frame at a known pose and make it the tracking reference.
     pub fn fuse_at(&mut self, depth: &[f32], color: &[u8], pose: Pose) -> Result<()> {
         self.volume.integrate(depth, color, &self.k, &pose)?;
-        self.prev_pose = self.last_pose;
         self.last_pose = pose;
         self.refresh_model();
         Ok(())
@@ -180,7 +175,7 @@ impl Tracker {
         let maps = self.last_maps.as_ref().expect("tracker started");
         let cur = pyramid::build(&self.k, &filtered, inten, levels);
         let model = model_levels(maps, &self.model_intrinsics(), levels, self.half_res_model());
-        if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
+        if crate::util::profiling() {
             eprintln!("  pyramids {:.1} ms", t0.elapsed().as_secs_f64() * 1e3);
         }
         let p = IcpParams {
@@ -221,10 +216,9 @@ impl Tracker {
         if ok {
             self.volume.integrate(depth, color, &self.k, &pose)?;
             let t2 = std::time::Instant::now();
-            self.prev_pose = self.last_pose;
             self.last_pose = pose;
             self.refresh_model();
-            if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
+            if crate::util::profiling() {
                 eprintln!(
                     "align {:.1} ms, integrate {:.1} ms, raycast {:.1} ms",
                     (t1 - t0).as_secs_f64() * 1e3,
@@ -261,6 +255,5 @@ pub fn track_sequence(ds: &Dataset, frames: &[usize], cfg: &TrackingConfig, para
         poses.push(pose);
         out.push(ft);
     }
-    let _ = Vector3::<f64>::zeros();
     Ok(TrackResult { poses, frames: out, failed, volume: tr.volume })
 }

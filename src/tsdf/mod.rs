@@ -292,7 +292,7 @@ impl TsdfVolume {
             let base = camera_from_world * Point3::from(origin);
             integrate_block(&mut block, base.coords, dx, dy, dz, depth, color, &kk, w, h, &params);
         });
-        if std::env::var_os("MATCHFUSE_PROFILE").is_some() {
+        if crate::util::profiling() {
             eprintln!(
                 "integrate: keys {:.2} ms, allocate {:.2} ms, voxels {:.2} ms",
                 (t1 - t0).as_secs_f64() * 1e3,

@@ -2,3 +2,9 @@
 
 pub mod atomic;
 pub mod rng;
+
+/// `MATCHFUSE_PROFILE` is set: print per-frame timings to stderr. Read once.
+pub fn profiling() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var_os("MATCHFUSE_PROFILE").is_some())
+}

@@ -201,5 +201,4 @@ fn frame_selection_and_streaming_index() {
     assert!(ds.frames[0].name.ends_with("003190"));
     // The index keeps paths, not pixels.
     assert!(matches!(ds.frames[0].pose, matchfuse::datasets::PoseRef::File(_)));
-    let _ = Path::new("");
 }
