@@ -396,6 +396,25 @@ pub fn fast_floor(x: f64) -> i32 {
     }
 }
 
+/// Local voxel coordinates of the flat block index (x fastest), as floats.
+const LOCAL_XYZ: [[f32; BLOCK_VOXELS]; 3] = {
+    let mut t = [[0f32; BLOCK_VOXELS]; 3];
+    let mut i = 0;
+    while i < BLOCK_VOXELS {
+        t[0][i] = (i % BLOCK) as f32;
+        t[1][i] = ((i / BLOCK) % BLOCK) as f32;
+        t[2][i] = (i / (BLOCK * BLOCK)) as f32;
+        i += 1;
+    }
+    t
+};
+
+/// Update one block. Every pass is a flat loop over the block's 512 voxels
+/// with no branches, so LLVM's loop vectoriser turns each into 8-lane AVX2
+/// code (projection, inside test, depth gather, tsdf/weight update);
+/// mispredicted branches at the band's edges would cost more than the
+/// arithmetic. Only the colour update, which touches a minority of voxels,
+/// branches.
 #[allow(clippy::too_many_arguments)]
 #[inline]
 fn integrate_block(
@@ -416,77 +435,71 @@ fn integrate_block(
     let (fx, fy, cx, cy) = (k.fx as f32, k.fy as f32, k.cx as f32 + 0.5, k.cy as f32 + 0.5);
     let (dx, dy, dz) = (dx.cast::<f32>(), dy.cast::<f32>(), dz.cast::<f32>());
     let base = base.cast::<f32>();
-    const XS: [f32; BLOCK] = [0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0];
-    let (wi, hi) = (w as i32, h as i32);
-    let mut pix = [0i32; BLOCK];
-    let mut zs = [0f32; BLOCK];
-    let mut ray = [0f32; BLOCK];
-    for z in 0..BLOCK {
-        for y in 0..BLOCK {
-            let row = base + dy * y as f32 + dz * z as f32;
-            // Pass 1, branch-free and in lane-shaped steps so it vectorises
-            // over the 8 voxels of the row: pixel index (-1 outside), depth
-            // along the axis, ray factor.
-            let mut uf = [0f32; BLOCK];
-            let mut vf = [0f32; BLOCK];
-            for x in 0..BLOCK {
-                let xf = XS[x];
-                let (px, py, pz) = (row.x + dx.x * xf, row.y + dx.y * xf, row.z + dx.z * xf);
-                let iz = 1.0 / pz;
-                let (xz, yz) = (px * iz, py * iz);
-                uf[x] = fx * xz + cx;
-                vf[x] = fy * yz + cy;
-                zs[x] = pz;
-                ray[x] = (1.0 + xz * xz + yz * yz).sqrt();
+    let (wi, wf, hf) = (w as i32, w as f32, h as f32);
+    assert_eq!(depth.len(), (w * h) as usize);
+    let (lx, ly, lz) = (&LOCAL_XYZ[0], &LOCAL_XYZ[1], &LOCAL_XYZ[2]);
+    let mut pix = [0i32; BLOCK_VOXELS];
+    let mut zs = [0f32; BLOCK_VOXELS];
+    let mut ray = [0f32; BLOCK_VOXELS];
+    // Pass 1: camera coordinates, pixel index (−1 outside the image), depth
+    // along the axis and the along-ray factor. The inside test runs on
+    // floats, so the casts only see in-range values.
+    for i in 0..BLOCK_VOXELS {
+        let (x, y, z) = (lx[i], ly[i], lz[i]);
+        let px = base.x + dx.x * x + dy.x * y + dz.x * z;
+        let py = base.y + dx.y * x + dy.y * y + dz.y * z;
+        let pz = base.z + dx.z * x + dy.z * y + dz.z * z;
+        let iz = 1.0 / pz;
+        let (xz, yz) = (px * iz, py * iz);
+        let uf = fx * xz + cx;
+        let vf = fy * yz + cy;
+        let inside = (pz > 1e-4) & (uf >= 0.0) & (vf >= 0.0) & (uf < wf) & (vf < hf);
+        let (uc, vc) = if inside { (uf, vf) } else { (0.0, 0.0) };
+        let idx = (vc as i32) * wi + (uc as i32);
+        pix[i] = if inside { idx } else { -1 };
+        zs[i] = pz;
+        ray[i] = (1.0 + xz * xz + yz * yz).sqrt();
+    }
+    // Pass 2: gather depth (0 outside the image).
+    let mut dd = [0f32; BLOCK_VOXELS];
+    for i in 0..BLOCK_VOXELS {
+        // SAFETY: pix[i] is −1 or vi·w + ui with 0 ≤ ui < w and 0 ≤ vi < h,
+        // so max(0) lies in 0..w·h = depth.len() (asserted above).
+        let d = unsafe { *depth.get_unchecked(pix[i].max(0) as usize) };
+        dd[i] = if pix[i] >= 0 { d } else { 0.0 };
+    }
+    // Pass 3: the along-ray update; `near` marks voxels inside the band
+    // (these also take colour).
+    let mut near = [false; BLOCK_VOXELS];
+    let (ts, ws) = (&mut vox.tsdf[..BLOCK_VOXELS], &mut vox.weight[..BLOCK_VOXELS]);
+    let (dmin, dmax, wmax) = (p.depth_min_m, p.depth_max_m, p.max_weight);
+    for i in 0..BLOCK_VOXELS {
+        let d = dd[i];
+        let diff = (d - zs[i]) * ray[i];
+        let update = (d > 0.0) & (d >= dmin) & (d <= dmax) & (diff > -trunc);
+        let t = (diff * inv_trunc).min(1.0);
+        let nw = ws[i] + 1.0;
+        let new_tsdf = ts[i] + (t - ts[i]) / nw;
+        ts[i] = if update { new_tsdf } else { ts[i] };
+        ws[i] = if update { nw.min(wmax) } else { ws[i] };
+        near[i] = update & (diff < trunc);
+    }
+    if color.is_empty() {
+        return;
+    }
+    let cs = &mut vox.color[..BLOCK_VOXELS];
+    for i in 0..BLOCK_VOXELS {
+        if near[i] {
+            // Integer running mean in 16.16 fixed point; colour has its own
+            // count so free-space updates never darken it.
+            let pi = pix[i] as usize;
+            let c = &color[3 * pi..3 * pi + 3];
+            let r = COLOR_RECIP[cs[i][3] as usize];
+            for ch in 0..3 {
+                let old = cs[i][ch] as i32;
+                cs[i][ch] = (old + (((c[ch] as i32 - old) * r + 32768) >> 16)) as u8;
             }
-            for x in 0..BLOCK {
-                let (ui, vi) = (uf[x] as i32, vf[x] as i32);
-                let inside = (zs[x] > 1e-4) & (uf[x] >= 0.0) & (vf[x] >= 0.0) & (ui < wi) & (vi < hi);
-                pix[x] = if inside { vi * wi + ui } else { -1 };
-            }
-            // Pass 2, vectorised: gather depth, then branch-free tsdf/weight
-            // updates on the row's 8 lanes (mispredicted branches at the
-            // band's edges cost more than the arithmetic).
-            let r0 = BLOCK * (y + BLOCK * z);
-            let mut dd = [0f32; BLOCK];
-            for x in 0..BLOCK {
-                dd[x] = depth[pix[x].max(0) as usize];
-            }
-            let mut upd = [false; BLOCK];
-            let mut near = [false; BLOCK];
-            {
-                let ts = &mut vox.tsdf[r0..r0 + BLOCK];
-                let ws = &mut vox.weight[r0..r0 + BLOCK];
-                for x in 0..BLOCK {
-                    let d = dd[x];
-                    let diff = (d - zs[x]) * ray[x];
-                    let update = (pix[x] >= 0) & (d >= p.depth_min_m) & (d <= p.depth_max_m) & (diff > -trunc);
-                    let t = (diff * inv_trunc).min(1.0);
-                    let nw = ws[x] + 1.0;
-                    let new_tsdf = ts[x] + (t - ts[x]) / nw;
-                    ts[x] = if update { new_tsdf } else { ts[x] };
-                    ws[x] = if update { nw.min(p.max_weight) } else { ws[x] };
-                    upd[x] = update;
-                    near[x] = diff < trunc;
-                }
-            }
-            if !color.is_empty() {
-                let cs = &mut vox.color[r0..r0 + BLOCK];
-                for x in 0..BLOCK {
-                    if upd[x] & near[x] {
-                        // Integer running mean in 16.16 fixed point; colour has its own
-                        // count so free-space updates never darken it.
-                        let pi = pix[x] as usize;
-                        let c = &color[3 * pi..3 * pi + 3];
-                        let r = COLOR_RECIP[cs[x][3] as usize];
-                        for ch in 0..3 {
-                            let old = cs[x][ch] as i32;
-                            cs[x][ch] = (old + (((c[ch] as i32 - old) * r + 32768) >> 16)) as u8;
-                        }
-                        cs[x][3] = cs[x][3].saturating_add(1);
-                    }
-                }
-            }
+            cs[i][3] = cs[i][3].saturating_add(1);
         }
     }
 }
