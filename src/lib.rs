@@ -9,6 +9,7 @@ pub mod consistency;
 pub mod datasets;
 pub mod error;
 pub mod geometry;
+pub mod nn;
 pub mod io;
 pub mod report;
 pub mod stages;

@@ -1,0 +1,228 @@
+//! The layers of the 3DMatch network, forward and backward, on dense
+//! channels-last volumes: voxel `(x, y, z)` of a `d³` volume with `c`
+//! channels holds its channels at `((z·d + y)·d + x)·c ..`, x fastest.
+//!
+//! conv3d (3³ kernel, stride 1, no padding) is an im2col GEMM on faer:
+//! the column matrix is K × N column-major (K = 27·Cin taps of one output
+//! voxel contiguous, N = output voxels), the weights are Cout × K
+//! column-major (memory `[k][cout]`), so `out = W · col` lands directly in
+//! channels-last order (`out[n·Cout + co]`). Backward: `dW += dOut · colᵀ`,
+//! `dcol = Wᵀ · dOut`, then col2im scatters `dcol` into the input gradient.
+
+use faer::linalg::matmul::matmul;
+use faer::{Accum, MatMut, MatRef, Par};
+
+/// Taps of a 3³ kernel, `t = (kz·3 + ky)·3 + kx`.
+pub const TAPS: usize = 27;
+
+/// A 3³ convolution with bias.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Conv3 {
+    pub cin: usize,
+    pub cout: usize,
+    /// `[k][cout]`, k = tap·cin + ci (see the module docs).
+    pub w: Vec<f32>,
+    pub b: Vec<f32>,
+}
+
+impl Conv3 {
+    pub fn zeros(cin: usize, cout: usize) -> Self {
+        Conv3 { cin, cout, w: vec![0.0; TAPS * cin * cout], b: vec![0.0; cout] }
+    }
+
+    pub fn k(&self) -> usize {
+        TAPS * self.cin
+    }
+
+    /// Weight at (output channel, input channel, kz, ky, kx) — the order of
+    /// PyTorch's and Marvin's weight tensors.
+    pub fn weight_index(&self, co: usize, ci: usize, kz: usize, ky: usize, kx: usize) -> usize {
+        let tap = (kz * 3 + ky) * 3 + kx;
+        (tap * self.cin + ci) * self.cout + co
+    }
+
+    pub fn params(&self) -> usize {
+        self.w.len() + self.b.len()
+    }
+}
+
+/// Output side of a valid 3³ convolution on a `d³` input.
+pub fn conv_out(d: usize) -> usize {
+    d - 2
+}
+
+/// im2col: `col[n·K + tap·cin + ci] = input[voxel(n) + offset(tap), ci]`.
+pub fn im2col(input: &[f32], d: usize, cin: usize, col: &mut [f32]) {
+    let o = conv_out(d);
+    let k = TAPS * cin;
+    debug_assert_eq!(input.len(), d * d * d * cin);
+    debug_assert!(col.len() >= o * o * o * k);
+    let mut n = 0;
+    for z in 0..o {
+        for y in 0..o {
+            for x in 0..o {
+                let dst = &mut col[n * k..(n + 1) * k];
+                let mut t = 0;
+                for kz in 0..3 {
+                    for ky in 0..3 {
+                        // The three kx taps are contiguous in the input.
+                        let src = (((z + kz) * d + y + ky) * d + x) * cin;
+                        dst[t..t + 3 * cin].copy_from_slice(&input[src..src + 3 * cin]);
+                        t += 3 * cin;
+                    }
+                }
+                n += 1;
+            }
+        }
+    }
+}
+
+/// col2im: the adjoint of `im2col`, accumulating into `grad_in`.
+pub fn col2im(dcol: &[f32], d: usize, cin: usize, grad_in: &mut [f32]) {
+    let o = conv_out(d);
+    let k = TAPS * cin;
+    let mut n = 0;
+    for z in 0..o {
+        for y in 0..o {
+            for x in 0..o {
+                let src = &dcol[n * k..(n + 1) * k];
+                let mut t = 0;
+                for kz in 0..3 {
+                    for ky in 0..3 {
+                        let dst = (((z + kz) * d + y + ky) * d + x) * cin;
+                        for (g, s) in grad_in[dst..dst + 3 * cin].iter_mut().zip(&src[t..t + 3 * cin]) {
+                            *g += s;
+                        }
+                        t += 3 * cin;
+                    }
+                }
+                n += 1;
+            }
+        }
+    }
+}
+
+/// Forward of `conv` on a `d³ × cin` input into `out` (`(d−2)³ × cout`),
+/// using `col` as scratch; `relu` clamps the output at 0.
+pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, out: &mut [f32], relu: bool) {
+    let o = conv_out(d);
+    let n = o * o * o;
+    let k = conv.k();
+    col.resize(n * k, 0.0);
+    im2col(input, d, conv.cin, col);
+    let out = &mut out[..n * conv.cout];
+    for v in out.chunks_exact_mut(conv.cout) {
+        v.copy_from_slice(&conv.b);
+    }
+    let dst = MatMut::from_column_major_slice_mut(out, conv.cout, n);
+    let lhs = MatRef::from_column_major_slice(&conv.w, conv.cout, k);
+    let rhs = MatRef::from_column_major_slice(&col[..n * k], k, n);
+    matmul(dst, Accum::Add, lhs, rhs, 1.0f32, Par::Seq);
+    if relu {
+        for v in out.iter_mut() {
+            *v = v.max(0.0);
+        }
+    }
+}
+
+/// Backward of `conv`: given the input (`d³ × cin`) and the gradient of the
+/// pre-activation output `g` (`(d−2)³ × cout`), accumulates the weight and
+/// bias gradients into `grad` and, when `grad_in` is given, writes the
+/// input gradient there (overwriting).
+pub fn conv_backward(
+    conv: &Conv3,
+    input: &[f32],
+    d: usize,
+    g: &[f32],
+    col: &mut Vec<f32>,
+    grad: &mut Conv3,
+    grad_in: Option<&mut [f32]>,
+) {
+    let o = conv_out(d);
+    let n = o * o * o;
+    let k = conv.k();
+    col.resize(n * k, 0.0);
+    im2col(input, d, conv.cin, col);
+    for gv in g.chunks_exact(conv.cout) {
+        for (b, x) in grad.b.iter_mut().zip(gv) {
+            *b += x;
+        }
+    }
+    let gm = MatRef::from_column_major_slice(&g[..n * conv.cout], conv.cout, n);
+    {
+        // dW (Cout × K) += G (Cout × N) · colᵀ (N × K)
+        let dw = MatMut::from_column_major_slice_mut(&mut grad.w, conv.cout, k);
+        let colt = MatRef::from_column_major_slice(&col[..n * k], k, n).transpose();
+        matmul(dw, Accum::Add, gm, colt, 1.0f32, Par::Seq);
+    }
+    if let Some(grad_in) = grad_in {
+        // dcol (K × N) = Wᵀ (K × Cout) · G (Cout × N), reusing `col`.
+        let wt = MatRef::from_column_major_slice(&conv.w, conv.cout, k).transpose();
+        let dcol = MatMut::from_column_major_slice_mut(&mut col[..n * k], k, n);
+        matmul(dcol, Accum::Replace, wt, gm, 1.0f32, Par::Seq);
+        grad_in.iter_mut().for_each(|v| *v = 0.0);
+        col2im(col, d, conv.cin, grad_in);
+    }
+}
+
+/// 2³ max-pooling with stride 2 on a `d³ × c` volume (d even); `arg` records
+/// the winning input index per output for the backward pass.
+pub fn maxpool_forward(input: &[f32], d: usize, c: usize, out: &mut [f32], arg: &mut Vec<u32>) {
+    let o = d / 2;
+    arg.resize(o * o * o * c, 0);
+    for z in 0..o {
+        for y in 0..o {
+            for x in 0..o {
+                let dst = ((z * o + y) * o + x) * c;
+                for ch in 0..c {
+                    let mut best = f32::NEG_INFINITY;
+                    let mut bi = 0;
+                    for (dz, dy, dx) in CORNERS {
+                        let i = (((2 * z + dz) * d + 2 * y + dy) * d + 2 * x + dx) * c + ch;
+                        if input[i] > best {
+                            best = input[i];
+                            bi = i;
+                        }
+                    }
+                    out[dst + ch] = best;
+                    arg[dst + ch] = bi as u32;
+                }
+            }
+        }
+    }
+}
+
+const CORNERS: [(usize, usize, usize); 8] =
+    [(0, 0, 0), (0, 0, 1), (0, 1, 0), (0, 1, 1), (1, 0, 0), (1, 0, 1), (1, 1, 0), (1, 1, 1)];
+
+/// Backward of max-pooling: routes each output gradient to its winner.
+pub fn maxpool_backward(g: &[f32], arg: &[u32], grad_in: &mut [f32]) {
+    grad_in.iter_mut().for_each(|v| *v = 0.0);
+    for (gv, &a) in g.iter().zip(arg) {
+        grad_in[a as usize] += gv;
+    }
+}
+
+/// The contrastive loss of a pair (Hadsell et al. 2006, as in 3DMatch's
+/// Marvin model): `½·d²` for a match, `½·max(0, m − d)²` for a non-match,
+/// `d = ‖a − b‖`. Returns the loss and writes ∂L/∂a (∂L/∂b is its negative).
+pub fn contrastive(a: &[f32], b: &[f32], is_match: bool, margin: f32, grad_a: &mut [f32]) -> f32 {
+    let d2: f32 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+    let d = d2.sqrt();
+    if is_match {
+        for ((g, x), y) in grad_a.iter_mut().zip(a).zip(b) {
+            *g = x - y;
+        }
+        0.5 * d2
+    } else if d < margin {
+        // ∂/∂a ½(m − d)² = −(m − d)·(a − b)/d
+        let s = if d > 1e-12 { -(margin - d) / d } else { 0.0 };
+        for ((g, x), y) in grad_a.iter_mut().zip(a).zip(b) {
+            *g = s * (x - y);
+        }
+        0.5 * (margin - d) * (margin - d)
+    } else {
+        grad_a.iter_mut().for_each(|g| *g = 0.0);
+        0.0
+    }
+}

@@ -1,0 +1,422 @@
+//! The 3DMatch descriptor network (Zeng et al. 2017, Sec. 4 and appendix),
+//! written by hand on faer GEMM:
+//!
+//! ```text
+//! 1×30³ TDF → conv(64) → conv(64) → maxpool 2 → conv(128) → conv(128)
+//!           → conv(256) → conv(256) → conv(512) → conv(512) → 512-d
+//! ```
+//!
+//! every conv 3³, stride 1, no padding, ReLU after all but the last, no
+//! normalisation. The channel counts are the paper's times a width
+//! multiplier (1.0 = the paper; the descriptor has `512 · width`
+//! dimensions). One patch's forward runs single-threaded (`Par::Seq`
+//! GEMMs); batches are parallel across patches (rayon), which beat batching
+//! patches into one GEMM on this machine (CRATES.md).
+
+pub mod layers;
+pub mod marvin;
+pub mod weights;
+
+use layers::{conv_backward, conv_forward, conv_out, maxpool_backward, maxpool_forward, Conv3};
+use rayon::prelude::*;
+
+/// Side of the input patch (voxels).
+pub const PATCH: usize = 30;
+pub const PATCH_VOXELS: usize = PATCH * PATCH * PATCH;
+/// The paper's channel counts.
+pub const BASE_CHANNELS: [usize; 8] = [64, 64, 128, 128, 256, 256, 512, 512];
+/// The max-pool follows this conv (0-based).
+const POOL_AFTER: usize = 1;
+
+/// Channel counts at width multiplier `width` (each at least 1).
+pub fn channels(width: f64) -> [usize; 8] {
+    BASE_CHANNELS.map(|c| ((c as f64 * width).round() as usize).max(1))
+}
+
+/// Where the weights came from (stored in the weights file's header).
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    /// Training data (scenes, configs) in words.
+    pub data: String,
+    /// SGD iterations (batches) trained.
+    pub iterations: u64,
+    pub seed: u64,
+    /// Free text (validation FPR, training time, …).
+    pub note: String,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Network {
+    pub width: f64,
+    pub convs: Vec<Conv3>,
+    pub provenance: Provenance,
+}
+
+/// Per-thread buffers for one patch's forward and backward pass.
+#[derive(Default)]
+pub struct Workspace {
+    /// Input patch then every layer's output (after ReLU; after pooling for
+    /// the pool slot): `acts[0]` input, `acts[i+1]` conv i, `pooled` the pool.
+    acts: Vec<Vec<f32>>,
+    pooled: Vec<f32>,
+    arg: Vec<u32>,
+    col: Vec<f32>,
+    g: Vec<f32>,
+    g2: Vec<f32>,
+}
+
+impl Network {
+    /// Xavier/Glorot-uniform initialisation (`U(±sqrt(6 / (fan_in + fan_out)))`,
+    /// fans counting the 27 taps), zero biases, seeded.
+    pub fn new(width: f64, seed: u64) -> Self {
+        let ch = channels(width);
+        let mut rng = crate::util::rng::Rng::new(seed);
+        let mut convs = Vec::with_capacity(8);
+        let mut cin = 1;
+        for &cout in &ch {
+            let mut c = Conv3::zeros(cin, cout);
+            let a = (6.0 / (27.0 * (cin + cout) as f64)).sqrt();
+            for w in &mut c.w {
+                *w = rng.range(-a, a) as f32;
+            }
+            convs.push(c);
+            cin = cout;
+        }
+        Network { width, convs, provenance: Provenance::default() }
+    }
+
+    pub fn descriptor_dim(&self) -> usize {
+        self.convs.last().map(|c| c.cout).unwrap_or(0)
+    }
+
+    pub fn params(&self) -> usize {
+        self.convs.iter().map(|c| c.params()).sum()
+    }
+
+    /// Multiply-adds of one patch's forward pass.
+    pub fn macs_per_patch(&self) -> u64 {
+        let mut d = PATCH;
+        let mut total = 0u64;
+        for (i, c) in self.convs.iter().enumerate() {
+            let o = conv_out(d);
+            total += (o * o * o * c.k() * c.cout) as u64;
+            d = if i == POOL_AFTER { o / 2 } else { o };
+        }
+        total
+    }
+
+    /// A zeroed copy (same shapes) for gradient accumulation.
+    pub fn zeros_like(&self) -> Vec<Conv3> {
+        self.convs.iter().map(|c| Conv3::zeros(c.cin, c.cout)).collect()
+    }
+
+    /// Forward one 30³ patch; the descriptor is left in the workspace
+    /// (`ws.output()`), and every activation is kept for `backward`.
+    pub fn forward(&self, patch: &[f32], ws: &mut Workspace) {
+        assert_eq!(patch.len(), PATCH_VOXELS, "a 3DMatch patch is 30³ voxels");
+        let n = self.convs.len();
+        ws.acts.resize_with(n + 1, Vec::new);
+        ws.acts[0].clear();
+        ws.acts[0].extend_from_slice(patch);
+        let mut d = PATCH;
+        for i in 0..n {
+            let c = &self.convs[i];
+            let o = conv_out(d);
+            let (before, after) = ws.acts.split_at_mut(i + 1);
+            let input: &[f32] = if i == POOL_AFTER + 1 { &ws.pooled } else { &before[i] };
+            let out = &mut after[0];
+            out.resize(o * o * o * c.cout, 0.0);
+            conv_forward(c, input, d, &mut ws.col, out, i + 1 < n);
+            d = o;
+            if i == POOL_AFTER {
+                let p = d / 2;
+                ws.pooled.resize(p * p * p * c.cout, 0.0);
+                maxpool_forward(&ws.acts[i + 1], d, c.cout, &mut ws.pooled, &mut ws.arg);
+                d = p;
+            }
+        }
+    }
+
+    /// Backward from ∂L/∂descriptor after a `forward` with the same
+    /// workspace; accumulates into `grads`.
+    pub fn backward(&self, grad_out: &[f32], ws: &mut Workspace, grads: &mut [Conv3]) {
+        let n = self.convs.len();
+        // Input side of every conv.
+        let mut sides = [0usize; 8];
+        let mut d = PATCH;
+        for (i, side) in sides.iter_mut().enumerate().take(n) {
+            *side = d;
+            d = conv_out(d);
+            if i == POOL_AFTER {
+                d /= 2;
+            }
+        }
+        ws.g.clear();
+        ws.g.extend_from_slice(grad_out);
+        for i in (0..n).rev() {
+            let c = &self.convs[i];
+            // ReLU: the gradient passes where the output was positive.
+            if i + 1 < n {
+                for (g, &a) in ws.g.iter_mut().zip(&ws.acts[i + 1]) {
+                    if a <= 0.0 {
+                        *g = 0.0;
+                    }
+                }
+            }
+            let d = sides[i];
+            let input: &[f32] = if i == POOL_AFTER + 1 { &ws.pooled } else { &ws.acts[i] };
+            if i == 0 {
+                conv_backward(c, input, d, &ws.g, &mut ws.col, &mut grads[i], None);
+                break;
+            }
+            ws.g2.resize(d * d * d * c.cin, 0.0);
+            conv_backward(c, input, d, &ws.g, &mut ws.col, &mut grads[i], Some(&mut ws.g2));
+            if i == POOL_AFTER + 1 {
+                // Through the pool to the full-resolution conv output.
+                let full = ws.acts[i].len();
+                ws.g.resize(full, 0.0);
+                maxpool_backward(&ws.g2, &ws.arg, &mut ws.g);
+            } else {
+                std::mem::swap(&mut ws.g, &mut ws.g2);
+            }
+        }
+    }
+
+    /// Describe patches (each 30³, concatenated), in parallel across
+    /// patches; returns `count × descriptor_dim` row-major.
+    pub fn describe(&self, patches: &[f32]) -> Vec<f32> {
+        let dim = self.descriptor_dim();
+        let count = patches.len() / PATCH_VOXELS;
+        let mut out = vec![0f32; count * dim];
+        out.par_chunks_mut(dim).zip(patches.par_chunks(PATCH_VOXELS)).for_each_init(Workspace::default, |ws, (o, p)| {
+            self.forward(p, ws);
+            o.copy_from_slice(ws.output());
+        });
+        out
+    }
+}
+
+impl Workspace {
+    /// The descriptor of the last forward pass.
+    pub fn output(&self) -> &[f32] {
+        self.acts.last().map(|v| v.as_slice()).unwrap_or(&[])
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::layers::*;
+    use super::*;
+    use crate::util::rng::Rng;
+
+    fn random(n: usize, rng: &mut Rng) -> Vec<f32> {
+        (0..n).map(|_| rng.range(-1.0, 1.0) as f32).collect()
+    }
+
+    /// Central difference of `f` at `x[i]` (f64 accumulation of an f32 function).
+    fn numeric(x: &mut [f32], i: usize, eps: f32, f: &mut dyn FnMut(&[f32]) -> f64) -> f64 {
+        let keep = x[i];
+        x[i] = keep + eps;
+        let up = f(x);
+        x[i] = keep - eps;
+        let down = f(x);
+        x[i] = keep;
+        (up - down) / (2.0 * eps as f64)
+    }
+
+    fn close(analytic: f64, numeric: f64, tol: f64) -> bool {
+        (analytic - numeric).abs() <= tol * (1.0 + analytic.abs().max(numeric.abs()))
+    }
+
+    #[test]
+    fn conv_gradients_match_finite_differences() {
+        let mut rng = Rng::new(7);
+        let (d, cin, cout) = (5, 2, 3);
+        let mut conv = Conv3::zeros(cin, cout);
+        conv.w = random(conv.w.len(), &mut rng);
+        conv.b = random(cout, &mut rng);
+        let input = random(d * d * d * cin, &mut rng);
+        let o = conv_out(d);
+        let r = random(o * o * o * cout, &mut rng);
+        let loss = |conv: &Conv3, input: &[f32]| -> f64 {
+            let mut col = Vec::new();
+            let mut out = vec![0.0; o * o * o * cout];
+            conv_forward(conv, input, d, &mut col, &mut out, false);
+            out.iter().zip(&r).map(|(a, b)| (*a as f64) * (*b as f64)).sum()
+        };
+        let mut grad = Conv3::zeros(cin, cout);
+        let mut gin = vec![0.0; input.len()];
+        conv_backward(&conv, &input, d, &r, &mut Vec::new(), &mut grad, Some(&mut gin));
+        for i in 0..conv.w.len() {
+            let mut c = conv.clone();
+            let n = numeric(&mut c.w, i, 1e-2, &mut |w| {
+                let mut cc = conv.clone();
+                cc.w.copy_from_slice(w);
+                loss(&cc, &input)
+            });
+            assert!(close(grad.w[i] as f64, n, 1e-3), "dW[{i}] {} vs {n}", grad.w[i]);
+        }
+        for i in 0..cout {
+            let mut b = conv.b.clone();
+            let n = numeric(&mut b, i, 1e-2, &mut |b| {
+                let mut cc = conv.clone();
+                cc.b.copy_from_slice(b);
+                loss(&cc, &input)
+            });
+            assert!(close(grad.b[i] as f64, n, 1e-3), "db[{i}] {} vs {n}", grad.b[i]);
+        }
+        let mut x = input.clone();
+        for i in 0..x.len() {
+            let n = numeric(&mut x, i, 1e-2, &mut |x| loss(&conv, x));
+            assert!(close(gin[i] as f64, n, 1e-3), "dx[{i}] {} vs {n}", gin[i]);
+        }
+    }
+
+    #[test]
+    fn maxpool_and_relu_gradients_match_finite_differences() {
+        let mut rng = Rng::new(8);
+        let (d, c) = (4, 3);
+        let input = random(d * d * d * c, &mut rng);
+        let o = d / 2;
+        let r = random(o * o * o * c, &mut rng);
+        let loss = |x: &[f32]| -> f64 {
+            let mut out = vec![0.0; o * o * o * c];
+            let mut arg = Vec::new();
+            maxpool_forward(x, d, c, &mut out, &mut arg);
+            out.iter().zip(&r).map(|(a, b)| (a.max(0.0) as f64) * (*b as f64)).sum()
+        };
+        let mut out = vec![0.0; o * o * o * c];
+        let mut arg = Vec::new();
+        maxpool_forward(&input, d, c, &mut out, &mut arg);
+        let g: Vec<f32> = r.iter().zip(&out).map(|(r, o)| if *o > 0.0 { *r } else { 0.0 }).collect();
+        let mut gin = vec![0.0; input.len()];
+        maxpool_backward(&g, &arg, &mut gin);
+        let mut x = input.clone();
+        for i in 0..x.len() {
+            let n = numeric(&mut x, i, 1e-3, &mut |x| loss(x));
+            assert!(close(gin[i] as f64, n, 1e-2), "dx[{i}] {} vs {n}", gin[i]);
+        }
+    }
+
+    #[test]
+    fn contrastive_gradient_matches_finite_differences() {
+        let mut rng = Rng::new(9);
+        for &(is_match, scale) in &[(true, 1.0f32), (false, 0.2), (false, 2.0)] {
+            let a: Vec<f32> = random(6, &mut rng).iter().map(|v| v * scale).collect();
+            let b: Vec<f32> = random(6, &mut rng).iter().map(|v| v * scale).collect();
+            let mut g = vec![0.0; 6];
+            contrastive(&a, &b, is_match, 1.0, &mut g);
+            let mut x = a.clone();
+            for i in 0..6 {
+                let n = numeric(&mut x, i, 1e-3, &mut |x| contrastive(x, &b, is_match, 1.0, &mut [0.0; 6]) as f64);
+                assert!(close(g[i] as f64, n, 1e-2), "match {is_match} scale {scale}: {} vs {n}", g[i]);
+            }
+        }
+    }
+
+    fn tiny() -> Network {
+        let mut net = Network::new(1.0 / 32.0, 3);
+        // Non-zero biases so ReLUs are not all on one side.
+        let mut rng = Rng::new(4);
+        for c in &mut net.convs {
+            for b in &mut c.b {
+                *b = rng.range(0.0, 0.1) as f32;
+            }
+        }
+        net
+    }
+
+    #[test]
+    fn network_gradients_match_finite_differences() {
+        let net = tiny();
+        let mut rng = Rng::new(5);
+        let pa: Vec<f32> = (0..PATCH_VOXELS).map(|_| rng.uniform() as f32).collect();
+        let pb: Vec<f32> = (0..PATCH_VOXELS).map(|_| rng.uniform() as f32).collect();
+        let loss = |net: &Network| -> f64 {
+            let mut ws = Workspace::default();
+            net.forward(&pa, &mut ws);
+            let a = ws.output().to_vec();
+            net.forward(&pb, &mut ws);
+            let b = ws.output().to_vec();
+            contrastive(&a, &b, true, 1.0, &mut vec![0.0; a.len()]) as f64
+        };
+        // Analytic: backward both branches of the siamese pair.
+        let mut ws = Workspace::default();
+        net.forward(&pa, &mut ws);
+        let a = ws.output().to_vec();
+        let mut wb = Workspace::default();
+        net.forward(&pb, &mut wb);
+        let b = wb.output().to_vec();
+        let mut ga = vec![0.0; a.len()];
+        contrastive(&a, &b, true, 1.0, &mut ga);
+        let gb: Vec<f32> = ga.iter().map(|v| -v).collect();
+        let mut grads = net.zeros_like();
+        net.backward(&ga, &mut ws, &mut grads);
+        net.backward(&gb, &mut wb, &mut grads);
+        let mut checked = 0;
+        for layer in 0..net.convs.len() {
+            let len = net.convs[layer].w.len();
+            for s in 0..6 {
+                let i = (s * 7919 + layer * 31) % len;
+                let mut w = net.convs[layer].w.clone();
+                let n = numeric(&mut w, i, 1e-3, &mut |w| {
+                    let mut nn = net.clone();
+                    nn.convs[layer].w.copy_from_slice(w);
+                    loss(&nn)
+                });
+                let an = grads[layer].w[i] as f64;
+                assert!(close(an, n, 3e-2), "layer {layer} w[{i}]: {an} vs {n}");
+                checked += 1;
+            }
+            let mut bias = net.convs[layer].b.clone();
+            let n = numeric(&mut bias, 0, 1e-3, &mut |b| {
+                let mut nn = net.clone();
+                nn.convs[layer].b.copy_from_slice(b);
+                loss(&nn)
+            });
+            let an = grads[layer].b[0] as f64;
+            assert!(close(an, n, 3e-2), "layer {layer} b[0]: {an} vs {n}");
+        }
+        assert_eq!(checked, 48);
+    }
+
+    #[test]
+    fn forward_is_deterministic_and_batch_independent() {
+        let net = Network::new(1.0 / 16.0, 11);
+        let mut rng = Rng::new(12);
+        let patches: Vec<f32> = (0..3 * PATCH_VOXELS).map(|_| rng.uniform() as f32).collect();
+        let all = net.describe(&patches);
+        let again = net.describe(&patches);
+        assert_eq!(all, again);
+        let one = net.describe(&patches[PATCH_VOXELS..2 * PATCH_VOXELS]);
+        assert_eq!(&all[net.descriptor_dim()..2 * net.descriptor_dim()], &one[..]);
+        assert!(all.iter().all(|v| v.is_finite()));
+        assert!(all.iter().any(|v| *v != 0.0));
+    }
+
+    #[test]
+    fn weights_round_trip_in_both_formats() {
+        let mut net = Network::new(1.0 / 8.0, 13);
+        net.provenance = Provenance { data: "test".into(), iterations: 5, seed: 13, note: "n".into() };
+        let bytes = weights::to_bytes(&net);
+        let back = weights::from_bytes(&bytes, std::path::Path::new("x.mfnet")).unwrap();
+        assert_eq!(back, net);
+        let m = marvin::write_tensors(&marvin::to_tensors(&net));
+        let back = marvin::from_bytes(&m, std::path::Path::new("x.marvin")).unwrap();
+        assert_eq!(back.convs, net.convs);
+        assert_eq!(back.width, net.width);
+        // Truncated files are clear errors.
+        assert!(weights::from_bytes(&bytes[..bytes.len() - 1], std::path::Path::new("x.mfnet")).is_err());
+        assert!(marvin::from_bytes(&m[..m.len() - 3], std::path::Path::new("x.marvin")).is_err());
+    }
+
+    #[test]
+    fn macs_match_the_papers_network() {
+        // The paper's network: ≈ 3.2 G multiply-adds per patch.
+        let net = Network::new(1.0, 1);
+        let g = net.macs_per_patch() as f64 / 1e9;
+        assert!((3.0..3.4).contains(&g), "{g} G MACs");
+        assert_eq!(net.descriptor_dim(), 512);
+    }
+}
