@@ -357,6 +357,9 @@ mod tests {
         let mut checked = 0;
         for layer in 0..net.convs.len() {
             let len = net.convs[layer].w.len();
+            // Tolerances relative to the layer's gradient scale, not to 1:
+            // these gradients are small.
+            let scale = grads[layer].w.iter().map(|v| v.abs() as f64).fold(0.0, f64::max).max(1e-12);
             for s in 0..6 {
                 let i = (s * 7919 + layer * 31) % len;
                 let mut w = net.convs[layer].w.clone();
@@ -366,17 +369,18 @@ mod tests {
                     loss(&nn)
                 });
                 let an = grads[layer].w[i] as f64;
-                assert!(close(an, n, 3e-2), "layer {layer} w[{i}]: {an} vs {n}");
+                assert!((an - n).abs() <= 2e-2 * scale, "layer {layer} w[{i}]: {an} vs {n} (scale {scale})");
                 checked += 1;
             }
             let mut bias = net.convs[layer].b.clone();
-            let n = numeric(&mut bias, 0, 1e-3, &mut |b| {
+            let n = numeric(&mut bias, 0, 1e-4, &mut |b| {
                 let mut nn = net.clone();
                 nn.convs[layer].b.copy_from_slice(b);
                 loss(&nn)
             });
             let an = grads[layer].b[0] as f64;
-            assert!(close(an, n, 3e-2), "layer {layer} b[0]: {an} vs {n}");
+            let bscale = grads[layer].b.iter().map(|v| v.abs() as f64).fold(scale, f64::max);
+            assert!((an - n).abs() <= 2e-2 * bscale, "layer {layer} b[0]: {an} vs {n}");
         }
         assert_eq!(checked, 48);
     }
