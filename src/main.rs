@@ -101,12 +101,50 @@ enum Command {
         /// PLY file (ASCII or binary little-endian)
         file: PathBuf,
     },
+    /// Benchmarks: descriptor network throughput, keypoint matching (FPR at 95 % recall)
+    Bench {
+        #[command(subcommand)]
+        what: BenchCommand,
+    },
     /// Load and validate a scene or pipeline config and print the resolved values
     Check {
         /// Scene file, or a pipeline config with --pipeline
         file: PathBuf,
         #[arg(long)]
         pipeline: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Forward patches/s of the 3DMatch network (random TDF patches unless --input)
+    Convnet {
+        /// Width multiplier (1.0 = the paper's 64…512 channels); ignored with --weights
+        #[arg(long, default_value_t = 0.25)]
+        width: f64,
+        /// Patches per batch (1 = one patch at a time, threads inside the GEMMs)
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        /// Patches per run
+        #[arg(long, default_value_t = 256)]
+        patches: usize,
+        #[arg(long, default_value_t = 3)]
+        runs: usize,
+        /// Weights file (.mfnet or Marvin .marvin)
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Save the weights used (for a peer to load)
+        #[arg(long)]
+        save_weights: Option<PathBuf>,
+        /// Raw f32 LE patches (30³ each) to describe
+        #[arg(long)]
+        input: Option<PathBuf>,
+        /// Write the descriptors as raw f32 LE
+        #[arg(long)]
+        output: Option<PathBuf>,
+        /// Print one JSON object
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -278,6 +316,29 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             });
             println!("{v}");
         }
+        Command::Bench { what } => match what {
+            BenchCommand::Convnet { width, batch, patches, runs, weights, save_weights, input, output, json } => {
+                let b = matchfuse::bench::convnet::ConvnetBench {
+                    width,
+                    batch,
+                    patches,
+                    runs,
+                    weights,
+                    save_weights,
+                    input,
+                    output,
+                };
+                let r = matchfuse::bench::convnet::run(&b)?;
+                if json {
+                    println!("{}", serde_json::to_string(&r)?);
+                } else {
+                    println!(
+                        "convnet width {} ({:?}, {} parameters, {:.2} GFLOP/patch), batch {}, {} threads: {:.2} ms/patch, {:.0} patches/s, {:.1} GFLOP/s (median of {} runs over {} patches)",
+                        r.width, r.channels, r.params, r.gflop_per_patch, r.batch, r.threads, r.ms_per_patch_median, r.patches_per_s, r.gflop_per_s, r.runs_ms_per_patch.len(), r.patches
+                    );
+                }
+            }
+        },
         Command::Check { file, pipeline } => {
             if pipeline {
                 let p = config::load_pipeline(&file)?;

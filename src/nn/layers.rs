@@ -54,28 +54,40 @@ pub fn conv_out(d: usize) -> usize {
 /// im2col: `col[n·K + tap·cin + ci] = input[voxel(n) + offset(tap), ci]`.
 pub fn im2col(input: &[f32], d: usize, cin: usize, col: &mut [f32]) {
     let o = conv_out(d);
+    im2col_range(input, d, cin, 0, o * o * o, col);
+}
+
+/// im2col of output voxels `n0..n1` only (`col` holds `(n1 − n0)·K`).
+pub fn im2col_range(input: &[f32], d: usize, cin: usize, n0: usize, n1: usize, col: &mut [f32]) {
+    let o = conv_out(d);
     let k = TAPS * cin;
     debug_assert_eq!(input.len(), d * d * d * cin);
-    debug_assert!(col.len() >= o * o * o * k);
-    let mut n = 0;
-    for z in 0..o {
-        for y in 0..o {
-            for x in 0..o {
-                let dst = &mut col[n * k..(n + 1) * k];
-                let mut t = 0;
-                for kz in 0..3 {
-                    for ky in 0..3 {
-                        // The three kx taps are contiguous in the input.
-                        let src = (((z + kz) * d + y + ky) * d + x) * cin;
-                        dst[t..t + 3 * cin].copy_from_slice(&input[src..src + 3 * cin]);
-                        t += 3 * cin;
-                    }
+    debug_assert!(col.len() >= (n1 - n0) * k);
+    for (j, n) in (n0..n1).enumerate() {
+        let (x, y, z) = (n % o, (n / o) % o, n / (o * o));
+        let dst = &mut col[j * k..(j + 1) * k];
+        let mut t = 0;
+        for kz in 0..3 {
+            for ky in 0..3 {
+                // The three kx taps are contiguous in the input.
+                let src = (((z + kz) * d + y + ky) * d + x) * cin;
+                if cin == 1 {
+                    // (a memcpy call per 3 floats would cost more than the copy)
+                    dst[t] = input[src];
+                    dst[t + 1] = input[src + 1];
+                    dst[t + 2] = input[src + 2];
+                } else {
+                    dst[t..t + 3 * cin].copy_from_slice(&input[src..src + 3 * cin]);
                 }
-                n += 1;
+                t += 3 * cin;
             }
         }
     }
 }
+
+/// Output voxels per im2col tile in the forward pass: the tile's columns
+/// stay in cache between im2col and the GEMM.
+const TILE: usize = 256;
 
 /// col2im: the adjoint of `im2col`, accumulating into `grad_in`.
 pub fn col2im(dcol: &[f32], d: usize, cin: usize, grad_in: &mut [f32]) {
@@ -104,20 +116,25 @@ pub fn col2im(dcol: &[f32], d: usize, cin: usize, grad_in: &mut [f32]) {
 
 /// Forward of `conv` on a `d³ × cin` input into `out` (`(d−2)³ × cout`),
 /// using `col` as scratch; `relu` clamps the output at 0.
-pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, out: &mut [f32], relu: bool) {
+pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, out: &mut [f32], relu: bool, par: Par) {
     let o = conv_out(d);
     let n = o * o * o;
     let k = conv.k();
-    col.resize(n * k, 0.0);
-    im2col(input, d, conv.cin, col);
+    let tile = if matches!(par, Par::Seq) { TILE } else { n };
+    col.resize(tile.min(n) * k, 0.0);
     let out = &mut out[..n * conv.cout];
     for v in out.chunks_exact_mut(conv.cout) {
         v.copy_from_slice(&conv.b);
     }
-    let dst = MatMut::from_column_major_slice_mut(out, conv.cout, n);
     let lhs = MatRef::from_column_major_slice(&conv.w, conv.cout, k);
-    let rhs = MatRef::from_column_major_slice(&col[..n * k], k, n);
-    matmul(dst, Accum::Add, lhs, rhs, 1.0f32, Par::Seq);
+    for n0 in (0..n).step_by(tile) {
+        let n1 = (n0 + tile).min(n);
+        let m = n1 - n0;
+        im2col_range(input, d, conv.cin, n0, n1, col);
+        let dst = MatMut::from_column_major_slice_mut(&mut out[n0 * conv.cout..n1 * conv.cout], conv.cout, m);
+        let rhs = MatRef::from_column_major_slice(&col[..m * k], k, m);
+        matmul(dst, Accum::Add, lhs, rhs, 1.0f32, par);
+    }
     if relu {
         for v in out.iter_mut() {
             *v = v.max(0.0);

@@ -114,6 +114,12 @@ impl Network {
     /// Forward one 30³ patch; the descriptor is left in the workspace
     /// (`ws.output()`), and every activation is kept for `backward`.
     pub fn forward(&self, patch: &[f32], ws: &mut Workspace) {
+        self.forward_par(patch, ws, faer::Par::Seq)
+    }
+
+    /// `forward` with GEMM parallelism `par` (for one patch at a time on
+    /// several threads; batches parallelise across patches instead).
+    pub fn forward_par(&self, patch: &[f32], ws: &mut Workspace, par: faer::Par) {
         assert_eq!(patch.len(), PATCH_VOXELS, "a 3DMatch patch is 30³ voxels");
         let n = self.convs.len();
         ws.acts.resize_with(n + 1, Vec::new);
@@ -127,7 +133,7 @@ impl Network {
             let input: &[f32] = if i == POOL_AFTER + 1 { &ws.pooled } else { &before[i] };
             let out = &mut after[0];
             out.resize(o * o * o * c.cout, 0.0);
-            conv_forward(c, input, d, &mut ws.col, out, i + 1 < n);
+            conv_forward(c, input, d, &mut ws.col, out, i + 1 < n, par);
             d = o;
             if i == POOL_AFTER {
                 let p = d / 2;
@@ -189,12 +195,25 @@ impl Network {
         let dim = self.descriptor_dim();
         let count = patches.len() / PATCH_VOXELS;
         let mut out = vec![0f32; count * dim];
-        out.par_chunks_mut(dim).zip(patches.par_chunks(PATCH_VOXELS)).for_each_init(Workspace::default, |ws, (o, p)| {
-            self.forward(p, ws);
-            o.copy_from_slice(ws.output());
+        out.par_chunks_mut(dim).zip(patches.par_chunks(PATCH_VOXELS)).for_each(|(o, p)| {
+            with_workspace(|ws| {
+                self.forward(p, ws);
+                o.copy_from_slice(ws.output());
+            })
         });
         out
     }
+}
+
+thread_local! {
+    /// One workspace per thread, kept between calls: a fresh one costs tens
+    /// of MB of zero-filling (conv2's im2col), more than a patch's forward.
+    static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace::default());
+}
+
+/// Run `f` with this thread's workspace.
+pub fn with_workspace<R>(f: impl FnOnce(&mut Workspace) -> R) -> R {
+    WORKSPACE.with(|w| f(&mut w.borrow_mut()))
 }
 
 impl Workspace {
@@ -207,6 +226,7 @@ impl Workspace {
 #[cfg(test)]
 mod tests {
     use super::layers::*;
+    use faer::Par;
     use super::*;
     use crate::util::rng::Rng;
 
@@ -242,7 +262,7 @@ mod tests {
         let loss = |conv: &Conv3, input: &[f32]| -> f64 {
             let mut col = Vec::new();
             let mut out = vec![0.0; o * o * o * cout];
-            conv_forward(conv, input, d, &mut col, &mut out, false);
+            conv_forward(conv, input, d, &mut col, &mut out, false, Par::Seq);
             out.iter().zip(&r).map(|(a, b)| (*a as f64) * (*b as f64)).sum()
         };
         let mut grad = Conv3::zeros(cin, cout);

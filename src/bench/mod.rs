@@ -1,0 +1,3 @@
+//! Benchmarks that are part of the product (`matchfuse bench …`).
+
+pub mod convnet;
