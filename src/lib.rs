@@ -8,6 +8,7 @@ pub mod bench;
 pub mod config;
 pub mod consistency;
 pub mod datasets;
+pub mod descriptor;
 pub mod error;
 pub mod geometry;
 pub mod nn;

@@ -1,0 +1,4 @@
+//! Local geometric descriptors: the 3DMatch network on TDF patches and the
+//! hand-crafted baselines (FPFH, spin images), behind one interface.
+
+pub mod tdf;
