@@ -101,6 +101,11 @@ enum Command {
         /// PLY file (ASCII or binary little-endian)
         file: PathBuf,
     },
+    /// Train the 3DMatch descriptor network (self-supervised, from training scenes' fragments)
+    Train {
+        /// Training config (YAML), e.g. configs/train.yaml
+        config: PathBuf,
+    },
     /// Benchmarks: descriptor network throughput, keypoint matching (FPR at 95 % recall)
     Bench {
         #[command(subcommand)]
@@ -117,6 +122,34 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Keypoint matching (3DMatch Table 1): FPR at 95 % recall per method, or score external logs
+    Keypoints {
+        /// Scenes to mine patch pairs from (default: the held-out test scenes)
+        scenes: Vec<PathBuf>,
+        /// Patches (pairs × 2), 1:1 matches and non-matches
+        #[arg(long, default_value_t = 30000)]
+        patches: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Methods, comma-separated: 3dmatch, fpfh, spin
+        #[arg(long, default_value = "3dmatch,fpfh,spin", value_delimiter = ',')]
+        methods: Vec<String>,
+        /// Network weights (default: the shipped model)
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Output folder for gt.log and METHOD.log (default out/bench-keypoints)
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Score this distance log instead (with --labels)
+        #[arg(long, requires = "labels")]
+        log: Option<PathBuf>,
+        /// Label log (1 = match, 0 = non-match) for --log
+        #[arg(long, requires = "log")]
+        labels: Option<PathBuf>,
+        /// Print one JSON object
+        #[arg(long)]
+        json: bool,
+    },
     /// Forward patches/s of the 3DMatch network (random TDF patches unless --input)
     Convnet {
         /// Width multiplier (1.0 = the paper's 64…512 channels); ignored with --weights
@@ -316,7 +349,72 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             });
             println!("{v}");
         }
+        Command::Train { config } => {
+            let r = matchfuse::nn::train::run(&config)?;
+            println!(
+                "train: {} iterations, loss {:.4}, validation FPR@95 {}, {} parameters, {:.0} s -> {}",
+                r.iterations,
+                r.final_loss,
+                r.validation_fpr95.map(|f| format!("{:.2}%", 100.0 * f)).unwrap_or_else(|| "n/a".into()),
+                r.params,
+                r.seconds,
+                r.model.display()
+            );
+        }
         Command::Bench { what } => match what {
+            BenchCommand::Keypoints { scenes, patches, seed, methods, weights, out, log, labels, json } => {
+                use matchfuse::bench::keypoints as kp;
+                if let (Some(log), Some(labels)) = (&log, &labels) {
+                    match kp::score_files(log, labels)? {
+                        Some(f) => println!("fpr95 {:.2}%", 100.0 * f),
+                        None => println!("fpr95 n/a (no threshold with recall in (0.949, 0.951))"),
+                    }
+                    return Ok(());
+                }
+                let methods = methods
+                    .iter()
+                    .map(|m| {
+                        kp::Method::parse(m.trim()).ok_or_else(|| {
+                            Error::Usage(format!("--methods: unknown method `{m}`, expected 3dmatch, fpfh or spin"))
+                        })
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                let scenes = if scenes.is_empty() {
+                    (1..=3).map(|i| PathBuf::from(format!("scenes/test/test-0{i}.yaml"))).collect()
+                } else {
+                    scenes
+                };
+                let net = match &weights {
+                    Some(p) => matchfuse::nn::weights::load(p)?,
+                    None => matchfuse::nn::shipped()?,
+                };
+                let b = kp::KeypointBench {
+                    scenes,
+                    patches,
+                    seed,
+                    methods,
+                    net: &net,
+                    out: out.unwrap_or_else(|| PathBuf::from("out/bench-keypoints")),
+                };
+                let r = kp::run(&b)?;
+                if json {
+                    println!("{}", serde_json::to_string(&r)?);
+                } else {
+                    for m in &r.methods {
+                        let f = m.fpr95.or(m.fpr95_any).map(|f| format!("{:.2}%", 100.0 * f)).unwrap_or_else(|| "n/a".into());
+                        println!("{} fpr95 {}", m.method, f);
+                    }
+                    println!(
+                        "keypoints: {} pairs ({} matches) from {} fragments of {} scenes, seed {}; logs in {}",
+                        r.pairs,
+                        r.matches,
+                        r.fragments,
+                        r.scenes.len(),
+                        r.seed,
+                        b.out.display()
+                    );
+                }
+            }
             BenchCommand::Convnet { width, batch, patches, runs, weights, save_weights, input, output, json } => {
                 let b = matchfuse::bench::convnet::ConvnetBench {
                     width,

@@ -14,6 +14,8 @@ source:
       walls: textured
       floor: textured
       furniture: textured
-    trajectory:
+    trajectory:              # a wide loop: cameras >= 1 m apart still share views (match mining)
       loops: 1.0
+      radius_fraction: 0.6
+      look_around_deg: 30
 output: ../../out/train-03

@@ -1,3 +1,5 @@
 //! Benchmarks that are part of the product (`matchfuse bench …`).
 
 pub mod convnet;
+pub mod keypoints;
+pub mod keypoints_metric;

@@ -92,23 +92,24 @@ const TILE: usize = 256;
 /// col2im: the adjoint of `im2col`, accumulating into `grad_in`.
 pub fn col2im(dcol: &[f32], d: usize, cin: usize, grad_in: &mut [f32]) {
     let o = conv_out(d);
+    col2im_range(dcol, d, cin, 0, o * o * o, grad_in);
+}
+
+/// col2im of output voxels `n0..n1` (`dcol` holds `(n1 − n0)·K`).
+pub fn col2im_range(dcol: &[f32], d: usize, cin: usize, n0: usize, n1: usize, grad_in: &mut [f32]) {
+    let o = conv_out(d);
     let k = TAPS * cin;
-    let mut n = 0;
-    for z in 0..o {
-        for y in 0..o {
-            for x in 0..o {
-                let src = &dcol[n * k..(n + 1) * k];
-                let mut t = 0;
-                for kz in 0..3 {
-                    for ky in 0..3 {
-                        let dst = (((z + kz) * d + y + ky) * d + x) * cin;
-                        for (g, s) in grad_in[dst..dst + 3 * cin].iter_mut().zip(&src[t..t + 3 * cin]) {
-                            *g += s;
-                        }
-                        t += 3 * cin;
-                    }
+    for (j, n) in (n0..n1).enumerate() {
+        let (x, y, z) = (n % o, (n / o) % o, n / (o * o));
+        let src = &dcol[j * k..(j + 1) * k];
+        let mut t = 0;
+        for kz in 0..3 {
+            for ky in 0..3 {
+                let dst = (((z + kz) * d + y + ky) * d + x) * cin;
+                for (g, s) in grad_in[dst..dst + 3 * cin].iter_mut().zip(&src[t..t + 3 * cin]) {
+                    *g += s;
                 }
-                n += 1;
+                t += 3 * cin;
             }
         }
     }
@@ -153,32 +154,42 @@ pub fn conv_backward(
     g: &[f32],
     col: &mut Vec<f32>,
     grad: &mut Conv3,
-    grad_in: Option<&mut [f32]>,
+    mut grad_in: Option<&mut [f32]>,
 ) {
     let o = conv_out(d);
     let n = o * o * o;
     let k = conv.k();
-    col.resize(n * k, 0.0);
-    im2col(input, d, conv.cin, col);
-    for gv in g.chunks_exact(conv.cout) {
+    let co = conv.cout;
+    for gv in g.chunks_exact(co) {
         for (b, x) in grad.b.iter_mut().zip(gv) {
             *b += x;
         }
     }
-    let gm = MatRef::from_column_major_slice(&g[..n * conv.cout], conv.cout, n);
-    {
-        // dW (Cout × K) += G (Cout × N) · colᵀ (N × K)
-        let dw = MatMut::from_column_major_slice_mut(&mut grad.w, conv.cout, k);
-        let colt = MatRef::from_column_major_slice(&col[..n * k], k, n).transpose();
-        matmul(dw, Accum::Add, gm, colt, 1.0f32, Par::Seq);
+    if let Some(gi) = grad_in.as_deref_mut() {
+        gi.iter_mut().for_each(|v| *v = 0.0);
     }
-    if let Some(grad_in) = grad_in {
-        // dcol (K × N) = Wᵀ (K × Cout) · G (Cout × N), reusing `col`.
-        let wt = MatRef::from_column_major_slice(&conv.w, conv.cout, k).transpose();
-        let dcol = MatMut::from_column_major_slice_mut(&mut col[..n * k], k, n);
-        matmul(dcol, Accum::Replace, wt, gm, 1.0f32, Par::Seq);
-        grad_in.iter_mut().for_each(|v| *v = 0.0);
-        col2im(col, d, conv.cin, grad_in);
+    // Tiles of output voxels, as in the forward pass: each tile's columns
+    // stay in cache for both GEMMs and the scatter.
+    let tile = TILE.min(n);
+    col.resize(tile * k, 0.0);
+    let wt = MatRef::from_column_major_slice(&conv.w, co, k).transpose();
+    for n0 in (0..n).step_by(tile) {
+        let n1 = (n0 + tile).min(n);
+        let m = n1 - n0;
+        im2col_range(input, d, conv.cin, n0, n1, col);
+        let gm = MatRef::from_column_major_slice(&g[n0 * co..n1 * co], co, m);
+        {
+            // dW (Cout × K) += G (Cout × m) · colᵀ (m × K)
+            let dw = MatMut::from_column_major_slice_mut(&mut grad.w, co, k);
+            let colt = MatRef::from_column_major_slice(&col[..m * k], k, m).transpose();
+            matmul(dw, Accum::Add, gm, colt, 1.0f32, Par::Seq);
+        }
+        if let Some(gi) = grad_in.as_deref_mut() {
+            // dcol (K × m) = Wᵀ (K × Cout) · G (Cout × m), reusing `col`.
+            let dcol = MatMut::from_column_major_slice_mut(&mut col[..m * k], k, m);
+            matmul(dcol, Accum::Replace, wt, gm, 1.0f32, Par::Seq);
+            col2im_range(&col[..m * k], d, conv.cin, n0, n1, gi);
+        }
     }
 }
 

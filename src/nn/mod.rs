@@ -15,6 +15,7 @@
 
 pub mod layers;
 pub mod marvin;
+pub mod train;
 pub mod weights;
 
 use layers::{conv_backward, conv_forward, conv_out, maxpool_backward, maxpool_forward, Conv3};
@@ -27,6 +28,15 @@ pub const PATCH_VOXELS: usize = PATCH * PATCH * PATCH;
 pub const BASE_CHANNELS: [usize; 8] = [64, 64, 128, 128, 256, 256, 512, 512];
 /// The max-pool follows this conv (0-based).
 const POOL_AFTER: usize = 1;
+
+/// The shipped model's weights (trained by `matchfuse train configs/train.yaml`;
+/// its header records width, data, iterations and seed).
+static SHIPPED: &[u8] = include_bytes!("shipped.mfnet");
+
+/// The shipped model, the default wherever weights are not named.
+pub fn shipped() -> crate::Result<Network> {
+    weights::from_bytes(SHIPPED, std::path::Path::new("<embedded shipped.mfnet>"))
+}
 
 /// Channel counts at width multiplier `width` (each at least 1).
 pub fn channels(width: f64) -> [usize; 8] {

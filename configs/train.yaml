@@ -1,0 +1,24 @@
+# Self-supervised training of the shipped 3DMatch model (matchfuse train).
+# Correspondences are mined on the fly from fragments of the training
+# scenes fused with their ground-truth poses (never the test scenes).
+scenes:
+  - ../scenes/train/train-01.yaml
+  - ../scenes/train/train-02.yaml
+  - ../scenes/train/train-03.yaml
+  - ../scenes/train/train-04.yaml
+validation_scenes:
+  - ../scenes/train/train-05.yaml
+width: 0.125            # channels 8…64, descriptor 64-d (1.0 = the paper)
+iterations: 10000
+batch: 32               # pairs per batch, half matches
+learning_rate: 0.01     # (paper: 0.001 with momentum 0.99; this pair learned faster in 150-iteration trials: validation FPR 65.0 vs 71.2 %)
+momentum: 0.9
+weight_decay: 0.0005
+lr_step: 4000           # halve the learning rate every 4000 iterations
+lr_gamma: 0.5
+margin: 1.0
+seed: 1
+validation_pairs: 2000
+validate_every: 250
+checkpoint_every: 250
+output: ../out/train

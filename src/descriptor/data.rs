@@ -1,0 +1,258 @@
+//! Ground-truth fragments and correspondence mining (3DMatch §3): patches
+//! come from fragments fused with the dataset's own poses; a match is one
+//! world point seen in two fragments whose cameras are ≥ 1 m apart (the
+//! point lies on both fragments' fused surfaces, so it was inside both
+//! frustums and not occluded); a non-match is two surface points ≥ 0.1 m
+//! apart. Mining is seeded and balanced 1:1.
+//!
+//! Cost: loading is O(points) per fragment (PLY read, a k-d tree in world
+//! coordinates, a 1 cm occupancy bitset); mining a pair is a few k-d tree
+//! queries; a patch is a 40³ exact distance transform (≈ 0.3 ms).
+
+use super::tdf::Occupancy;
+use crate::config::pipeline::FragmentPoses;
+use crate::config::{Scene, Source};
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+use crate::io::trajectory::{log_to_trajectory, read_log};
+use crate::util::rng::Rng;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// TDF voxel size (3DMatch: 0.01 m).
+pub const TDF_VOXEL_M: f64 = 0.01;
+/// Minimum distance between the cameras of a match (3DMatch: 1 m).
+pub const MATCH_CAMERA_DISTANCE_M: f64 = 1.0;
+/// Minimum distance between the points of a non-match (3DMatch: 0.1 m).
+pub const NONMATCH_DISTANCE_M: f64 = 0.1;
+/// A world point counts as seen by a fragment when its fused surface has a
+/// point about this close (its nearest 1 cm grid point is occupied).
+pub const SEEN_DISTANCE_M: f64 = 0.01;
+
+pub type Tree = ImmutableKdTree<f32, 3>;
+
+/// One fragment with ground-truth placement.
+pub struct Fragment {
+    pub scene: String,
+    pub index: usize,
+    /// Surface points in fragment coordinates (`cloud_bin_K.ply`).
+    pub cloud: Vec<[f32; 3]>,
+    pub world_from_fragment: Pose,
+    /// The fragment's middle camera centre (world).
+    pub camera_world: Vector3<f64>,
+    pub occupancy: Occupancy,
+    /// `cloud` in world coordinates.
+    pub tree_world: Tree,
+}
+
+impl Fragment {
+    pub fn to_world(&self, p: &Vector3<f64>) -> Vector3<f64> {
+        (self.world_from_fragment * Point3::from(*p)).coords
+    }
+
+    pub fn to_fragment(&self, w: &Vector3<f64>) -> Vector3<f64> {
+        (self.world_from_fragment.inverse() * Point3::from(*w)).coords
+    }
+
+    /// Whether world point `w` lies on this fragment's fused surface: its
+    /// nearest 1 cm grid point is occupied (≈ `SEEN_DISTANCE_M`), an O(1)
+    /// test on the TDF occupancy.
+    pub fn sees(&self, w: &Vector3<f64>) -> bool {
+        self.occupancy.is_occupied(self.occupancy.grid_of(&self.to_fragment(w)))
+    }
+
+    /// Distance from world point `w` to this fragment's surface.
+    pub fn surface_distance(&self, w: &Vector3<f64>) -> f64 {
+        let q = [w.x as f32, w.y as f32, w.z as f32];
+        (self.tree_world.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute().distance as f64).sqrt()
+    }
+}
+
+/// The folder where `scene`'s ground-truth-pose fragments live.
+pub fn gt_fragment_dir(scene: &Scene) -> PathBuf {
+    scene.output.join("gt").join("fragments")
+}
+
+/// Build (if missing) and load the fragments of `scene` fused with its own
+/// poses, synthesising a synthetic scene first when needed.
+pub fn gt_fragments(scene: &Scene) -> Result<Vec<Fragment>> {
+    let dir = gt_fragment_dir(scene);
+    if !dir.join("fragments.log").is_file() {
+        if let Source::Synthetic { spec, dir } = &scene.source {
+            if !crate::synth::is_synthesized(spec, dir) {
+                crate::synth::synthesize(spec, dir)?;
+            }
+        }
+        let mut s = scene.clone();
+        s.pipeline.fragment.poses = FragmentPoses::Given;
+        s.output = scene.output.join("gt");
+        let ds = crate::stages::ingest::open_dataset(&s)?;
+        crate::stages::fragments::run(&s, &ds)?;
+    }
+    load_fragments(&dir, &scene.name)
+}
+
+/// Load the fragments of a fragment folder (`fragments.log`,
+/// `cloud_bin_K.ply`, `fragment_K.log`).
+pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
+    let bases = log_to_trajectory(&read_log(&dir.join("fragments.log"))?, &dir.join("fragments.log"))?;
+    (0..bases.len())
+        .into_par_iter()
+        .map(|k| {
+            let ply = dir.join(format!("cloud_bin_{k}.ply"));
+            let bytes = std::fs::read(&ply).map_err(|e| Error::io(&ply, e))?;
+            let mesh = crate::io::ply::read_mesh(&bytes).map_err(|m| Error::input(&ply, m))?;
+            let log = dir.join(format!("fragment_{k}.log"));
+            let rel = log_to_trajectory(&read_log(&log)?, &log)?;
+            let mid = rel.get(rel.len() / 2).copied().unwrap_or_else(Pose::identity);
+            let camera_world = (bases[k] * mid).translation.vector;
+            let world: Vec<[f32; 3]> = mesh
+                .vertices
+                .iter()
+                .map(|p| {
+                    let w = bases[k] * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                    [w.x as f32, w.y as f32, w.z as f32]
+                })
+                .collect();
+            if world.is_empty() {
+                return Err(Error::input(&ply, "the fragment has no surface points"));
+            }
+            let tree_world = Tree::new_from_slice(&world).map_err(|e| Error::input(&ply, format!("k-d tree: {e:?}")))?;
+            let occupancy = Occupancy::from_points(&mesh.vertices, TDF_VOXEL_M);
+            Ok(Fragment {
+                scene: scene.to_string(),
+                index: k,
+                cloud: mesh.vertices,
+                world_from_fragment: bases[k],
+                camera_world,
+                occupancy,
+                tree_world,
+            })
+        })
+        .collect()
+}
+
+/// One patch: a fragment and a centre in its coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PatchRef {
+    pub fragment: usize,
+    pub center: Vector3<f64>,
+}
+
+/// A labelled patch pair.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PairSample {
+    pub a: PatchRef,
+    pub b: PatchRef,
+    pub is_match: bool,
+}
+
+/// Points of each fragment that have at least one match partner (a
+/// fragment whose camera is ≥ 1 m away and whose surface holds the point),
+/// found once from `samples` random points per fragment: matches are then
+/// drawn uniformly from this pool. (With cameras on a loop most points are
+/// seen only from nearby cameras, so drawing blindly wastes most tries.)
+pub struct Miner {
+    pool: Vec<(usize, Vector3<f64>, Vec<usize>)>,
+    pub sampled: usize,
+}
+
+impl Miner {
+    pub fn new(frags: &[Fragment], samples: usize, seed: u64) -> Result<Self> {
+        if frags.len() < 2 {
+            return Err(Error::Usage(format!("mining needs at least 2 fragments, got {}", frags.len())));
+        }
+        let pool: Vec<(usize, Vector3<f64>, Vec<usize>)> = (0..frags.len())
+            .into_par_iter()
+            .flat_map_iter(|ia| {
+                let a = &frags[ia];
+                let mut rng = Rng::substream(seed, ia as u64);
+                let mut out = Vec::new();
+                for _ in 0..samples {
+                    let p = a.cloud[rng.below(a.cloud.len())];
+                    let pa = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                    let w = a.to_world(&pa);
+                    let c: Vec<usize> = (0..frags.len())
+                        .filter(|&j| {
+                            j != ia
+                                && same_scene(a, &frags[j])
+                                && (frags[j].camera_world - a.camera_world).norm() >= MATCH_CAMERA_DISTANCE_M
+                                && frags[j].sees(&w)
+                        })
+                        .collect();
+                    if !c.is_empty() {
+                        out.push((ia, pa, c));
+                    }
+                }
+                out
+            })
+            .collect();
+        if pool.is_empty() {
+            return Err(Error::Usage(format!(
+                "no point of {} fragments is seen from cameras ≥ {MATCH_CAMERA_DISTANCE_M} m apart: no matches to mine",
+                frags.len()
+            )));
+        }
+        Ok(Miner { pool, sampled: samples * frags.len() })
+    }
+
+    /// Matchable points found.
+    pub fn matchable(&self) -> usize {
+        self.pool.len()
+    }
+
+    /// `n` pairs, alternating match / non-match (1:1), from sub-streams of `seed`.
+    pub fn pairs(&self, frags: &[Fragment], n: usize, seed: u64) -> Vec<PairSample> {
+        (0..n)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = Rng::substream(seed, i as u64);
+                if i % 2 == 0 {
+                    let (ia, pa, c) = &self.pool[rng.below(self.pool.len())];
+                    let ib = c[rng.below(c.len())];
+                    let w = frags[*ia].to_world(pa);
+                    PairSample {
+                        a: PatchRef { fragment: *ia, center: *pa },
+                        b: PatchRef { fragment: ib, center: frags[ib].to_fragment(&w) },
+                        is_match: true,
+                    }
+                } else {
+                    mine_nonmatch(frags, &mut rng)
+                }
+            })
+            .collect()
+    }
+}
+
+fn same_scene(a: &Fragment, b: &Fragment) -> bool {
+    a.scene == b.scene
+}
+
+/// A non-match: two surface points of different fragments ≥ 0.1 m apart
+/// (any two points of different scenes qualify).
+fn mine_nonmatch(frags: &[Fragment], rng: &mut Rng) -> PairSample {
+    loop {
+        let ia = rng.below(frags.len());
+        let a = &frags[ia];
+        let p = a.cloud[rng.below(a.cloud.len())];
+        let pa = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+        let w = a.to_world(&pa);
+        let ib = rng.below(frags.len());
+        if ib == ia {
+            continue;
+        }
+        let b = &frags[ib];
+        let q = b.cloud[rng.below(b.cloud.len())];
+        let pb = Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64);
+        if same_scene(a, b) && (b.to_world(&pb) - w).norm() < NONMATCH_DISTANCE_M {
+            continue;
+        }
+        return PairSample {
+            a: PatchRef { fragment: ia, center: pa },
+            b: PatchRef { fragment: ib, center: pb },
+            is_match: false,
+        };
+    }
+}

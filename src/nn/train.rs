@@ -1,0 +1,336 @@
+//! `matchfuse train configs/train.yaml`: self-supervised training of the
+//! descriptor network (3DMatch §4): correspondences mined on the fly from
+//! ground-truth fragments of the training scenes (never the test scenes),
+//! balanced 1:1, the contrastive loss with margin 1, SGD with momentum and
+//! weight decay, seeded. Every batch's pairs come from the sub-stream
+//! (seed, iteration), so a resumed run continues exactly where it stopped.
+//! Checkpoints (weights + momentum) every `checkpoint_every` iterations;
+//! the FPR at 95 % recall on a fixed validation set every `validate_every`.
+//!
+//! Cost per iteration: `batch` pairs × (2 patches' distance transforms +
+//! 2 forward + 2 backward passes), parallel over pairs.
+
+use super::layers::{contrastive, Conv3};
+use super::{weights, Network, Provenance, Workspace, PATCH_VOXELS};
+use crate::bench::keypoints_metric::fpr_at_95_any;
+use crate::config::validate::Checker;
+use crate::descriptor::data::{gt_fragments, Fragment, Miner, PairSample};
+use crate::descriptor::tdf::PatchScratch;
+use crate::error::{ConfigErrors, ConfigIssue, Error, Result};
+use indicatif::ProgressStyle;
+use rayon::prelude::*;
+use serde::Deserialize;
+use std::cell::RefCell;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    /// Training scenes (YAML, relative to this file).
+    pub scenes: Vec<PathBuf>,
+    /// Scenes of the fixed validation set (held out from training).
+    pub validation_scenes: Vec<PathBuf>,
+    /// Width multiplier (1.0 = the paper).
+    pub width: f64,
+    pub iterations: u64,
+    /// Pairs per batch (half matches).
+    pub batch: usize,
+    pub learning_rate: f64,
+    /// Multiply the learning rate by `lr_gamma` every `lr_step` iterations (0 = never).
+    #[serde(default)]
+    pub lr_step: u64,
+    #[serde(default = "one")]
+    pub lr_gamma: f64,
+    pub momentum: f64,
+    pub weight_decay: f64,
+    #[serde(default = "one")]
+    pub margin: f64,
+    pub seed: u64,
+    pub validation_pairs: usize,
+    pub validate_every: u64,
+    pub checkpoint_every: u64,
+    /// Output folder (checkpoints, log, final model), relative to this file.
+    pub output: PathBuf,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl TrainConfig {
+    fn check(&self, c: &mut Checker) {
+        c.rule(!self.scenes.is_empty(), "scenes", "[]", "at least one training scene");
+        c.rule(!self.validation_scenes.is_empty(), "validation_scenes", "[]", "at least one validation scene");
+        c.rule(self.width > 0.0 && self.width <= 1.0, "width", self.width, "in (0, 1]");
+        c.at_least("iterations", self.iterations, 1);
+        c.at_least("batch", self.batch, 2);
+        c.positive("learning_rate", self.learning_rate);
+        c.in_range("momentum", self.momentum, 0.0, 0.999);
+        c.in_range("weight_decay", self.weight_decay, 0.0, 0.1);
+        c.positive("margin", self.margin);
+        c.in_range("lr_gamma", self.lr_gamma, 1e-6, 1.0);
+        c.at_least("validation_pairs", self.validation_pairs, 100);
+        c.at_least("validate_every", self.validate_every, 1);
+        c.at_least("checkpoint_every", self.checkpoint_every, 1);
+    }
+}
+
+/// Load and validate a training config; paths become relative to the caller.
+pub fn load_config(path: &Path) -> Result<TrainConfig> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut cfg: TrainConfig = crate::config::yaml::parse(&text, path).map_err(|i| ConfigErrors(vec![i]))?;
+    let mut c = Checker::new("");
+    cfg.check(&mut c);
+    if !c.violations.is_empty() {
+        let issues = c
+            .violations
+            .into_iter()
+            .map(|v| {
+                let loc = crate::config::yaml::locate(&text, &[v.field.as_str()]);
+                ConfigIssue {
+                    file: path.to_path_buf(),
+                    line: loc.map(|l| l.0),
+                    column: loc.map(|l| l.1),
+                    field: v.field.clone(),
+                    message: v.message(),
+                }
+            })
+            .collect();
+        return Err(ConfigErrors(issues).into());
+    }
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let fix = |p: &PathBuf| crate::config::normalize(&base.join(p));
+    cfg.scenes = cfg.scenes.iter().map(fix).collect();
+    cfg.validation_scenes = cfg.validation_scenes.iter().map(fix).collect();
+    cfg.output = fix(&cfg.output);
+    Ok(cfg)
+}
+
+/// Load every scene's ground-truth fragments (building them when missing).
+pub fn load_scenes(paths: &[PathBuf]) -> Result<Vec<Fragment>> {
+    let mut all = Vec::new();
+    for p in paths {
+        let scene = crate::config::load_scene(p)?;
+        all.extend(gt_fragments(&scene)?);
+    }
+    Ok(all)
+}
+
+thread_local! {
+    static PAIR: RefCell<(Workspace, Workspace, PatchScratch, Vec<f32>, Vec<f32>)> =
+        RefCell::new((Workspace::default(), Workspace::default(), PatchScratch::default(), vec![0.0; PATCH_VOXELS], vec![0.0; PATCH_VOXELS]));
+}
+
+/// Descriptor distances of pairs (for validation and benchmarks).
+pub fn pair_distances(net: &Network, frags: &[Fragment], pairs: &[PairSample]) -> Vec<f64> {
+    pairs
+        .par_iter()
+        .map(|p| {
+            PAIR.with(|cell| {
+                let (wa, wb, s, pa, pb) = &mut *cell.borrow_mut();
+                frags[p.a.fragment].occupancy.patch(&p.a.center, s, pa);
+                frags[p.b.fragment].occupancy.patch(&p.b.center, s, pb);
+                net.forward(pa, wa);
+                net.forward(pb, wb);
+                wa.output().iter().zip(wb.output()).map(|(x, y)| ((x - y) * (x - y)) as f64).sum::<f64>().sqrt()
+            })
+        })
+        .collect()
+}
+
+/// Loss and gradients of one batch (gradients summed, not yet averaged).
+fn batch_gradients(net: &Network, frags: &[Fragment], pairs: &[PairSample], margin: f32) -> (f64, Vec<Conv3>) {
+    pairs
+        .par_iter()
+        .fold(
+            || (0.0f64, net.zeros_like()),
+            |(loss, mut grads), p| {
+                let l = PAIR.with(|cell| {
+                    let (wa, wb, s, pa, pb) = &mut *cell.borrow_mut();
+                    frags[p.a.fragment].occupancy.patch(&p.a.center, s, pa);
+                    frags[p.b.fragment].occupancy.patch(&p.b.center, s, pb);
+                    net.forward(pa, wa);
+                    net.forward(pb, wb);
+                    let mut ga = vec![0.0; net.descriptor_dim()];
+                    let l = contrastive(wa.output(), wb.output(), p.is_match, margin, &mut ga);
+                    let gb: Vec<f32> = ga.iter().map(|v| -v).collect();
+                    net.backward(&ga, wa, &mut grads);
+                    net.backward(&gb, wb, &mut grads);
+                    l
+                });
+                (loss + l as f64, grads)
+            },
+        )
+        .reduce(
+            || (0.0, net.zeros_like()),
+            |(la, mut ga), (lb, gb)| {
+                for (a, b) in ga.iter_mut().zip(&gb) {
+                    a.w.iter_mut().zip(&b.w).for_each(|(x, y)| *x += y);
+                    a.b.iter_mut().zip(&b.b).for_each(|(x, y)| *x += y);
+                }
+                (la + lb, ga)
+            },
+        )
+}
+
+/// SGD with momentum and weight decay (Caffe/Marvin form):
+/// `v ← μ·v − lr·(g/B + λ·w)`, `w ← w + v` (no decay on biases).
+fn sgd_step(net: &mut Network, vel: &mut [Conv3], grads: &[Conv3], batch: usize, lr: f64, mu: f64, wd: f64) {
+    let (lr, mu, wd, inv) = (lr as f32, mu as f32, wd as f32, 1.0 / batch as f32);
+    for ((c, v), g) in net.convs.iter_mut().zip(vel.iter_mut()).zip(grads) {
+        for ((w, vw), gw) in c.w.iter_mut().zip(&mut v.w).zip(&g.w) {
+            *vw = mu * *vw - lr * (gw * inv + wd * *w);
+            *w += *vw;
+        }
+        for ((b, vb), gb) in c.b.iter_mut().zip(&mut v.b).zip(&g.b) {
+            *vb = mu * *vb - lr * gb * inv;
+            *b += *vb;
+        }
+    }
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct TrainSummary {
+    pub iterations: u64,
+    pub final_loss: f64,
+    pub validation_fpr95: Option<f64>,
+    pub seconds: f64,
+    pub model: PathBuf,
+    pub params: usize,
+}
+
+/// Run (or resume) training.
+pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
+    let cfg = load_config(cfg_path)?;
+    let t0 = Instant::now();
+    eprintln!("train: loading fragments of {} training and {} validation scenes", cfg.scenes.len(), cfg.validation_scenes.len());
+    let frags = load_scenes(&cfg.scenes)?;
+    let val_frags = load_scenes(&cfg.validation_scenes)?;
+    let val_pairs = Miner::new(&val_frags, 2000, cfg.seed ^ 0x7a11)?.pairs(&val_frags, cfg.validation_pairs, cfg.seed ^ 0x5eed);
+    let miner = Miner::new(&frags, 20000, cfg.seed)?;
+    eprintln!(
+        "train: {} fragments, {} of {} sampled points have a match partner; {} validation pairs from {} fragments",
+        frags.len(),
+        miner.matchable(),
+        miner.sampled,
+        val_pairs.len(),
+        val_frags.len()
+    );
+    let val_labels: Vec<bool> = val_pairs.iter().map(|p| p.is_match).collect();
+    std::fs::create_dir_all(&cfg.output).map_err(|e| Error::io(&cfg.output, e))?;
+    let ckpt = cfg.output.join("checkpoint.mfnet");
+    let vel_path = cfg.output.join("checkpoint-momentum.mfnet");
+    let (mut net, mut vel, start) = if ckpt.is_file() && vel_path.is_file() {
+        let net = weights::load(&ckpt)?;
+        let vel = weights::load(&vel_path)?;
+        if net.width != cfg.width {
+            return Err(Error::input(
+                &ckpt,
+                format!("checkpoint width {} differs from the config's {}: remove the output folder to start over", net.width, cfg.width),
+            ));
+        }
+        let it = net.provenance.iterations;
+        eprintln!("train: resuming from {} at iteration {it}", ckpt.display());
+        (net, vel.convs, it)
+    } else {
+        let net = Network::new(cfg.width, cfg.seed);
+        let vel = net.zeros_like();
+        (net, vel, 0)
+    };
+    let data = format!(
+        "{} fragments of {} (ground-truth poses); validation {} pairs from {}",
+        frags.len(),
+        cfg.scenes.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "),
+        cfg.validation_pairs,
+        cfg.validation_scenes.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+    );
+    let log_path = cfg.output.join("train_log.csv");
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&log_path)
+        .map_err(|e| Error::io(&log_path, e))?;
+    if start == 0 {
+        use std::io::Write;
+        writeln!(log, "iteration,loss,validation_fpr95,seconds").map_err(|e| Error::io(&log_path, e))?;
+    }
+    let pb = crate::synth::progress_bar(cfg.iterations, "train");
+    pb.set_style(
+        ProgressStyle::with_template("train {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}")
+            .expect("template"),
+    );
+    pb.set_position(start);
+    let mut last_loss = f64::NAN;
+    let mut last_fpr = None;
+    let mut smooth = None::<f64>;
+    let margin = cfg.margin as f32;
+    for it in start..cfg.iterations {
+        let pairs = miner.pairs(&frags, cfg.batch, cfg.seed.wrapping_mul(1_000_003).wrapping_add(it));
+        let (loss, grads) = batch_gradients(&net, &frags, &pairs, margin);
+        let steps = if cfg.lr_step > 0 { it / cfg.lr_step } else { 0 };
+        let lr = cfg.learning_rate * cfg.lr_gamma.powi(steps as i32);
+        sgd_step(&mut net, &mut vel, &grads, cfg.batch, lr, cfg.momentum, cfg.weight_decay);
+        last_loss = loss / cfg.batch as f64;
+        if !last_loss.is_finite() {
+            return Err(Error::Usage(format!(
+                "training diverged at iteration {it} (loss {last_loss}): lower learning_rate in {}",
+                cfg_path.display()
+            )));
+        }
+        smooth = Some(smooth.map_or(last_loss, |s| 0.98 * s + 0.02 * last_loss));
+        let done = it + 1;
+        let validate = done % cfg.validate_every == 0 || done == cfg.iterations;
+        if validate {
+            let d = pair_distances(&net, &val_frags, &val_pairs);
+            last_fpr = fpr_at_95_any(&d, &val_labels);
+        }
+        pb.set_message(format!(
+            "loss {:.4} | val FPR@95 {}",
+            smooth.unwrap_or(f64::NAN),
+            last_fpr.map(|f| format!("{:.1}%", 100.0 * f)).unwrap_or_else(|| "-".into())
+        ));
+        pb.inc(1);
+        if validate {
+            use std::io::Write;
+            writeln!(
+                log,
+                "{done},{:.6},{},{:.1}",
+                smooth.unwrap_or(last_loss),
+                last_fpr.map(|f| format!("{f:.5}")).unwrap_or_default(),
+                t0.elapsed().as_secs_f64()
+            )
+            .map_err(|e| Error::io(&log_path, e))?;
+        }
+        if done % cfg.checkpoint_every == 0 || done == cfg.iterations {
+            net.provenance = Provenance {
+                data: data.clone(),
+                iterations: done,
+                seed: cfg.seed,
+                note: format!(
+                    "width {}, batch {}, lr {}, momentum {}, weight decay {}; validation FPR@95 {}",
+                    cfg.width,
+                    cfg.batch,
+                    cfg.learning_rate,
+                    cfg.momentum,
+                    cfg.weight_decay,
+                    last_fpr.map(|f| format!("{:.2}%", 100.0 * f)).unwrap_or_else(|| "n/a".into())
+                ),
+            };
+            let v = Network { width: net.width, convs: vel.clone(), provenance: net.provenance.clone() };
+            weights::save(&v, &vel_path)?;
+            weights::save(&net, &ckpt)?;
+        }
+    }
+    pb.finish_and_clear();
+    let model = cfg.output.join("model.mfnet");
+    weights::save(&net, &model)?;
+    Ok(TrainSummary {
+        iterations: cfg.iterations,
+        final_loss: smooth.unwrap_or(last_loss),
+        validation_fpr95: last_fpr,
+        seconds: t0.elapsed().as_secs_f64(),
+        model,
+        params: net.params(),
+    })
+}
