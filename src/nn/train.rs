@@ -141,19 +141,32 @@ pub fn pair_distances(net: &Network, frags: &[Fragment], pairs: &[PairSample]) -
 
 /// Loss and gradients of one batch (gradients summed, not yet averaged).
 fn batch_gradients(net: &Network, frags: &[Fragment], pairs: &[PairSample], margin: f32) -> (f64, Vec<Conv3>) {
-    pairs
-        .par_iter()
+    pair_gradients(net, pairs.len(), margin, |i, s, pa, pb| {
+        let p = &pairs[i];
+        frags[p.a.fragment].occupancy.patch(&p.a.center, s, pa);
+        frags[p.b.fragment].occupancy.patch(&p.b.center, s, pb);
+        p.is_match
+    })
+}
+
+/// Loss and summed gradients of `n` pairs; `fill(i, scratch, a, b)` writes
+/// pair i's two patches and returns whether they match. Parallel over pairs.
+pub fn pair_gradients<F>(net: &Network, n: usize, margin: f32, fill: F) -> (f64, Vec<Conv3>)
+where
+    F: Fn(usize, &mut PatchScratch, &mut [f32], &mut [f32]) -> bool + Sync,
+{
+    (0..n)
+        .into_par_iter()
         .fold(
             || (0.0f64, net.zeros_like()),
-            |(loss, mut grads), p| {
+            |(loss, mut grads), i| {
                 let l = PAIR.with(|cell| {
                     let (wa, wb, s, pa, pb) = &mut *cell.borrow_mut();
-                    frags[p.a.fragment].occupancy.patch(&p.a.center, s, pa);
-                    frags[p.b.fragment].occupancy.patch(&p.b.center, s, pb);
+                    let is_match = fill(i, s, pa, pb);
                     net.forward(pa, wa);
                     net.forward(pb, wb);
                     let mut ga = vec![0.0; net.descriptor_dim()];
-                    let l = contrastive(wa.output(), wb.output(), p.is_match, margin, &mut ga);
+                    let l = contrastive(wa.output(), wb.output(), is_match, margin, &mut ga);
                     let gb: Vec<f32> = ga.iter().map(|v| -v).collect();
                     net.backward(&ga, wa, &mut grads);
                     net.backward(&gb, wb, &mut grads);
@@ -176,7 +189,7 @@ fn batch_gradients(net: &Network, frags: &[Fragment], pairs: &[PairSample], marg
 
 /// SGD with momentum and weight decay (Caffe/Marvin form):
 /// `v ← μ·v − lr·(g/B + λ·w)`, `w ← w + v` (no decay on biases).
-fn sgd_step(net: &mut Network, vel: &mut [Conv3], grads: &[Conv3], batch: usize, lr: f64, mu: f64, wd: f64) {
+pub fn sgd_step(net: &mut Network, vel: &mut [Conv3], grads: &[Conv3], batch: usize, lr: f64, mu: f64, wd: f64) {
     let (lr, mu, wd, inv) = (lr as f32, mu as f32, wd as f32, 1.0 / batch as f32);
     for ((c, v), g) in net.convs.iter_mut().zip(vel.iter_mut()).zip(grads) {
         for ((w, vw), gw) in c.w.iter_mut().zip(&mut v.w).zip(&g.w) {
@@ -333,4 +346,56 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         model,
         params: net.params(),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::util::rng::Rng;
+
+    /// TDF of a plane through the patch centre with normal `n` (offset `o` voxels).
+    fn plane_patch(n: &nalgebra::Vector3<f64>, o: f64, out: &mut [f32]) {
+        for z in 0..30 {
+            for y in 0..30 {
+                for x in 0..30 {
+                    let p = nalgebra::Vector3::new(x as f64 - 14.5, y as f64 - 14.5, z as f64 - 14.5);
+                    let d = (p.dot(n) - o).abs();
+                    out[x + 30 * (y + 30 * z)] = (1.0 - (d / 5.0).min(1.0)) as f32;
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_tiny_training_run_lowers_the_loss() {
+        // Matches: the same plane, slightly shifted; non-matches: planes of
+        // very different orientation. A 1/32-width network learns to tell
+        // them apart within a few dozen SGD steps.
+        let mut net = Network::new(1.0 / 32.0, 2);
+        let mut vel = net.zeros_like();
+        let normals: Vec<nalgebra::Vector3<f64>> = (0..6)
+            .map(|i| {
+                let t = i as f64 * 0.5;
+                nalgebra::Vector3::new(t.cos(), t.sin(), 0.3 * i as f64).normalize()
+            })
+            .collect();
+        let batch = 16;
+        let mut losses = Vec::new();
+        for it in 0..40u64 {
+            let (loss, grads) = pair_gradients(&net, batch, 1.0, |i, _, pa, pb| {
+                let mut rng = Rng::substream(it, i as u64);
+                let a = rng.below(normals.len());
+                let is_match = i % 2 == 0;
+                let b = if is_match { a } else { (a + 1 + rng.below(normals.len() - 1)) % normals.len() };
+                plane_patch(&normals[a], rng.range(-1.0, 1.0), pa);
+                plane_patch(&normals[b], rng.range(-1.0, 1.0), pb);
+                is_match
+            });
+            sgd_step(&mut net, &mut vel, &grads, batch, 0.01, 0.9, 0.0);
+            losses.push(loss / batch as f64);
+        }
+        let first: f64 = losses[..5].iter().sum::<f64>() / 5.0;
+        let last: f64 = losses[35..].iter().sum::<f64>() / 5.0;
+        assert!(last < 0.7 * first, "loss {first} -> {last}");
+    }
 }

@@ -1,6 +1,7 @@
 mod cli;
 mod common;
 mod config;
+mod descriptor;
 mod fusion;
 mod readers;
 mod synth;

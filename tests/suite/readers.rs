@@ -5,7 +5,6 @@ use matchfuse::datasets::{Dataset, Layout};
 use matchfuse::geometry::{Intrinsics, Pose};
 use matchfuse::io::images::{encode_png_u16, read_depth_raw};
 use nalgebra::Vector3;
-use std::path::Path;
 
 fn median(mut v: Vec<f32>) -> f32 {
     v.retain(|&d| d > 0.0);
