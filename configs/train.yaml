@@ -17,6 +17,7 @@ weight_decay: 0.0005
 lr_step: 4000           # halve the learning rate every 4000 iterations
 lr_gamma: 0.5
 margin: 1.0
+augment_yaw: true       # random rotation of each training patch about the camera y axis (see src/nn/train.rs)
 seed: 1
 validation_pairs: 2000
 validate_every: 250

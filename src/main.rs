@@ -140,6 +140,9 @@ enum BenchCommand {
         /// Output folder for gt.log and METHOD.log (default out/bench-keypoints)
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Cameras of a match at least this far apart (3DMatch: 1 m; short real captures need less)
+        #[arg(long, default_value_t = 1.0)]
+        min_camera_distance: f64,
         /// Score this distance log instead (with --labels)
         #[arg(long, requires = "labels")]
         log: Option<PathBuf>,
@@ -362,7 +365,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
         }
         Command::Bench { what } => match what {
-            BenchCommand::Keypoints { scenes, patches, seed, methods, weights, out, log, labels, json } => {
+            BenchCommand::Keypoints { scenes, patches, seed, methods, weights, out, min_camera_distance, log, labels, json } => {
                 use matchfuse::bench::keypoints as kp;
                 if let (Some(log), Some(labels)) = (&log, &labels) {
                     match kp::score_files(log, labels)? {
@@ -395,6 +398,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     methods,
                     net: &net,
                     out: out.unwrap_or_else(|| PathBuf::from("out/bench-keypoints")),
+                    min_camera_m: min_camera_distance,
                 };
                 let r = kp::run(&b)?;
                 if json {
@@ -431,8 +435,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     println!("{}", serde_json::to_string(&r)?);
                 } else {
                     println!(
-                        "convnet width {} ({:?}, {} parameters, {:.2} GFLOP/patch), batch {}, {} threads: {:.2} ms/patch, {:.0} patches/s, {:.1} GFLOP/s (median of {} runs over {} patches)",
-                        r.width, r.channels, r.params, r.gflop_per_patch, r.batch, r.threads, r.ms_per_patch_median, r.patches_per_s, r.gflop_per_s, r.runs_ms_per_patch.len(), r.patches
+                        "convnet width {} ({:?}, {} parameters, {:.2} GFLOP/patch), batch {}, {} threads: {:.2} ms/patch, {:.0} patches/s, {:.1} GFLOP/s = {:.0}% of GEMM peak {:.0} GFLOP/s (median of {} runs over {} patches)",
+                        r.width, r.channels, r.params, r.gflop_per_patch, r.batch, r.threads, r.ms_per_patch_median, r.patches_per_s, r.gflop_per_s, 100.0 * r.fraction_of_gemm_peak, r.gemm_peak_gflop_per_s, r.runs_ms_per_patch.len(), r.patches
                     );
                 }
             }

@@ -38,6 +38,26 @@ pub struct ConvnetReport {
     pub ms_per_patch_median: f64,
     pub patches_per_s: f64,
     pub gflop_per_s: f64,
+    /// A large square f32 GEMM on faer with all threads (the attainable peak).
+    pub gemm_peak_gflop_per_s: f64,
+    pub fraction_of_gemm_peak: f64,
+}
+
+/// GFLOP/s of a 2048³ f32 GEMM on faer with every thread (best of 3).
+pub fn gemm_peak() -> f64 {
+    use faer::linalg::matmul::matmul;
+    use faer::{Accum, Mat, Par};
+    let n = 2048;
+    let a = Mat::<f32>::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f32 * 0.1);
+    let b = Mat::<f32>::from_fn(n, n, |i, j| ((i * 5 + j) % 13) as f32 * 0.1);
+    let mut c = Mat::<f32>::zeros(n, n);
+    let mut best = f64::INFINITY;
+    for _ in 0..3 {
+        let t = Instant::now();
+        matmul(c.as_mut(), Accum::Replace, a.as_ref(), b.as_ref(), 1.0, Par::rayon(0));
+        best = best.min(t.elapsed().as_secs_f64());
+    }
+    2.0 * (n * n * n) as f64 / best / 1e9
 }
 
 pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
@@ -107,6 +127,7 @@ pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
     sorted.sort_by(|a, b| a.total_cmp(b));
     let med = sorted[sorted.len() / 2];
     let gflop = 2.0 * net.macs_per_patch() as f64 / 1e9;
+    let peak = gemm_peak();
     Ok(ConvnetReport {
         width: net.width,
         channels: net.convs.iter().map(|c| c.cout).collect(),
@@ -119,5 +140,7 @@ pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
         ms_per_patch_median: med,
         patches_per_s: 1e3 / med,
         gflop_per_s: gflop / (med / 1e3),
+        gemm_peak_gflop_per_s: peak,
+        fraction_of_gemm_peak: gflop / (med / 1e3) / peak,
     })
 }

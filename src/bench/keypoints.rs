@@ -109,6 +109,8 @@ pub struct KeypointBench<'a> {
     pub methods: Vec<Method>,
     pub net: &'a Network,
     pub out: PathBuf,
+    /// Cameras of a match at least this far apart (3DMatch: 1 m).
+    pub min_camera_m: f64,
 }
 
 pub fn run(b: &KeypointBench) -> Result<KeypointReport> {
@@ -116,7 +118,7 @@ pub fn run(b: &KeypointBench) -> Result<KeypointReport> {
         return Err(Error::Usage("--patches must be >= 4".into()));
     }
     let frags = load_scenes(&b.scenes)?;
-    let miner = Miner::new(&frags, 20000, b.seed)?;
+    let miner = Miner::new(&frags, 20000, b.seed, b.min_camera_m)?;
     let pairs = miner.pairs(&frags, b.patches / 2, b.seed ^ 0xbe7c);
     let labels: Vec<bool> = pairs.iter().map(|p| p.is_match).collect();
     std::fs::create_dir_all(&b.out).map_err(|e| Error::io(&b.out, e))?;

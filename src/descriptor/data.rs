@@ -160,7 +160,9 @@ pub struct Miner {
 }
 
 impl Miner {
-    pub fn new(frags: &[Fragment], samples: usize, seed: u64) -> Result<Self> {
+    /// `min_camera_m`: the cameras of a match are at least this far apart
+    /// (3DMatch: `MATCH_CAMERA_DISTANCE_M`).
+    pub fn new(frags: &[Fragment], samples: usize, seed: u64, min_camera_m: f64) -> Result<Self> {
         if frags.len() < 2 {
             return Err(Error::Usage(format!("mining needs at least 2 fragments, got {}", frags.len())));
         }
@@ -178,7 +180,7 @@ impl Miner {
                         .filter(|&j| {
                             j != ia
                                 && same_scene(a, &frags[j])
-                                && (frags[j].camera_world - a.camera_world).norm() >= MATCH_CAMERA_DISTANCE_M
+                                && (frags[j].camera_world - a.camera_world).norm() >= min_camera_m
                                 && frags[j].sees(&w)
                         })
                         .collect();
@@ -191,7 +193,7 @@ impl Miner {
             .collect();
         if pool.is_empty() {
             return Err(Error::Usage(format!(
-                "no point of {} fragments is seen from cameras ≥ {MATCH_CAMERA_DISTANCE_M} m apart: no matches to mine",
+                "no point of {} fragments is seen from cameras ≥ {min_camera_m} m apart: no matches to mine",
                 frags.len()
             )));
         }

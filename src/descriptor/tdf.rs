@@ -102,6 +102,42 @@ impl Occupancy {
                 }
             }
         }
+        self.finish_patch(scratch, out);
+    }
+
+    /// The patch in a frame rotated by `rot` (patch axes = `rot` applied to
+    /// the fragment's axes) around `center`: the window's voxels sample the
+    /// occupancy at their nearest grid point, then the exact distance
+    /// transform runs in the patch frame. For training augmentation.
+    pub fn patch_rotated(
+        &self,
+        center: &Vector3<f64>,
+        rot: &nalgebra::Rotation3<f64>,
+        scratch: &mut PatchScratch,
+        out: &mut [f32],
+    ) {
+        assert_eq!(out.len(), PATCH_VOXELS);
+        let h = (PATCH / 2 + TRUNC_VOXELS) as f64;
+        let c = self.grid_of(center);
+        let cg = Vector3::new(c[0] as f64, c[1] as f64, c[2] as f64);
+        let m = rot.matrix();
+        let f = &mut scratch.f;
+        f.resize(WIN * WIN * WIN, FAR);
+        for z in 0..WIN {
+            for y in 0..WIN {
+                for x in 0..WIN {
+                    let v = Vector3::new(x as f64 - h, y as f64 - h, z as f64 - h);
+                    let g = cg + m * v;
+                    let gi = [g.x.round() as i64, g.y.round() as i64, g.z.round() as i64];
+                    f[x + WIN * (y + WIN * z)] = if self.is_occupied(gi) { 0.0 } else { FAR };
+                }
+            }
+        }
+        self.finish_patch(scratch, out);
+    }
+
+    fn finish_patch(&self, scratch: &mut PatchScratch, out: &mut [f32]) {
+        let f = &mut scratch.f;
         edt3(f, [WIN, WIN, WIN], &mut scratch.line);
         let t = TRUNC_VOXELS as f32;
         let m = TRUNC_VOXELS;
@@ -318,5 +354,47 @@ mod tests {
         assert_eq!(out[15 + PATCH * (15 + PATCH * 9)], 0.0);
         let v = out[15 + PATCH * (15 + PATCH * 13)];
         assert!((v - 0.6).abs() < 1e-5, "{v}");
+    }
+
+    #[test]
+    fn rotated_patch_matches_the_rotated_geometry() {
+        // A box corner: three dense planes.
+        let mut pts = Vec::new();
+        for i in 0..60 {
+            for j in 0..60 {
+                let (a, b) = (0.005 * i as f32, 0.005 * j as f32);
+                pts.push([a, b, 0.0]);
+                pts.push([a, 0.0, b]);
+                pts.push([0.0, a, b]);
+            }
+        }
+        let occ = Occupancy::from_points(&pts, 0.01);
+        let c = Vector3::new(0.05, 0.05, 0.05);
+        let mut s = PatchScratch::default();
+        let (mut p0, mut p1) = (vec![0.0; PATCH_VOXELS], vec![0.0; PATCH_VOXELS]);
+        occ.patch(&c, &mut s, &mut p0);
+        occ.patch_rotated(&c, &nalgebra::Rotation3::identity(), &mut s, &mut p1);
+        assert_eq!(p0, p1);
+        // 90° about y maps grid points to grid points: patch voxel v holds
+        // the value at R·v of the unrotated patch.
+        let r = nalgebra::Rotation3::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        occ.patch_rotated(&c, &r, &mut s, &mut p1);
+        let mut checked = 0;
+        for z in 0..PATCH {
+            for y in 0..PATCH {
+                for x in 0..PATCH {
+                    // Offsets from the centre voxel 15 (grid point c).
+                    let v = Vector3::new(x as f64 - 15.0, y as f64 - 15.0, z as f64 - 15.0);
+                    let w = r * v;
+                    let q = [w.x.round() as i64 + 15, w.y.round() as i64 + 15, w.z.round() as i64 + 15];
+                    if q.iter().all(|&k| (k >= 5) && (k < 25)) && [x, y, z].iter().all(|&k| (5..25).contains(&k)) {
+                        let want = p0[q[0] as usize + PATCH * (q[1] as usize + PATCH * q[2] as usize)];
+                        assert!((p1[x + PATCH * (y + PATCH * z)] - want).abs() < 1e-5);
+                        checked += 1;
+                    }
+                }
+            }
+        }
+        assert!(checked > 5000);
     }
 }

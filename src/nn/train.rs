@@ -14,7 +14,7 @@ use super::layers::{contrastive, Conv3};
 use super::{weights, Network, Provenance, Workspace, PATCH_VOXELS};
 use crate::bench::keypoints_metric::fpr_at_95_any;
 use crate::config::validate::Checker;
-use crate::descriptor::data::{gt_fragments, Fragment, Miner, PairSample};
+use crate::descriptor::data::{gt_fragments, Fragment, Miner, PairSample, MATCH_CAMERA_DISTANCE_M};
 use crate::descriptor::tdf::PatchScratch;
 use crate::error::{ConfigErrors, ConfigIssue, Error, Result};
 use indicatif::ProgressStyle;
@@ -47,6 +47,12 @@ pub struct TrainConfig {
     #[serde(default = "one")]
     pub margin: f64,
     pub seed: u64,
+    /// Rotate each training patch by a random angle about the camera's
+    /// vertical axis (y), so the network learns the yaw invariance that
+    /// matches between far-apart cameras need (not in the paper; its
+    /// data had more views per point). Validation patches are never rotated.
+    #[serde(default)]
+    pub augment_yaw: bool,
     pub validation_pairs: usize,
     pub validate_every: u64,
     pub checkpoint_every: u64,
@@ -140,11 +146,28 @@ pub fn pair_distances(net: &Network, frags: &[Fragment], pairs: &[PairSample]) -
 }
 
 /// Loss and gradients of one batch (gradients summed, not yet averaged).
-fn batch_gradients(net: &Network, frags: &[Fragment], pairs: &[PairSample], margin: f32) -> (f64, Vec<Conv3>) {
+fn batch_gradients(
+    net: &Network,
+    frags: &[Fragment],
+    pairs: &[PairSample],
+    margin: f32,
+    augment: Option<u64>,
+) -> (f64, Vec<Conv3>) {
     pair_gradients(net, pairs.len(), margin, |i, s, pa, pb| {
         let p = &pairs[i];
-        frags[p.a.fragment].occupancy.patch(&p.a.center, s, pa);
-        frags[p.b.fragment].occupancy.patch(&p.b.center, s, pb);
+        match augment {
+            None => {
+                frags[p.a.fragment].occupancy.patch(&p.a.center, s, pa);
+                frags[p.b.fragment].occupancy.patch(&p.b.center, s, pb);
+            }
+            Some(seed) => {
+                let mut rng = crate::util::rng::Rng::substream(seed, i as u64);
+                let ya = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::y_axis(), rng.range(0.0, std::f64::consts::TAU));
+                let yb = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::y_axis(), rng.range(0.0, std::f64::consts::TAU));
+                frags[p.a.fragment].occupancy.patch_rotated(&p.a.center, &ya, s, pa);
+                frags[p.b.fragment].occupancy.patch_rotated(&p.b.center, &yb, s, pb);
+            }
+        }
         p.is_match
     })
 }
@@ -220,8 +243,8 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     eprintln!("train: loading fragments of {} training and {} validation scenes", cfg.scenes.len(), cfg.validation_scenes.len());
     let frags = load_scenes(&cfg.scenes)?;
     let val_frags = load_scenes(&cfg.validation_scenes)?;
-    let val_pairs = Miner::new(&val_frags, 2000, cfg.seed ^ 0x7a11)?.pairs(&val_frags, cfg.validation_pairs, cfg.seed ^ 0x5eed);
-    let miner = Miner::new(&frags, 20000, cfg.seed)?;
+    let val_pairs = Miner::new(&val_frags, 2000, cfg.seed ^ 0x7a11, MATCH_CAMERA_DISTANCE_M)?.pairs(&val_frags, cfg.validation_pairs, cfg.seed ^ 0x5eed);
+    let miner = Miner::new(&frags, 20000, cfg.seed, MATCH_CAMERA_DISTANCE_M)?;
     eprintln!(
         "train: {} fragments, {} of {} sampled points have a match partner; {} validation pairs from {} fragments",
         frags.len(),
@@ -280,7 +303,8 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     let margin = cfg.margin as f32;
     for it in start..cfg.iterations {
         let pairs = miner.pairs(&frags, cfg.batch, cfg.seed.wrapping_mul(1_000_003).wrapping_add(it));
-        let (loss, grads) = batch_gradients(&net, &frags, &pairs, margin);
+        let augment = cfg.augment_yaw.then(|| cfg.seed.wrapping_mul(7_919).wrapping_add(it) ^ 0xa46);
+        let (loss, grads) = batch_gradients(&net, &frags, &pairs, margin, augment);
         let steps = if cfg.lr_step > 0 { it / cfg.lr_step } else { 0 };
         let lr = cfg.learning_rate * cfg.lr_gamma.powi(steps as i32);
         sgd_step(&mut net, &mut vel, &grads, cfg.batch, lr, cfg.momentum, cfg.weight_decay);
