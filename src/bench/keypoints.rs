@@ -6,7 +6,7 @@
 //! 95 % recall with the toolbox's protocol. Writes each method's distances
 //! and the labels in the 3DMatch log format.
 
-use super::keypoints_metric::{fpr_at_95, fpr_at_95_any, write_values};
+use crate::descriptor::metric::{fpr_at_95, fpr_at_95_any, write_values};
 use crate::descriptor::data::{Fragment, Miner, PairSample};
 use crate::descriptor::handcrafted::{FpfhIndex, HandcraftedParams, SpinIndex};
 use crate::error::{Error, Result};
@@ -154,8 +154,8 @@ pub fn run(b: &KeypointBench) -> Result<KeypointReport> {
 
 /// Score an external distance log against a label log.
 pub fn score_files(log: &Path, labels: &Path) -> Result<Option<f64>> {
-    let d = super::keypoints_metric::read_values(log)?;
-    let l = super::keypoints_metric::read_labels(labels)?;
+    let d = crate::descriptor::metric::read_values(log)?;
+    let l = crate::descriptor::metric::read_labels(labels)?;
     if d.len() != l.len() {
         return Err(Error::input(log, format!("{} distances but {} has {} labels", d.len(), labels.display(), l.len())));
     }

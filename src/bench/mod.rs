@@ -2,4 +2,4 @@
 
 pub mod convnet;
 pub mod keypoints;
-pub mod keypoints_metric;
+

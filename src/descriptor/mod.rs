@@ -3,4 +3,5 @@
 
 pub mod data;
 pub mod handcrafted;
+pub mod metric;
 pub mod tdf;

@@ -13,9 +13,11 @@
 //! (test `patch_equals_crop_of_dense_grid`). Patches are aligned to the
 //! fragment's axes, i.e. its first camera's axes, as in 3DMatch.
 
-use crate::nn::{PATCH, PATCH_VOXELS};
 use nalgebra::Vector3;
 
+/// Side of a patch (voxels): the network's input.
+pub const PATCH: usize = 30;
+pub const PATCH_VOXELS: usize = PATCH * PATCH * PATCH;
 /// Truncation in voxels (3DMatch: 5).
 pub const TRUNC_VOXELS: usize = 5;
 const WIN: usize = PATCH + 2 * TRUNC_VOXELS;

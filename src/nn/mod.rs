@@ -21,9 +21,7 @@ pub mod weights;
 use layers::{conv_backward, conv_forward, conv_out, maxpool_backward, maxpool_forward, Conv3};
 use rayon::prelude::*;
 
-/// Side of the input patch (voxels).
-pub const PATCH: usize = 30;
-pub const PATCH_VOXELS: usize = PATCH * PATCH * PATCH;
+pub use crate::descriptor::tdf::{PATCH, PATCH_VOXELS};
 /// The paper's channel counts.
 pub const BASE_CHANNELS: [usize; 8] = [64, 64, 128, 128, 256, 256, 512, 512];
 /// The max-pool follows this conv (0-based).

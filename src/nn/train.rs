@@ -12,7 +12,7 @@
 
 use super::layers::{contrastive, Conv3};
 use super::{weights, Network, Provenance, Workspace, PATCH_VOXELS};
-use crate::bench::keypoints_metric::fpr_at_95_any;
+use crate::descriptor::metric::fpr_at_95_any;
 use crate::config::validate::Checker;
 use crate::descriptor::data::{gt_fragments, Fragment, Miner, PairSample, MATCH_CAMERA_DISTANCE_M};
 use crate::descriptor::tdf::PatchScratch;
