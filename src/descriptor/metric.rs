@@ -35,27 +35,6 @@ pub fn fpr_at_95(d: &[f64], is_match: &[bool]) -> Option<f64> {
     (count > 0).then(|| sum / count as f64)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn separable_sets_have_zero_error_and_identical_ones_the_recall() {
-        // Matches spread over [0, 10), non-matches all beyond: FPR 0.
-        let mut d: Vec<f64> = (0..1000).map(|i| i as f64 / 100.0).collect();
-        d.extend(std::iter::repeat_n(10.5, 1000));
-        let m: Vec<bool> = (0..2000).map(|i| i < 1000).collect();
-        assert_eq!(fpr_at_95(&d, &m), Some(0.0));
-        // Both classes drawn alike: FPR equals the recall, ≈ 95 %.
-        let d: Vec<f64> = (0..2000).map(|i| (i / 2) as f64 / 100.0).collect();
-        let m: Vec<bool> = (0..2000).map(|i| i % 2 == 0).collect();
-        let e = fpr_at_95(&d, &m).unwrap();
-        assert!((e - 0.95).abs() < 0.002, "{e}");
-        // One class empty: undefined.
-        assert_eq!(fpr_at_95(&[1.0, 2.0], &[true, true]), None);
-    }
-}
-
 /// Read a 3DMatch keypoint log: the count on the first line, then one value
 /// per line (distances, or labels 1 = match / 0 = non-match).
 pub fn read_values(path: &std::path::Path) -> crate::Result<Vec<f64>> {
@@ -90,8 +69,8 @@ pub fn read_labels(path: &std::path::Path) -> crate::Result<Vec<bool>> {
     v.iter()
         .enumerate()
         .map(|(i, &x)| match x {
-            x if x == 1.0 => Ok(true),
-            x if x == 0.0 => Ok(false),
+            1.0 => Ok(true),
+            0.0 => Ok(false),
             _ => Err(crate::error::Error::input_at(path, i + 2, format!("label {x}: expected 0 or 1"))),
         })
         .collect()
@@ -121,4 +100,25 @@ pub fn fpr_at_95_any(d: &[f64], is_match: &[bool]) -> Option<f64> {
     // Accept the k smallest match distances: t just above dp[k − 1].
     let t = dp[k - 1];
     Some(dn.iter().filter(|&&x| x <= t).count() as f64 / dn.len() as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn separable_sets_have_zero_error_and_identical_ones_the_recall() {
+        // Matches spread over [0, 10), non-matches all beyond: FPR 0.
+        let mut d: Vec<f64> = (0..1000).map(|i| i as f64 / 100.0).collect();
+        d.extend(std::iter::repeat_n(10.5, 1000));
+        let m: Vec<bool> = (0..2000).map(|i| i < 1000).collect();
+        assert_eq!(fpr_at_95(&d, &m), Some(0.0));
+        // Both classes drawn alike: FPR equals the recall, ≈ 95 %.
+        let d: Vec<f64> = (0..2000).map(|i| (i / 2) as f64 / 100.0).collect();
+        let m: Vec<bool> = (0..2000).map(|i| i % 2 == 0).collect();
+        let e = fpr_at_95(&d, &m).unwrap();
+        assert!((e - 0.95).abs() < 0.002, "{e}");
+        // One class empty: undefined.
+        assert_eq!(fpr_at_95(&[1.0, 2.0], &[true, true]), None);
+    }
 }

@@ -389,7 +389,7 @@ mod tests {
                     let v = Vector3::new(x as f64 - 15.0, y as f64 - 15.0, z as f64 - 15.0);
                     let w = r * v;
                     let q = [w.x.round() as i64 + 15, w.y.round() as i64 + 15, w.z.round() as i64 + 15];
-                    if q.iter().all(|&k| (k >= 5) && (k < 25)) && [x, y, z].iter().all(|&k| (5..25).contains(&k)) {
+                    if q.iter().all(|&k| (5..25).contains(&k)) && [x, y, z].iter().all(|&k| (5..25).contains(&k)) {
                         let want = p0[q[0] as usize + PATCH * (q[1] as usize + PATCH * q[2] as usize)];
                         assert!((p1[x + PATCH * (y + PATCH * z)] - want).abs() < 1e-5);
                         checked += 1;

@@ -123,8 +123,11 @@ pub fn load_scenes(paths: &[PathBuf]) -> Result<Vec<Fragment>> {
     Ok(all)
 }
 
+/// Per-thread buffers of a pair: two workspaces, patch scratch, two patches.
+type PairBuffers = (Workspace, Workspace, PatchScratch, Vec<f32>, Vec<f32>);
+
 thread_local! {
-    static PAIR: RefCell<(Workspace, Workspace, PatchScratch, Vec<f32>, Vec<f32>)> =
+    static PAIR: RefCell<PairBuffers> =
         RefCell::new((Workspace::default(), Workspace::default(), PatchScratch::default(), vec![0.0; PATCH_VOXELS], vec![0.0; PATCH_VOXELS]));
 }
 
@@ -305,7 +308,7 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         let pairs = miner.pairs(&frags, cfg.batch, cfg.seed.wrapping_mul(1_000_003).wrapping_add(it));
         let augment = cfg.augment_yaw.then(|| cfg.seed.wrapping_mul(7_919).wrapping_add(it) ^ 0xa46);
         let (loss, grads) = batch_gradients(&net, &frags, &pairs, margin, augment);
-        let steps = if cfg.lr_step > 0 { it / cfg.lr_step } else { 0 };
+        let steps = it.checked_div(cfg.lr_step).unwrap_or(0);
         let lr = cfg.learning_rate * cfg.lr_gamma.powi(steps as i32);
         sgd_step(&mut net, &mut vel, &grads, cfg.batch, lr, cfg.momentum, cfg.weight_decay);
         last_loss = loss / cfg.batch as f64;
