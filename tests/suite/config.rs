@@ -316,7 +316,16 @@ fn overrides_change_only_named_fields() {
 fn every_shipped_yaml_loads() {
     let mut n = 0;
     for entry in walk(&repo("configs")) {
-        load_pipeline(&entry).unwrap_or_else(|e| panic!("{}: {e}", entry.display()));
+        // Training configs (configs/train*.yaml) are not pipeline configs.
+        if entry.file_name().is_some_and(|f| f.to_string_lossy().starts_with("train")) {
+            let t = matchfuse::nn::train::load_config(&entry).unwrap_or_else(|e| panic!("{}: {e}", entry.display()));
+            for s in t.scenes.iter().chain(&t.validation_scenes) {
+                assert!(s.is_file(), "{}: scene {} missing", entry.display(), s.display());
+                assert!(!s.to_string_lossy().contains("test"), "training on a test scene: {}", s.display());
+            }
+        } else {
+            load_pipeline(&entry).unwrap_or_else(|e| panic!("{}: {e}", entry.display()));
+        }
         n += 1;
     }
     for entry in walk(&repo("scenes")) {
