@@ -13,6 +13,7 @@ pub mod error;
 pub mod geometry;
 pub mod nn;
 pub mod io;
+pub mod registration;
 pub mod report;
 pub mod stages;
 pub mod synth;

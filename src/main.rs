@@ -122,6 +122,18 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Geometric registration (Choi et al. protocol): score NAME.log in each scene folder against its gt.log/gt.info
+    Registration {
+        /// Scene folders, each holding gt.log, gt.info and the result log
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Result log file name inside each folder (e.g. 3dmatch.log)
+        #[arg(long, required = true)]
+        eval: String,
+        /// Print one JSON object
+        #[arg(long)]
+        json: bool,
+    },
     /// Keypoint matching (3DMatch Table 1): FPR at 95 % recall per method, or score external logs
     Keypoints {
         /// Scenes to mine patch pairs from (default: the held-out test scenes)
@@ -365,6 +377,28 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
         }
         Command::Bench { what } => match what {
+            BenchCommand::Registration { dirs, eval, json } => {
+                use matchfuse::registration::eval as ev;
+                let scores = dirs.iter().map(|d| ev::score_dir(d, &eval)).collect::<Result<Vec<_>, _>>()?;
+                let (r, p) = ev::mean(&scores);
+                if json {
+                    println!("{}", serde_json::json!({"scenes": scores, "mean_recall": r, "mean_precision": p}));
+                } else {
+                    println!("{:<56} {:>6} {:>8} {:>9} {:>8} {:>10}", "scene", "gt", "reported", "correct", "recall", "precision");
+                    for s in &scores {
+                        println!(
+                            "{:<56} {:>6} {:>8} {:>9} {:>7.2}% {:>9}",
+                            s.scene,
+                            s.gt_pairs,
+                            s.reported,
+                            s.successes,
+                            100.0 * s.recall,
+                            s.precision.map(|p| format!("{:.2}%", 100.0 * p)).unwrap_or_else(|| "-".into())
+                        );
+                    }
+                    println!("mean recall {:.2}% precision {:.2}%", 100.0 * r, 100.0 * p);
+                }
+            }
             BenchCommand::Keypoints { scenes, patches, seed, methods, weights, out, min_camera_distance, log, labels, json } => {
                 use matchfuse::bench::keypoints as kp;
                 if let (Some(log), Some(labels)) = (&log, &labels) {

@@ -4,4 +4,5 @@ mod config;
 mod descriptor;
 mod fusion;
 mod readers;
+mod registration;
 mod synth;

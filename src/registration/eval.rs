@@ -1,0 +1,202 @@
+//! The geometric-registration evaluator of Choi et al. 2015 as 3DMatch used
+//! it (`evaluate.m`, `mrEvaluateRegistration.m`): per scene, `gt.log`
+//! (T_ij mapping fragment j into i), `gt.info` (6×6 Λ = Σ GᵀG over up to
+//! 5000 ground-truth correspondences, Λ(1,1) their count) and a result
+//! `.log`. Only pairs with `j − i > 1` count. For a reported pair present
+//! in `gt.log`: `E = inv(T_gt)·T_est`, `ξ = [t_E ; q_xyz]` with the
+//! ordinary (Hamilton) unit quaternion's vector part
+//! `[R32 − R23, R13 − R31, R21 − R12] / (4 q_w)`, `rmse² = ξᵀΛξ / Λ(1,1)`,
+//! success when `rmse² ≤ 0.04` (0.2 m). A 180° rotation (q_w = 0) or
+//! `Λ(1,1) = 0` is a failure, never a crash. Recall = successes / ground-truth
+//! pairs, precision = successes / reported pairs; the benchmark figure is the
+//! mean over scenes.
+
+use crate::error::{Error, Result};
+use crate::io::trajectory::{parse_log, LogEntry};
+use nalgebra::{Matrix4, Matrix6, Vector6};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+/// Success threshold on rmse² (0.2 m squared).
+pub const SUCCESS_RMSE2: f64 = 0.04;
+
+/// One block of `gt.info`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct InfoEntry {
+    pub i: usize,
+    pub j: usize,
+    pub n: usize,
+    pub info: Matrix6<f64>,
+}
+
+/// Parse `gt.info`: blocks of 7 lines, `i j n` then a 6×6 matrix.
+pub fn parse_info(text: &str, path: &Path) -> Result<Vec<InfoEntry>> {
+    let lines: Vec<(usize, &str)> =
+        text.lines().enumerate().map(|(k, l)| (k + 1, l.trim())).filter(|(_, l)| !l.is_empty()).collect();
+    if !lines.len().is_multiple_of(7) {
+        return Err(Error::input_at(
+            path,
+            lines.last().map(|l| l.0).unwrap_or(1),
+            format!("expected blocks of 7 lines (`i j n` then a 6x6 matrix), found {} non-empty lines", lines.len()),
+        ));
+    }
+    let mut out = Vec::with_capacity(lines.len() / 7);
+    for block in lines.chunks(7) {
+        let (hl, header) = block[0];
+        let ids: Vec<usize> = header.split_whitespace().filter_map(|s| s.parse().ok()).collect();
+        if ids.len() != 3 || header.split_whitespace().count() != 3 {
+            return Err(Error::input_at(path, hl, format!("expected a block header `i j n`, found `{header}`")));
+        }
+        let mut m = Matrix6::zeros();
+        for (r, &(ln, row)) in block[1..].iter().enumerate() {
+            let vals: Vec<&str> = row.split_whitespace().collect();
+            if vals.len() != 6 {
+                return Err(Error::input_at(path, ln, format!("expected 6 numbers in a matrix row, found {}", vals.len())));
+            }
+            for (c, v) in vals.iter().enumerate() {
+                m[(r, c)] = v
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite())
+                    .ok_or_else(|| Error::input_at(path, ln, format!("expected a number, found `{v}`")))?;
+            }
+        }
+        out.push(InfoEntry { i: ids[0], j: ids[1], n: ids[2], info: m });
+    }
+    Ok(out)
+}
+
+/// Write `gt.info` blocks.
+pub fn write_info(w: &mut dyn std::io::Write, entries: &[InfoEntry]) -> std::io::Result<()> {
+    for e in entries {
+        writeln!(w, "{}\t{}\t{}", e.i, e.j, e.n)?;
+        for r in 0..6 {
+            let row: Vec<String> = (0..6).map(|c| format!("{:.8e}", e.info[(r, c)])).collect();
+            writeln!(w, "{}", row.join("\t"))?;
+        }
+    }
+    Ok(())
+}
+
+/// rmse² of an estimate against the ground truth under `info`; None when
+/// undefined (a 180° error rotation, or `Λ(1,1) = 0`), which counts as a
+/// failure.
+pub fn rmse2(t_gt: &Matrix4<f64>, t_est: &Matrix4<f64>, info: &Matrix6<f64>) -> Option<f64> {
+    let inv = t_gt.try_inverse()?;
+    let e = inv * t_est;
+    let tr = e[(0, 0)] + e[(1, 1)] + e[(2, 2)];
+    let s = 1.0 + tr;
+    if !(s > 1e-12) {
+        return None;
+    }
+    let qw = 0.5 * s.sqrt();
+    if qw.abs() < 1e-9 {
+        return None;
+    }
+    let q = [
+        (e[(2, 1)] - e[(1, 2)]) / (4.0 * qw),
+        (e[(0, 2)] - e[(2, 0)]) / (4.0 * qw),
+        (e[(1, 0)] - e[(0, 1)]) / (4.0 * qw),
+    ];
+    let xi = Vector6::new(e[(0, 3)], e[(1, 3)], e[(2, 3)], q[0], q[1], q[2]);
+    let n = info[(0, 0)];
+    if !(n > 0.0) {
+        return None;
+    }
+    let p = (xi.transpose() * info * xi)[(0, 0)] / n;
+    p.is_finite().then_some(p)
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SceneScore {
+    pub scene: String,
+    /// Ground-truth pairs with j − i > 1.
+    pub gt_pairs: usize,
+    /// Reported pairs with j − i > 1.
+    pub reported: usize,
+    pub successes: usize,
+    pub recall: f64,
+    /// None when nothing was reported.
+    pub precision: Option<f64>,
+}
+
+/// Score `result` against `gt` / `info`.
+pub fn score(scene: &str, gt: &[LogEntry], info: &[InfoEntry], result: &[LogEntry]) -> SceneScore {
+    let infos: HashMap<(usize, usize), &Matrix6<f64>> = info.iter().map(|e| ((e.i, e.j), &e.info)).collect();
+    let gts: HashMap<(usize, usize), &Matrix4<f64>> =
+        gt.iter().filter(|e| e.j > e.i + 1).map(|e| ((e.i, e.j), &e.matrix)).collect();
+    let mut reported = 0;
+    let mut successes = 0;
+    for r in result.iter().filter(|e| e.j > e.i + 1) {
+        reported += 1;
+        if let (Some(t), Some(l)) = (gts.get(&(r.i, r.j)), infos.get(&(r.i, r.j))) {
+            if rmse2(t, &r.matrix, l).is_some_and(|p| p <= SUCCESS_RMSE2) {
+                successes += 1;
+            }
+        }
+    }
+    let gt_pairs = gts.len();
+    SceneScore {
+        scene: scene.to_string(),
+        gt_pairs,
+        reported,
+        successes,
+        recall: if gt_pairs > 0 { successes as f64 / gt_pairs as f64 } else { 0.0 },
+        precision: (reported > 0).then(|| successes as f64 / reported as f64),
+    }
+}
+
+fn read_text(path: &Path) -> Result<String> {
+    std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
+}
+
+/// Score `<dir>/<name>` against `<dir>/gt.log` and `<dir>/gt.info`.
+pub fn score_dir(dir: &Path, name: &str) -> Result<SceneScore> {
+    let p = |f: &str| -> PathBuf { dir.join(f) };
+    for f in ["gt.log", "gt.info", name] {
+        if !p(f).is_file() {
+            return Err(Error::input(dir, format!("expected `{f}` in the scene folder")));
+        }
+    }
+    let gt = parse_log(&read_text(&p("gt.log"))?, &p("gt.log"))?;
+    let info = parse_info(&read_text(&p("gt.info"))?, &p("gt.info"))?;
+    let result = parse_log(&read_text(&p(name))?, &p(name))?;
+    let scene = dir.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_else(|| dir.display().to_string());
+    let scene = scene.strip_suffix("-evaluation").unwrap_or(&scene).to_string();
+    Ok(score(&scene, &gt, &info, &result))
+}
+
+/// Mean recall and precision over scenes (a scene that reported nothing
+/// counts precision 0).
+pub fn mean(scores: &[SceneScore]) -> (f64, f64) {
+    let n = scores.len().max(1) as f64;
+    (
+        scores.iter().map(|s| s.recall).sum::<f64>() / n,
+        scores.iter().map(|s| s.precision.unwrap_or(0.0)).sum::<f64>() / n,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, Translation3, Vector3};
+
+    fn iso(r: Rotation3<f64>, t: Vector3<f64>) -> Matrix4<f64> {
+        nalgebra::Isometry3::from_parts(Translation3::from(t), r.into()).to_homogeneous()
+    }
+
+    #[test]
+    fn rmse_of_a_pure_translation_is_its_length_and_180_degrees_fails() {
+        let info = Matrix6::identity() * 5000.0;
+        let gt = iso(Rotation3::identity(), Vector3::new(1.0, 2.0, 3.0));
+        let est = iso(Rotation3::identity(), Vector3::new(1.1, 2.0, 3.0));
+        assert!((rmse2(&gt, &est, &info).unwrap() - 0.01).abs() < 1e-12);
+        // Small rotation: the vector part is about half the rotation vector.
+        let est = gt * iso(Rotation3::from_axis_angle(&Vector3::z_axis(), 0.2), Vector3::zeros());
+        let p = rmse2(&gt, &est, &info).unwrap();
+        assert!((p - (0.1f64.sin()).powi(2)).abs() < 1e-9, "{p}");
+        let flip = gt * iso(Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI), Vector3::zeros());
+        assert_eq!(rmse2(&gt, &flip, &info), None);
+        assert_eq!(rmse2(&gt, &est, &Matrix6::zeros()), None);
+    }
+}

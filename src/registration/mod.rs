@@ -1,0 +1,3 @@
+//! Geometric registration of fragment pairs and its evaluation.
+
+pub mod eval;
