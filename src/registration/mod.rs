@@ -1,3 +1,5 @@
 //! Geometric registration of fragment pairs and its evaluation.
 
 pub mod eval;
+pub mod matching;
+pub mod ransac;
