@@ -101,6 +101,27 @@ enum Command {
         /// PLY file (ASCII or binary little-endian)
         file: PathBuf,
     },
+    /// Register two fragment clouds (B onto A): keypoints, descriptors, mutual matches, RANSAC, ICP
+    Register {
+        /// Fragment A (PLY point cloud, e.g. cloud_bin_0.ply)
+        a: PathBuf,
+        /// Fragment B
+        b: PathBuf,
+        /// Descriptor: 3dmatch, fpfh or spin
+        #[arg(long, default_value = "3dmatch")]
+        descriptor: String,
+        /// Keypoints per fragment
+        #[arg(long, default_value_t = 5000)]
+        keypoints: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Network weights (default: the shipped model)
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        /// Result .log (the transform mapping B into A; default register.log)
+        #[arg(long, default_value = "register.log")]
+        out: PathBuf,
+    },
     /// Train the 3DMatch descriptor network (self-supervised, from training scenes' fragments)
     Train {
         /// Training config (YAML), e.g. configs/train.yaml
@@ -363,6 +384,56 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 "bounds_p1_p99": b.map(|(lo, hi)| [lo.as_slice().to_vec(), hi.as_slice().to_vec()]),
             });
             println!("{v}");
+        }
+        Command::Register { a, b, descriptor, keypoints, seed, weights, out } => {
+            use matchfuse::registration::pair;
+            let method = matchfuse::descriptor::Method::parse(&descriptor).ok_or_else(|| {
+                Error::Usage(format!("--descriptor {descriptor}: expected 3dmatch, fpfh or spin"))
+            })?;
+            if keypoints < 3 {
+                return Err(Error::Usage("--keypoints must be >= 3".into()).into());
+            }
+            let net = match &weights {
+                Some(p) => matchfuse::nn::weights::load(p)?,
+                None => matchfuse::nn::shipped()?,
+            };
+            let read = |p: &PathBuf| -> Result<Vec<[f32; 3]>, Error> {
+                let bytes = std::fs::read(p).map_err(|e| Error::io(p, e))?;
+                let m = matchfuse::io::ply::read_mesh(&bytes).map_err(|e| Error::input(p, e))?;
+                if m.vertices.len() < 3 {
+                    return Err(Error::input(p, format!("{} points: a fragment needs at least 3", m.vertices.len())));
+                }
+                Ok(m.vertices)
+            };
+            let t0 = std::time::Instant::now();
+            let (ca, cb) = (read(&a)?, read(&b)?);
+            let fa = pair::describe(&ca, pair::sample_keypoints(&ca, keypoints, seed), method, &net);
+            let fb = pair::describe(&cb, pair::sample_keypoints(&cb, keypoints, seed + 1), method, &net);
+            let (sa, sb) = (pair::Surface::new(&ca), pair::Surface::new(&cb));
+            let r = pair::register(&fa, &fb, &sa, &sb, seed);
+            let m = r.transform.to_homogeneous();
+            for row in 0..4 {
+                println!("{:>12.6} {:>12.6} {:>12.6} {:>12.6}", m[(row, 0)], m[(row, 1)], m[(row, 2)], m[(row, 3)]);
+            }
+            let entry = matchfuse::io::trajectory::LogEntry { i: 0, j: 1, n: 2, matrix: m };
+            matchfuse::util::atomic::write_file(&out, |w| {
+                matchfuse::io::trajectory::write_log(w, &[entry]).map_err(|e| Error::io(&out, e))
+            })?;
+            println!(
+                "register {} ({} keypoints each): {}; {} mutual matches, {} inliers after {} RANSAC trials ({:.2} s), overlap {:.1}%; describe {:.2} + {:.2} s, {:.2} s in all -> {}",
+                method.name(),
+                keypoints,
+                if r.success { "registered" } else { "FAILED (no consistent transform)" },
+                r.matches,
+                r.inliers,
+                r.trials,
+                r.ransac_seconds,
+                100.0 * r.overlap,
+                fa.seconds,
+                fb.seconds,
+                t0.elapsed().as_secs_f64(),
+                out.display()
+            );
         }
         Command::Train { config } => {
             let r = matchfuse::nn::train::run(&config)?;

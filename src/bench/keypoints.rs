@@ -17,28 +17,7 @@ use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Method {
-    ThreeDMatch,
-    Fpfh,
-    Spin,
-}
-
-impl Method {
-    pub const ALL: [Method; 3] = [Method::ThreeDMatch, Method::Fpfh, Method::Spin];
-
-    pub fn name(self) -> &'static str {
-        match self {
-            Method::ThreeDMatch => "3dmatch",
-            Method::Fpfh => "fpfh",
-            Method::Spin => "spin",
-        }
-    }
-
-    pub fn parse(s: &str) -> Option<Method> {
-        Method::ALL.into_iter().find(|m| m.name() == s)
-    }
-}
+pub use crate::descriptor::Method;
 
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct MethodResult {

@@ -5,3 +5,27 @@ pub mod data;
 pub mod handcrafted;
 pub mod metric;
 pub mod tdf;
+
+/// A local descriptor method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    ThreeDMatch,
+    Fpfh,
+    Spin,
+}
+
+impl Method {
+    pub const ALL: [Method; 3] = [Method::ThreeDMatch, Method::Fpfh, Method::Spin];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::ThreeDMatch => "3dmatch",
+            Method::Fpfh => "fpfh",
+            Method::Spin => "spin",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == s)
+    }
+}

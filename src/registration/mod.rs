@@ -1,5 +1,7 @@
 //! Geometric registration of fragment pairs and its evaluation.
 
 pub mod eval;
+pub mod groundtruth;
 pub mod matching;
+pub mod pair;
 pub mod ransac;

@@ -1,0 +1,221 @@
+//! Pairwise fragment registration, the paper's pipeline: random keypoints
+//! on each fragment's surface (5000), descriptors (3DMatch, FPFH or spin
+//! images), mutual nearest neighbours by GEMM distances, RANSAC over the
+//! matched 3-D positions (3-point samples, 0.05 m, up to 50 000 trials,
+//! confidence 0.99), then point-to-plane ICP refinement of the winner.
+//! A pair's transform `T` maps fragment B's points into fragment A's frame
+//! (`gt.log`'s `T_ij` with A = i, B = j).
+//!
+//! Cost: describing is O(keypoints) patches per fragment (done once per
+//! fragment and reused for all its pairs); matching O(k²·d); RANSAC
+//! O(trials · matches); ICP O(iterations · points · log points).
+
+use super::matching::{mutual_matches, nearest};
+use super::ransac::{ransac, RansacParams, RigidEstimator};
+use crate::descriptor::Method;
+use crate::descriptor::data::TDF_VOXEL_M;
+use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
+use crate::descriptor::tdf::{Occupancy, PatchScratch, PATCH_VOXELS};
+use crate::nn::Network;
+use crate::util::rng::Rng;
+use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// Keypoints and their descriptors (row-major, `dim` each).
+pub struct Features {
+    pub keypoints: Vec<Vector3<f64>>,
+    pub descriptors: Vec<f32>,
+    pub dim: usize,
+    pub seconds: f64,
+}
+
+/// `count` random surface points of `cloud` (seeded, without repetition).
+pub fn sample_keypoints(cloud: &[[f32; 3]], count: usize, seed: u64) -> Vec<Vector3<f64>> {
+    let mut rng = Rng::new(seed);
+    let n = cloud.len();
+    let mut idx: Vec<usize> = (0..n).collect();
+    let k = count.min(n);
+    for i in 0..k {
+        let j = i + rng.below(n - i);
+        idx.swap(i, j);
+    }
+    idx[..k].iter().map(|&i| Vector3::new(cloud[i][0] as f64, cloud[i][1] as f64, cloud[i][2] as f64)).collect()
+}
+
+/// Describe `keypoints` of a fragment (cloud in fragment coordinates; the
+/// camera, for normal orientation, at its origin).
+pub fn describe(cloud: &[[f32; 3]], keypoints: Vec<Vector3<f64>>, method: Method, net: &Network) -> Features {
+    let t0 = Instant::now();
+    let (descriptors, dim) = match method {
+        Method::ThreeDMatch => {
+            let occ = Occupancy::from_points(cloud, TDF_VOXEL_M);
+            let mut patches = vec![0f32; keypoints.len() * PATCH_VOXELS];
+            patches.par_chunks_mut(PATCH_VOXELS).zip(&keypoints).for_each_init(PatchScratch::default, |s, (p, k)| {
+                occ.patch(k, s, p);
+            });
+            (net.describe(&patches), net.descriptor_dim())
+        }
+        Method::Fpfh => {
+            let idx = FpfhIndex::new(cloud, Vector3::zeros(), HandcraftedParams::default());
+            let d: Vec<f32> = keypoints.par_iter().flat_map_iter(|k| idx.describe(k)).collect();
+            (d, crate::descriptor::handcrafted::FPFH_DIM)
+        }
+        Method::Spin => {
+            let idx = SpinIndex::new(cloud, Vector3::zeros(), HandcraftedParams::default());
+            let d: Vec<f32> = keypoints.par_iter().flat_map_iter(|k| idx.describe(k)).collect();
+            (d, crate::descriptor::handcrafted::SPIN_DIM)
+        }
+    };
+    Features { keypoints, descriptors, dim, seconds: t0.elapsed().as_secs_f64() }
+}
+
+/// A cloud prepared for ICP and overlap: 1 cm points, normals, k-d tree.
+pub struct Surface {
+    pub points: Vec<Vector3<f64>>,
+    pub normals: Vec<Vector3<f64>>,
+    tree: ImmutableKdTree<f32, 3>,
+}
+
+impl Surface {
+    pub fn new(cloud: &[[f32; 3]]) -> Self {
+        let points = voxel_downsample(cloud, 0.01);
+        let pts: Vec<[f32; 3]> = points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+        let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&pts).expect("finite points");
+        let normals = points
+            .par_iter()
+            .map(|p| {
+                let q = [p.x as f32, p.y as f32, p.z as f32];
+                let nb: Vec<Vector3<f64>> = tree
+                    .query(&q)
+                    .within::<SquaredEuclidean<f32>>(0.05f32 * 0.05)
+                    .unsorted()
+                    .execute()
+                    .iter()
+                    .map(|h| points[h.item as usize])
+                    .collect();
+                if nb.len() < 3 {
+                    return -p.normalize();
+                }
+                let mean = nb.iter().sum::<Vector3<f64>>() / nb.len() as f64;
+                let c = nb.iter().fold(nalgebra::Matrix3::zeros(), |c, x| c + (x - mean) * (x - mean).transpose());
+                let e = c.symmetric_eigen();
+                let k = (0..3).min_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b])).unwrap();
+                let n: Vector3<f64> = e.eigenvectors.column(k).into_owned();
+                if n.dot(&(-p)) < 0.0 {
+                    -n
+                } else {
+                    n
+                }
+            })
+            .collect();
+        Surface { points, normals, tree }
+    }
+
+    fn nearest(&self, p: &Vector3<f64>) -> (usize, f64) {
+        let q = [p.x as f32, p.y as f32, p.z as f32];
+        let r = self.tree.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute();
+        (r.item as usize, r.distance as f64)
+    }
+
+    /// Fraction of `other`'s points (moved by `t`) within `dist` of this surface.
+    pub fn overlap(&self, other: &Surface, t: &Isometry3<f64>, dist: f64) -> f64 {
+        if other.points.is_empty() {
+            return 0.0;
+        }
+        let close = other.points.par_iter().filter(|p| self.nearest(&(t * Point3::from(**p)).coords).1 <= dist * dist).count();
+        close as f64 / other.points.len() as f64
+    }
+}
+
+/// Point-to-plane ICP of `src` onto `dst` from `init` (Gauss-Newton on the
+/// linearised rotation, correspondences within `max_dist`).
+pub fn icp(dst: &Surface, src: &Surface, init: Isometry3<f64>, max_dist: f64, iterations: usize) -> Isometry3<f64> {
+    let mut t = init;
+    for _ in 0..iterations {
+        let (h, g, count) = src
+            .points
+            .par_iter()
+            .fold(
+                || (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros(), 0usize),
+                |(mut h, mut g, c), p| {
+                    let q = (t * Point3::from(*p)).coords;
+                    let (j, d2) = dst.nearest(&q);
+                    if d2 > max_dist * max_dist {
+                        return (h, g, c);
+                    }
+                    let n = dst.normals[j];
+                    let r = (q - dst.points[j]).dot(&n);
+                    let jac = Vector6::new(n.x, n.y, n.z, q.cross(&n).x, q.cross(&n).y, q.cross(&n).z);
+                    h += jac * jac.transpose();
+                    g += jac * r;
+                    (h, g, c + 1)
+                },
+            )
+            .reduce(|| (Matrix6::zeros(), Vector6::zeros(), 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+        if count < 6 {
+            break;
+        }
+        let Some(dx) = h.cholesky().map(|c| c.solve(&(-g))) else { break };
+        let step = Isometry3::from_parts(
+            Translation3::new(dx[0], dx[1], dx[2]),
+            UnitQuaternion::from_scaled_axis(Vector3::new(dx[3], dx[4], dx[5])),
+        );
+        t = step * t;
+        if dx.norm() < 1e-6 {
+            break;
+        }
+    }
+    t
+}
+
+#[derive(Debug, Clone)]
+pub struct PairResult {
+    pub success: bool,
+    /// Maps B into A.
+    pub transform: Isometry3<f64>,
+    pub matches: usize,
+    pub inliers: usize,
+    pub trials: usize,
+    /// Fraction of B's points within 0.05 m of A after alignment.
+    pub overlap: f64,
+    pub ransac_seconds: f64,
+    pub seconds: f64,
+}
+
+/// Register B onto A.
+pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u64) -> PairResult {
+    let t0 = Instant::now();
+    let nn = nearest(&b.descriptors, &a.descriptors, b.dim);
+    let m = mutual_matches(&nn, None);
+    let src: Vec<Vector3<f64>> = m.iter().map(|&(i, _)| b.keypoints[i]).collect();
+    let dst: Vec<Vector3<f64>> = m.iter().map(|&(_, j)| a.keypoints[j]).collect();
+    let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
+    let r = ransac(&e, &RansacParams { seed, ..Default::default() });
+    let ransac_seconds = r.seconds;
+    let Some(model) = r.model.filter(|_| r.success) else {
+        return PairResult {
+            success: false,
+            transform: Isometry3::identity(),
+            matches: m.len(),
+            inliers: r.inliers.len(),
+            trials: r.trials,
+            overlap: 0.0,
+            ransac_seconds,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
+    };
+    let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 15), 0.02, 15);
+    let overlap = sa.overlap(sb, &refined, 0.05);
+    PairResult {
+        success: true,
+        transform: refined,
+        matches: m.len(),
+        inliers: r.inliers.len(),
+        trials: r.trials,
+        overlap,
+        ransac_seconds,
+        seconds: t0.elapsed().as_secs_f64(),
+    }
+}
