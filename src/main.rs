@@ -143,14 +143,26 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
-    /// Geometric registration (Choi et al. protocol): score NAME.log in each scene folder against its gt.log/gt.info
+    /// Geometric registration (Choi et al. protocol): with --eval, score NAME.log in each scene folder;
+    /// otherwise build each scene's fragments, register all pairs per descriptor and score them
     Registration {
-        /// Scene folders, each holding gt.log, gt.info and the result log
+        /// Scene folders holding gt.log, gt.info and the result log (with --eval), or scene files (YAML)
         #[arg(required = true)]
-        dirs: Vec<PathBuf>,
+        inputs: Vec<PathBuf>,
         /// Result log file name inside each folder (e.g. 3dmatch.log)
-        #[arg(long, required = true)]
-        eval: String,
+        #[arg(long)]
+        eval: Option<String>,
+        /// Methods, comma-separated: 3dmatch, fpfh, spin
+        #[arg(long, default_value = "3dmatch,fpfh,spin", value_delimiter = ',')]
+        methods: Vec<String>,
+        /// Keypoints per fragment
+        #[arg(long, default_value_t = 5000)]
+        keypoints: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Network weights (default: the shipped model)
+        #[arg(long)]
+        weights: Option<PathBuf>,
         /// Print one JSON object
         #[arg(long)]
         json: bool,
@@ -448,26 +460,76 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
         }
         Command::Bench { what } => match what {
-            BenchCommand::Registration { dirs, eval, json } => {
+            BenchCommand::Registration { inputs, eval, methods, keypoints, seed, weights, json } => {
                 use matchfuse::registration::eval as ev;
-                let scores = dirs.iter().map(|d| ev::score_dir(d, &eval)).collect::<Result<Vec<_>, _>>()?;
-                let (r, p) = ev::mean(&scores);
-                if json {
-                    println!("{}", serde_json::json!({"scenes": scores, "mean_recall": r, "mean_precision": p}));
-                } else {
-                    println!("{:<56} {:>6} {:>8} {:>9} {:>8} {:>10}", "scene", "gt", "reported", "correct", "recall", "precision");
-                    for s in &scores {
-                        println!(
-                            "{:<56} {:>6} {:>8} {:>9} {:>7.2}% {:>9}",
-                            s.scene,
-                            s.gt_pairs,
-                            s.reported,
-                            s.successes,
-                            100.0 * s.recall,
-                            s.precision.map(|p| format!("{:.2}%", 100.0 * p)).unwrap_or_else(|| "-".into())
-                        );
+                if let Some(eval) = eval {
+                    let scores = inputs.iter().map(|d| ev::score_dir(d, &eval)).collect::<Result<Vec<_>, _>>()?;
+                    let (r, p) = ev::mean(&scores);
+                    if json {
+                        println!("{}", serde_json::json!({"scenes": scores, "mean_recall": r, "mean_precision": p}));
+                    } else {
+                        println!("{:<56} {:>6} {:>8} {:>9} {:>8} {:>10}", "scene", "gt", "reported", "correct", "recall", "precision");
+                        for s in &scores {
+                            println!(
+                                "{:<56} {:>6} {:>8} {:>9} {:>7.2}% {:>9}",
+                                s.scene,
+                                s.gt_pairs,
+                                s.reported,
+                                s.successes,
+                                100.0 * s.recall,
+                                s.precision.map(|p| format!("{:.2}%", 100.0 * p)).unwrap_or_else(|| "-".into())
+                            );
+                        }
+                        println!("mean recall {:.2}% precision {:.2}%", 100.0 * r, 100.0 * p);
                     }
-                    println!("mean recall {:.2}% precision {:.2}%", 100.0 * r, 100.0 * p);
+                    return Ok(());
+                }
+                let methods = methods
+                    .iter()
+                    .map(|m| {
+                        matchfuse::descriptor::Method::parse(m.trim()).ok_or_else(|| {
+                            Error::Usage(format!("--methods: unknown method `{m}`, expected 3dmatch, fpfh or spin"))
+                        })
+                    })
+                    .collect::<Result<Vec<_>, _>>()?;
+                let net = match &weights {
+                    Some(p) => matchfuse::nn::weights::load(p)?,
+                    None => matchfuse::nn::shipped()?,
+                };
+                let mut reports = Vec::new();
+                for s in &inputs {
+                    let r = matchfuse::bench::registration::run_scene(s, &methods, &net, keypoints, seed)?;
+                    if !json {
+                        for m in &r.methods {
+                            println!(
+                                "{:<14} {:<8} recall {:>6.2}% precision {:>7} ({} of {} gt pairs, {} reported) | 10-30% overlap: recall {:>6.2}% of {} | {:.2} s/pair (RANSAC {:.3} s)",
+                                r.scene,
+                                m.method,
+                                100.0 * m.score.recall,
+                                m.score.precision.map(|p| format!("{:.2}%", 100.0 * p)).unwrap_or_else(|| "-".into()),
+                                m.score.successes,
+                                m.score.gt_pairs,
+                                m.score.reported,
+                                100.0 * m.low_overlap.recall,
+                                m.low_overlap.gt_pairs,
+                                m.seconds_per_pair,
+                                m.ransac_seconds_per_pair
+                            );
+                        }
+                    }
+                    reports.push(r);
+                }
+                if json {
+                    println!("{}", serde_json::to_string(&reports)?);
+                } else {
+                    for m in &methods {
+                        let scores: Vec<ev::SceneScore> = reports
+                            .iter()
+                            .flat_map(|r| r.methods.iter().filter(|x| x.method == m.name()).map(|x| x.score.clone()))
+                            .collect();
+                        let (r, p) = ev::mean(&scores);
+                        println!("{} mean recall {:.2}% precision {:.2}%", m.name(), 100.0 * r, 100.0 * p);
+                    }
                 }
             }
             BenchCommand::Keypoints { scenes, patches, seed, methods, weights, out, min_camera_distance, log, labels, json } => {

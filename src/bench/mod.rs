@@ -2,4 +2,5 @@
 
 pub mod convnet;
 pub mod keypoints;
+pub mod registration;
 

@@ -38,8 +38,9 @@ pub fn information(points: &[Vector3<f64>]) -> Matrix6<f64> {
 }
 
 /// gt.log and gt.info entries for fragments with clouds (fragment
-/// coordinates) and `world_from_fragment` poses; also each pair's overlap.
-pub fn ground_truth(clouds: &[Vec<[f32; 3]>], poses: &[Pose]) -> (Vec<LogEntry>, Vec<InfoEntry>, Vec<f64>) {
+/// coordinates) and `world_from_fragment` poses, for pairs whose overlap is
+/// at least `min_overlap` (the protocol: `MIN_OVERLAP`); also each pair's overlap.
+pub fn ground_truth(clouds: &[Vec<[f32; 3]>], poses: &[Pose], min_overlap: f64) -> (Vec<LogEntry>, Vec<InfoEntry>, Vec<f64>) {
     let n = clouds.len();
     let down: Vec<Vec<Vector3<f64>>> = clouds.par_iter().map(|c| voxel_downsample(c, GT_VOXEL_M)).collect();
     let pairs: Vec<(usize, usize)> = (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect();
@@ -71,7 +72,7 @@ pub fn ground_truth(clouds: &[Vec<[f32; 3]>], poses: &[Pose]) -> (Vec<LogEntry>,
                 }
             }
             let overlap = close as f64 / down[i].len() as f64;
-            if overlap < MIN_OVERLAP {
+            if overlap < min_overlap {
                 return None;
             }
             if corr.len() > MAX_CORRESPONDENCES {
@@ -121,7 +122,7 @@ mod tests {
                 .collect()
         };
         let clouds: Vec<Vec<[f32; 3]>> = (0..3).map(world_floor).collect();
-        let (logs, infos, overlaps) = ground_truth(&clouds, &poses);
+        let (logs, infos, overlaps) = ground_truth(&clouds, &poses, MIN_OVERLAP);
         assert_eq!(logs.len(), 1);
         assert_eq!((logs[0].i, logs[0].j), (0, 1));
         assert!(overlaps[0] > 0.95);

@@ -1,0 +1,106 @@
+//! `matchfuse bench registration SCENE.yaml …`: the geometric-registration
+//! benchmark on our own scenes. Builds each scene's 50-frame fragments from
+//! its poses, writes the scene's `gt.log`/`gt.info` (protocol rules), registers
+//! every pair with each descriptor (+ RANSAC + ICP), writes each method's
+//! result `.log` (a pair is reported when its own estimated overlap exceeds
+//! 0.30, as the paper did) and scores it with the evaluator; pairs whose
+//! true overlap is 10–30 % (the 3DLoMatch range) are scored separately.
+
+use crate::descriptor::data::{gt_fragment_dir, gt_fragments};
+use crate::descriptor::Method;
+use crate::error::{Error, Result};
+use crate::io::trajectory::{write_log, LogEntry};
+use crate::nn::Network;
+use crate::registration::eval::{score, write_info, InfoEntry, SceneScore};
+use crate::registration::groundtruth::ground_truth;
+use crate::registration::pair::{describe, register, sample_keypoints, Surface};
+use crate::util::atomic::write_file;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Overlap above which a method reports a pair (the paper's rule).
+pub const REPORT_OVERLAP: f64 = 0.3;
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct MethodScene {
+    pub method: String,
+    pub score: SceneScore,
+    pub low_overlap: SceneScore,
+    pub seconds_per_pair: f64,
+    pub ransac_seconds_per_pair: f64,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct SceneReport {
+    pub scene: String,
+    pub fragments: usize,
+    pub pairs: usize,
+    pub dir: PathBuf,
+    pub methods: Vec<MethodScene>,
+}
+
+fn save_log(path: &Path, entries: &[LogEntry]) -> Result<()> {
+    write_file(path, |w| write_log(w, entries).map_err(|e| Error::io(path, e)))
+}
+
+fn save_info(path: &Path, entries: &[InfoEntry]) -> Result<()> {
+    write_file(path, |w| write_info(w, entries).map_err(|e| Error::io(path, e)))
+}
+
+/// Run the benchmark on one scene.
+pub fn run_scene(scene_file: &Path, methods: &[Method], net: &Network, keypoints: usize, seed: u64) -> Result<SceneReport> {
+    let scene = crate::config::load_scene(scene_file)?;
+    let frags = gt_fragments(&scene)?;
+    let dir = gt_fragment_dir(&scene);
+    let clouds: Vec<Vec<[f32; 3]>> = frags.iter().map(|f| f.cloud.clone()).collect();
+    let poses: Vec<_> = frags.iter().map(|f| f.world_from_fragment).collect();
+    // Ground truth at ≥ 30 % overlap, and the low-overlap (10–30 %) set.
+    let (gt, info, overlaps) = ground_truth(&clouds, &poses, 0.1);
+    let keep = |lo: bool| -> (Vec<LogEntry>, Vec<InfoEntry>) {
+        gt.iter()
+            .zip(&info)
+            .zip(&overlaps)
+            .filter(|(_, &o)| if lo { o < 0.3 } else { o >= 0.3 })
+            .map(|((g, i), _)| (g.clone(), i.clone()))
+            .unzip()
+    };
+    let (gt30, info30) = keep(false);
+    let (gtlo, infolo) = keep(true);
+    save_log(&dir.join("gt.log"), &gt30)?;
+    save_info(&dir.join("gt.info"), &info30)?;
+    save_log(&dir.join("gt-lo.log"), &gtlo)?;
+    save_info(&dir.join("gt-lo.info"), &infolo)?;
+    let n = frags.len();
+    let surfaces: Vec<Surface> = clouds.iter().map(|c| Surface::new(c)).collect();
+    let mut out = Vec::new();
+    for &m in methods {
+        let feats: Vec<_> = clouds
+            .iter()
+            .enumerate()
+            .map(|(k, c)| describe(c, sample_keypoints(c, keypoints, seed + k as u64), m, net))
+            .collect();
+        let t0 = Instant::now();
+        let mut reported = Vec::new();
+        let mut ransac_s = 0.0;
+        let mut pairs = 0;
+        for i in 0..n {
+            for j in i + 1..n {
+                let r = register(&feats[i], &feats[j], &surfaces[i], &surfaces[j], seed);
+                ransac_s += r.ransac_seconds;
+                pairs += 1;
+                if r.success && r.overlap > REPORT_OVERLAP {
+                    reported.push(LogEntry { i, j, n, matrix: r.transform.to_homogeneous() });
+                }
+            }
+        }
+        save_log(&dir.join(format!("{}.log", m.name())), &reported)?;
+        out.push(MethodScene {
+            method: m.name().into(),
+            score: score(&scene.name, &gt30, &info30, &reported),
+            low_overlap: score(&scene.name, &gtlo, &infolo, &reported),
+            seconds_per_pair: t0.elapsed().as_secs_f64() / pairs.max(1) as f64,
+            ransac_seconds_per_pair: ransac_s / pairs.max(1) as f64,
+        });
+    }
+    Ok(SceneReport { scene: scene.name, fragments: n, pairs: n * (n - 1) / 2, dir, methods: out })
+}
