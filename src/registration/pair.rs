@@ -219,3 +219,57 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
         seconds: t0.elapsed().as_secs_f64(),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Points on a few boxes and a floor (a small "room corner"), 5 mm apart.
+    fn scene() -> Vec<[f32; 3]> {
+        let mut v = Vec::new();
+        let mut face = |o: Vector3<f64>, a: Vector3<f64>, b: Vector3<f64>| {
+            let (na, nb) = ((a.norm() / 0.005) as usize, (b.norm() / 0.005) as usize);
+            for i in 0..na {
+                for j in 0..nb {
+                    let p = o + a * (i as f64 / na as f64) + b * (j as f64 / nb as f64);
+                    v.push([p.x as f32, p.y as f32, p.z as f32]);
+                }
+            }
+        };
+        let (x, y, z) = (Vector3::x(), Vector3::y(), Vector3::z());
+        face(Vector3::new(-0.8, -0.8, 0.0), x * 1.6, y * 1.6);
+        for (c, s) in [(Vector3::new(-0.5, -0.4, 0.0), 0.3), (Vector3::new(0.2, 0.1, 0.0), 0.45), (Vector3::new(-0.1, 0.45, 0.0), 0.2)] {
+            face(c + z * s, x * s, y * s);
+            face(c, x * s, z * s);
+            face(c, y * s, z * s);
+            face(c + x * s, y * s, z * s);
+            face(c + y * s, x * s, z * s);
+        }
+        v
+    }
+
+    #[test]
+    fn fpfh_registration_recovers_a_known_motion() {
+        let a = scene();
+        let truth = Isometry3::from_parts(Translation3::new(0.12, -0.05, 0.03), UnitQuaternion::from_euler_angles(0.05, -0.03, 0.4));
+        // B in its own frame: p_b = truth⁻¹ · p_a, so truth maps B into A.
+        let inv = truth.inverse();
+        let b: Vec<[f32; 3]> = a
+            .iter()
+            .map(|p| {
+                let q = inv * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                [q.x as f32, q.y as f32, q.z as f32]
+            })
+            .collect();
+        let net = crate::nn::Network::new(1.0 / 32.0, 1); // unused by FPFH
+        let fa = describe(&a, sample_keypoints(&a, 1500, 1), Method::Fpfh, &net);
+        let fb = describe(&b, sample_keypoints(&b, 1500, 2), Method::Fpfh, &net);
+        let (sa, sb) = (Surface::new(&a), Surface::new(&b));
+        let r = register(&fa, &fb, &sa, &sb, 1);
+        assert!(r.success, "{r:?}");
+        let err = r.transform.inverse() * truth;
+        assert!(err.translation.vector.norm() < 0.01, "translation error {}", err.translation.vector.norm());
+        assert!(err.rotation.angle() < 0.01, "rotation error {}", err.rotation.angle());
+        assert!(r.overlap > 0.9, "overlap {}", r.overlap);
+    }
+}
