@@ -21,6 +21,10 @@ pub const MIN_OVERLAP: f64 = 0.3;
 pub const CORRESPONDENCE_DISTANCE_M: f64 = 0.006;
 pub const MAX_CORRESPONDENCES: usize = 5000;
 
+fn bounds(points: impl Iterator<Item = Vector3<f64>>) -> (Vector3<f64>, Vector3<f64>) {
+    points.fold((Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)), |(lo, hi), p| (lo.inf(&p), hi.sup(&p)))
+}
+
 fn skew(q: &Vector3<f64>) -> Matrix3<f64> {
     Matrix3::new(0.0, -q.z, q.y, q.z, 0.0, -q.x, -q.y, q.x, 0.0)
 }
@@ -58,7 +62,25 @@ pub fn ground_truth(clouds: &[Vec<[f32; 3]>], poses: &[Pose], min_overlap: f64) 
                     [p.x as f32, p.y as f32, p.z as f32]
                 })
                 .collect();
+            // Cheap rejections first: disjoint bounding boxes, then the
+            // overlap of every 16th point far below the threshold.
+            let (lo, hi) = bounds(moved.iter().map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)));
+            let (lo_i, hi_i) = bounds(down[i].iter().copied());
+            let m = Vector3::repeat(OVERLAP_DISTANCE_M);
+            if (0..3).any(|k| lo[k] - m[k] > hi_i[k] || lo_i[k] - m[k] > hi[k]) {
+                return None;
+            }
             let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&moved).ok()?;
+            let near = |p: &Vector3<f64>| {
+                let q = [p.x as f32, p.y as f32, p.z as f32];
+                tree.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute().distance as f64
+            };
+            let sampled: Vec<&Vector3<f64>> = down[i].iter().step_by(16).collect();
+            let est = sampled.iter().filter(|p| near(p) <= OVERLAP_DISTANCE_M * OVERLAP_DISTANCE_M).count() as f64
+                / sampled.len().max(1) as f64;
+            if est < 0.5 * min_overlap {
+                return None;
+            }
             let mut close = 0usize;
             let mut corr = Vec::new();
             for p in &down[i] {
