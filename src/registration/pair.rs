@@ -124,8 +124,10 @@ impl Surface {
         if other.points.is_empty() {
             return 0.0;
         }
-        let close = other.points.par_iter().filter(|p| self.nearest(&(t * Point3::from(**p)).coords).1 <= dist * dist).count();
-        close as f64 / other.points.len() as f64
+        // Every 4th point estimates the fraction to well under a percent.
+        let pts: Vec<&Vector3<f64>> = other.points.iter().step_by(4).collect();
+        let close = pts.par_iter().filter(|p| self.nearest(&(t * Point3::from(***p)).coords).1 <= dist * dist).count();
+        close as f64 / pts.len() as f64
     }
 }
 
@@ -133,9 +135,11 @@ impl Surface {
 /// linearised rotation, correspondences within `max_dist`).
 pub fn icp(dst: &Surface, src: &Surface, init: Isometry3<f64>, max_dist: f64, iterations: usize) -> Isometry3<f64> {
     let mut t = init;
+    // Every 4th source point: a 1 cm cloud still has tens of thousands, plenty
+    // for six unknowns, at a quarter of the neighbour queries.
+    let sample: Vec<Vector3<f64>> = src.points.iter().step_by(4).copied().collect();
     for _ in 0..iterations {
-        let (h, g, count) = src
-            .points
+        let (h, g, count) = sample
             .par_iter()
             .fold(
                 || (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros(), 0usize),
@@ -206,7 +210,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
             seconds: t0.elapsed().as_secs_f64(),
         };
     };
-    let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 15), 0.02, 15);
+    let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 10), 0.02, 10);
     let overlap = sa.overlap(sb, &refined, 0.05);
     PairResult {
         success: true,
