@@ -75,7 +75,16 @@ pub fn describe(cloud: &[[f32; 3]], keypoints: Vec<Vector3<f64>>, method: Method
 pub struct Surface {
     pub points: Vec<Vector3<f64>>,
     pub normals: Vec<Vector3<f64>>,
-    tree: ImmutableKdTree<f32, 3>,
+    /// Points by `CELL_M` cell, for bounded nearest-neighbour queries (a
+    /// k-d tree's nearest query far from the surface visits most leaves).
+    cells: std::collections::HashMap<(i32, i32, i32), Vec<u32>>,
+}
+
+/// Cell of the bounded-query grid; queries are bounded by this radius.
+const CELL_M: f64 = 0.05;
+
+fn cell_of(p: &Vector3<f64>) -> (i32, i32, i32) {
+    ((p.x / CELL_M).floor() as i32, (p.y / CELL_M).floor() as i32, (p.z / CELL_M).floor() as i32)
 }
 
 impl Surface {
@@ -110,13 +119,33 @@ impl Surface {
                 }
             })
             .collect();
-        Surface { points, normals, tree }
+        let mut cells: std::collections::HashMap<(i32, i32, i32), Vec<u32>> = std::collections::HashMap::new();
+        for (i, p) in points.iter().enumerate() {
+            cells.entry(cell_of(p)).or_default().push(i as u32);
+        }
+        Surface { points, normals, cells }
     }
 
-    fn nearest(&self, p: &Vector3<f64>) -> (usize, f64) {
-        let q = [p.x as f32, p.y as f32, p.z as f32];
-        let r = self.tree.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute();
-        (r.item as usize, r.distance as f64)
+    /// Nearest point within `r ≤ CELL_M` of `p`: (index, squared distance).
+    fn nearest_within(&self, p: &Vector3<f64>, r: f64) -> Option<(usize, f64)> {
+        debug_assert!(r <= CELL_M);
+        let c = cell_of(p);
+        let mut best: Option<(usize, f64)> = None;
+        for dz in -1..=1 {
+            for dy in -1..=1 {
+                for dx in -1..=1 {
+                    if let Some(ids) = self.cells.get(&(c.0 + dx, c.1 + dy, c.2 + dz)) {
+                        for &i in ids {
+                            let d2 = (self.points[i as usize] - p).norm_squared();
+                            if d2 <= r * r && best.is_none_or(|b| d2 < b.1) {
+                                best = Some((i as usize, d2));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        best
     }
 
     /// Fraction of `other`'s points (moved by `t`) within `dist` of this surface.
@@ -126,7 +155,7 @@ impl Surface {
         }
         // Every 4th point estimates the fraction to well under a percent.
         let pts: Vec<&Vector3<f64>> = other.points.iter().step_by(4).collect();
-        let close = pts.par_iter().filter(|p| self.nearest(&(t * Point3::from(***p)).coords).1 <= dist * dist).count();
+        let close = pts.par_iter().filter(|p| self.nearest_within(&(t * Point3::from(***p)).coords, dist).is_some()).count();
         close as f64 / pts.len() as f64
     }
 }
@@ -145,10 +174,9 @@ pub fn icp(dst: &Surface, src: &Surface, init: Isometry3<f64>, max_dist: f64, it
                 || (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros(), 0usize),
                 |(mut h, mut g, c), p| {
                     let q = (t * Point3::from(*p)).coords;
-                    let (j, d2) = dst.nearest(&q);
-                    if d2 > max_dist * max_dist {
+                    let Some((j, _)) = dst.nearest_within(&q, max_dist) else {
                         return (h, g, c);
-                    }
+                    };
                     let n = dst.normals[j];
                     let r = (q - dst.points[j]).dot(&n);
                     let jac = Vector6::new(n.x, n.y, n.z, q.cross(&n).x, q.cross(&n).y, q.cross(&n).z);
