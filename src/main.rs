@@ -399,16 +399,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Register { a, b, descriptor, keypoints, seed, weights, out } => {
             use matchfuse::registration::pair;
-            let method = matchfuse::descriptor::Method::parse(&descriptor).ok_or_else(|| {
-                Error::Usage(format!("--descriptor {descriptor}: expected 3dmatch, fpfh or spin"))
-            })?;
+            let method = matchfuse::descriptor::Method::parse(&descriptor)
+                .ok_or_else(|| Error::Usage(format!("--descriptor {descriptor}: expected 3dmatch, fpfh or spin")))?;
             if keypoints < 3 {
                 return Err(Error::Usage("--keypoints must be >= 3".into()).into());
             }
-            let net = match &weights {
-                Some(p) => matchfuse::nn::weights::load(p)?,
-                None => matchfuse::nn::shipped()?,
-            };
+            let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
             let read = |p: &PathBuf| -> Result<Vec<[f32; 3]>, Error> {
                 let bytes = std::fs::read(p).map_err(|e| Error::io(p, e))?;
                 let m = matchfuse::io::ply::read_mesh(&bytes).map_err(|e| Error::input(p, e))?;
@@ -468,7 +464,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     if json {
                         println!("{}", serde_json::json!({"scenes": scores, "mean_recall": r, "mean_precision": p}));
                     } else {
-                        println!("{:<56} {:>6} {:>8} {:>9} {:>8} {:>10}", "scene", "gt", "reported", "correct", "recall", "precision");
+                        println!(
+                            "{:<56} {:>6} {:>8} {:>9} {:>8} {:>10}",
+                            "scene", "gt", "reported", "correct", "recall", "precision"
+                        );
                         for s in &scores {
                             println!(
                                 "{:<56} {:>6} {:>8} {:>9} {:>7.2}% {:>9}",
@@ -484,18 +483,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     }
                     return Ok(());
                 }
-                let methods = methods
-                    .iter()
-                    .map(|m| {
-                        matchfuse::descriptor::Method::parse(m.trim()).ok_or_else(|| {
-                            Error::Usage(format!("--methods: unknown method `{m}`, expected 3dmatch, fpfh or spin"))
-                        })
-                    })
-                    .collect::<Result<Vec<_>, _>>()?;
-                let net = match &weights {
-                    Some(p) => matchfuse::nn::weights::load(p)?,
-                    None => matchfuse::nn::shipped()?,
-                };
+                let methods = matchfuse::descriptor::parse_methods(&methods)?;
+                let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
                 let mut reports = Vec::new();
                 for s in &inputs {
                     let r = matchfuse::bench::registration::run_scene(s, &methods, &net, keypoints, seed)?;
@@ -532,7 +521,18 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     }
                 }
             }
-            BenchCommand::Keypoints { scenes, patches, seed, methods, weights, out, min_camera_distance, log, labels, json } => {
+            BenchCommand::Keypoints {
+                scenes,
+                patches,
+                seed,
+                methods,
+                weights,
+                out,
+                min_camera_distance,
+                log,
+                labels,
+                json,
+            } => {
                 use matchfuse::bench::keypoints as kp;
                 if let (Some(log), Some(labels)) = (&log, &labels) {
                     match kp::score_files(log, labels)? {
@@ -541,23 +541,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     }
                     return Ok(());
                 }
-                let methods = methods
-                    .iter()
-                    .map(|m| {
-                        kp::Method::parse(m.trim()).ok_or_else(|| {
-                            Error::Usage(format!("--methods: unknown method `{m}`, expected 3dmatch, fpfh or spin"))
-                        })
-                    })
-                    .collect::<Result<Vec<_>, _>>()?;
+                let methods = matchfuse::descriptor::parse_methods(&methods)?;
                 let scenes = if scenes.is_empty() {
                     (1..=3).map(|i| PathBuf::from(format!("scenes/test/test-0{i}.yaml"))).collect()
                 } else {
                     scenes
                 };
-                let net = match &weights {
-                    Some(p) => matchfuse::nn::weights::load(p)?,
-                    None => matchfuse::nn::shipped()?,
-                };
+                let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
                 let b = kp::KeypointBench {
                     scenes,
                     patches,
@@ -572,7 +562,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     println!("{}", serde_json::to_string(&r)?);
                 } else {
                     for m in &r.methods {
-                        let f = m.fpr95.or(m.fpr95_any).map(|f| format!("{:.2}%", 100.0 * f)).unwrap_or_else(|| "n/a".into());
+                        let f = m
+                            .fpr95
+                            .or(m.fpr95_any)
+                            .map(|f| format!("{:.2}%", 100.0 * f))
+                            .unwrap_or_else(|| "n/a".into());
                         println!("{} fpr95 {}", m.method, f);
                     }
                     println!(

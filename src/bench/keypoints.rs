@@ -6,9 +6,9 @@
 //! 95 % recall with the toolbox's protocol. Writes each method's distances
 //! and the labels in the 3DMatch log format.
 
-use crate::descriptor::metric::{fpr_at_95, fpr_at_95_any, write_values};
 use crate::descriptor::data::{Fragment, Miner, PairSample};
 use crate::descriptor::handcrafted::{FpfhIndex, HandcraftedParams, SpinIndex};
+use crate::descriptor::metric::{fpr_at_95, fpr_at_95_any, write_values};
 use crate::error::{Error, Result};
 use crate::nn::train::{load_scenes, pair_distances};
 use crate::nn::Network;
@@ -75,9 +75,7 @@ fn handcrafted_distances(frags: &[Fragment], pairs: &[PairSample], method: Metho
         }
     }
     (0..pairs.len())
-        .map(|i| {
-            desc[2 * i].iter().zip(&desc[2 * i + 1]).map(|(a, b)| ((a - b) * (a - b)) as f64).sum::<f64>().sqrt()
-        })
+        .map(|i| desc[2 * i].iter().zip(&desc[2 * i + 1]).map(|(a, b)| ((a - b) * (a - b)) as f64).sum::<f64>().sqrt())
         .collect()
 }
 
@@ -136,7 +134,10 @@ pub fn score_files(log: &Path, labels: &Path) -> Result<Option<f64>> {
     let d = crate::descriptor::metric::read_values(log)?;
     let l = crate::descriptor::metric::read_labels(labels)?;
     if d.len() != l.len() {
-        return Err(Error::input(log, format!("{} distances but {} has {} labels", d.len(), labels.display(), l.len())));
+        return Err(Error::input(
+            log,
+            format!("{} distances but {} has {} labels", d.len(), labels.display(), l.len()),
+        ));
     }
     Ok(fpr_at_95(&d, &l))
 }

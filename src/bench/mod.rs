@@ -3,4 +3,3 @@
 pub mod convnet;
 pub mod keypoints;
 pub mod registration;
-

@@ -48,7 +48,13 @@ fn save_info(path: &Path, entries: &[InfoEntry]) -> Result<()> {
 }
 
 /// Run the benchmark on one scene.
-pub fn run_scene(scene_file: &Path, methods: &[Method], net: &Network, keypoints: usize, seed: u64) -> Result<SceneReport> {
+pub fn run_scene(
+    scene_file: &Path,
+    methods: &[Method],
+    net: &Network,
+    keypoints: usize,
+    seed: u64,
+) -> Result<SceneReport> {
     let scene = crate::config::load_scene(scene_file)?;
     let frags = gt_fragments(&scene)?;
     let dir = gt_fragment_dir(&scene);

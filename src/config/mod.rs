@@ -92,7 +92,7 @@ fn read_config_text(path: &Path) -> Result<String> {
 }
 
 /// Attach file/line/column to rule violations of one document.
-fn located(violations: Vec<Violation>, file: &Path, text: &str, prefix: &[&str]) -> Vec<ConfigIssue> {
+pub(crate) fn located(violations: Vec<Violation>, file: &Path, text: &str, prefix: &[&str]) -> Vec<ConfigIssue> {
     violations
         .into_iter()
         .map(|v| {

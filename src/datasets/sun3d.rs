@@ -87,8 +87,7 @@ fn read_extrinsics(dir: &Path, n_frames: usize) -> Result<Option<Vec<crate::geom
     if !edir.is_dir() {
         return Ok(None);
     }
-    let Some(last) = list_files(&edir)?.into_iter().rfind(|p| p.extension().is_some_and(|e| e == "txt"))
-    else {
+    let Some(last) = list_files(&edir)?.into_iter().rfind(|p| p.extension().is_some_and(|e| e == "txt")) else {
         return Ok(None);
     };
     let rows = parse_rows(&read_text(&last)?, &last)?;

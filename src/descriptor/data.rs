@@ -16,7 +16,7 @@ use crate::error::{Error, Result};
 use crate::geometry::Pose;
 use crate::io::trajectory::{log_to_trajectory, read_log};
 use crate::util::rng::Rng;
-use kiddo::{ImmutableKdTree, SquaredEuclidean};
+use kiddo::ImmutableKdTree;
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
@@ -61,12 +61,6 @@ impl Fragment {
     /// test on the TDF occupancy.
     pub fn sees(&self, w: &Vector3<f64>) -> bool {
         self.occupancy.is_occupied(self.occupancy.grid_of(&self.to_fragment(w)))
-    }
-
-    /// Distance from world point `w` to this fragment's surface.
-    pub fn surface_distance(&self, w: &Vector3<f64>) -> f64 {
-        let q = [w.x as f32, w.y as f32, w.z as f32];
-        (self.tree_world.query(&q).nearest_one::<SquaredEuclidean<f32>>().execute().distance as f64).sqrt()
     }
 }
 
@@ -119,7 +113,8 @@ pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
             if world.is_empty() {
                 return Err(Error::input(&ply, "the fragment has no surface points"));
             }
-            let tree_world = Tree::new_from_slice(&world).map_err(|e| Error::input(&ply, format!("k-d tree: {e:?}")))?;
+            let tree_world =
+                Tree::new_from_slice(&world).map_err(|e| Error::input(&ply, format!("k-d tree: {e:?}")))?;
             let occupancy = Occupancy::from_points(&mesh.vertices, TDF_VOXEL_M);
             Ok(Fragment {
                 scene: scene.to_string(),

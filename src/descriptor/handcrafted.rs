@@ -40,7 +40,12 @@ pub struct HandcraftedParams {
 
 impl Default for HandcraftedParams {
     fn default() -> Self {
-        HandcraftedParams { fpfh_voxel_m: 0.02, spin_voxel_m: 0.01, normal_radius_m: 0.05, support_radius_m: SUPPORT_RADIUS_M }
+        HandcraftedParams {
+            fpfh_voxel_m: 0.02,
+            spin_voxel_m: 0.01,
+            normal_radius_m: 0.05,
+            support_radius_m: SUPPORT_RADIUS_M,
+        }
     }
 }
 
@@ -61,7 +66,8 @@ pub fn voxel_downsample(points: &[[f32; 3]], voxel: f64) -> Vec<Vector3<f64>> {
         e.0 += v;
         e.1 += 1;
     }
-    let mut out: Vec<((i32, i32, i32), Vector3<f64>)> = cells.into_iter().map(|(k, (s, n))| (k, s / n as f64)).collect();
+    let mut out: Vec<((i32, i32, i32), Vector3<f64>)> =
+        cells.into_iter().map(|(k, (s, n))| (k, s / n as f64)).collect();
     out.sort_by_key(|(k, _)| *k); // deterministic order
     out.into_iter().map(|(_, p)| p).collect()
 }
@@ -73,12 +79,23 @@ fn tree_of(points: &[Vector3<f64>]) -> ImmutableKdTree<f32, 3> {
 
 fn neighbours(tree: &ImmutableKdTree<f32, 3>, q: &Vector3<f64>, r: f64) -> Vec<usize> {
     let qq = [q.x as f32, q.y as f32, q.z as f32];
-    tree.query(&qq).within::<SquaredEuclidean<f32>>((r * r) as f32).unsorted().execute().iter().map(|n| n.item as usize).collect()
+    tree.query(&qq)
+        .within::<SquaredEuclidean<f32>>((r * r) as f32)
+        .unsorted()
+        .execute()
+        .iter()
+        .map(|n| n.item as usize)
+        .collect()
 }
 
 /// PCA normal of the neighbourhood of `q` (smallest-eigenvalue direction),
 /// flipped to face `viewpoint`. None with fewer than 3 neighbours.
-fn normal_at(points: &[Vector3<f64>], idx: &[usize], q: &Vector3<f64>, viewpoint: &Vector3<f64>) -> Option<Vector3<f64>> {
+fn normal_at(
+    points: &[Vector3<f64>],
+    idx: &[usize],
+    q: &Vector3<f64>,
+    viewpoint: &Vector3<f64>,
+) -> Option<Vector3<f64>> {
     if idx.len() < 3 {
         return None;
     }
@@ -198,7 +215,6 @@ impl FpfhIndex {
         let idx = neighbours(&self.o.tree, q, self.params.support_radius_m);
         let own = spfh(&self.o, q, &n, &idx);
         let mut acc = [0.0; FPFH_DIM];
-        let mut wsum = 0.0;
         for &j in &idx {
             let d = (self.o.points[j] - q).norm();
             if d < 1e-9 {
@@ -208,7 +224,6 @@ impl FpfhIndex {
             for (a, s) in acc.iter_mut().zip(&self.spfh[j]) {
                 *a += w * s;
             }
-            wsum += w;
         }
         let mut out = [0f32; FPFH_DIM];
         // PCL normalises the weighted neighbour sum per angle to 100 before adding SPFH(p).
@@ -220,7 +235,6 @@ impl FpfhIndex {
                 out[i] = (own[i] + acc[i] * scale) as f32;
             }
         }
-        let _ = wsum;
         out
     }
 }

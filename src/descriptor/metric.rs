@@ -41,7 +41,8 @@ pub fn read_values(path: &std::path::Path) -> crate::Result<Vec<f64>> {
     use crate::error::Error;
     let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
-    let (_, first) = lines.next().ok_or_else(|| Error::input(path, "empty file: expected a count on the first line"))?;
+    let (_, first) =
+        lines.next().ok_or_else(|| Error::input(path, "empty file: expected a count on the first line"))?;
     let n: usize = first
         .trim()
         .parse()

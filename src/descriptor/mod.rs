@@ -29,3 +29,15 @@ impl Method {
         Method::ALL.into_iter().find(|m| m.name() == s)
     }
 }
+
+/// Parse a comma-split method list (command-line `--methods`).
+pub fn parse_methods(names: &[String]) -> crate::Result<Vec<Method>> {
+    names
+        .iter()
+        .map(|m| {
+            Method::parse(m.trim()).ok_or_else(|| {
+                crate::Error::Usage(format!("--methods: unknown method `{m}`, expected 3dmatch, fpfh or spin"))
+            })
+        })
+        .collect()
+}

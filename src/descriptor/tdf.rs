@@ -157,9 +157,8 @@ impl Occupancy {
     /// The whole grid's TDF (x fastest), for export and tests.
     pub fn dense_tdf(&self) -> Vec<f32> {
         let [dx, dy, dz] = self.dims;
-        let mut f: Vec<f32> = (0..dx * dy * dz)
-            .map(|i| if self.bits[i / 64] & (1 << (i % 64)) != 0 { 0.0 } else { FAR })
-            .collect();
+        let mut f: Vec<f32> =
+            (0..dx * dy * dz).map(|i| if self.bits[i / 64] & (1 << (i % 64)) != 0 { 0.0 } else { FAR }).collect();
         edt3(&mut f, self.dims, &mut LineScratch::default());
         let t = TRUNC_VOXELS as f32;
         f.iter_mut().for_each(|v| *v = 1.0 - (v.sqrt() / t).min(1.0));
@@ -280,10 +279,8 @@ mod tests {
     /// Brute-force squared distances for comparison.
     fn brute(f: &[f32], dims: [usize; 3]) -> Vec<f32> {
         let [nx, ny, nz] = dims;
-        let sites: Vec<[usize; 3]> = (0..nx * ny * nz)
-            .filter(|&i| f[i] == 0.0)
-            .map(|i| [i % nx, (i / nx) % ny, i / (nx * ny)])
-            .collect();
+        let sites: Vec<[usize; 3]> =
+            (0..nx * ny * nz).filter(|&i| f[i] == 0.0).map(|i| [i % nx, (i / nx) % ny, i / (nx * ny)]).collect();
         (0..nx * ny * nz)
             .map(|i| {
                 let p = [i % nx, (i / nx) % ny, i / (nx * ny)];

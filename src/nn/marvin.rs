@@ -75,7 +75,9 @@ pub fn read_tensors(bytes: &[u8], source: &Path) -> Result<Vec<Tensor>> {
             _ => {
                 return Err(bad(
                     start,
-                    format!("type id {type_id} with {size}-byte elements; expected half (0, 2), float (1, 4) or double (2, 8)"),
+                    format!(
+                    "type id {type_id} with {size}-byte elements; expected half (0, 2), float (1, 4) or double (2, 8)"
+                ),
                 ))
             }
         }
@@ -162,10 +164,7 @@ pub fn from_bytes(bytes: &[u8], source: &Path) -> Result<Network> {
         }
         let cout = w.dims[0];
         if b.name != w.name || b.data.len() != cout {
-            return Err(bad(format!(
-                "tensor `{}` ({:?}) should be the {cout} biases of `{}`",
-                b.name, b.dims, w.name
-            )));
+            return Err(bad(format!("tensor `{}` ({:?}) should be the {cout} biases of `{}`", b.name, b.dims, w.name)));
         }
         let mut c = Conv3::zeros(cin, cout);
         let mut src = w.data.iter();

@@ -36,6 +36,14 @@ pub fn shipped() -> crate::Result<Network> {
     weights::from_bytes(SHIPPED, std::path::Path::new("<embedded shipped.mfnet>"))
 }
 
+/// The weights at `path` (`.mfnet` or Marvin), or the shipped model.
+pub fn load_or_shipped(path: Option<&std::path::Path>) -> crate::Result<Network> {
+    match path {
+        Some(p) => weights::load(p),
+        None => shipped(),
+    }
+}
+
 /// Channel counts at width multiplier `width` (each at least 1).
 pub fn channels(width: f64) -> [usize; 8] {
     BASE_CHANNELS.map(|c| ((c as f64 * width).round() as usize).max(1))
@@ -234,9 +242,9 @@ impl Workspace {
 #[cfg(test)]
 mod tests {
     use super::layers::*;
-    use faer::Par;
     use super::*;
     use crate::util::rng::Rng;
+    use faer::Par;
 
     fn random(n: usize, rng: &mut Rng) -> Vec<f32> {
         (0..n).map(|_| rng.range(-1.0, 1.0) as f32).collect()

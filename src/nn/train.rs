@@ -12,11 +12,11 @@
 
 use super::layers::{contrastive, Conv3};
 use super::{weights, Network, Provenance, Workspace, PATCH_VOXELS};
-use crate::descriptor::metric::fpr_at_95_any;
 use crate::config::validate::Checker;
 use crate::descriptor::data::{gt_fragments, Fragment, Miner, PairSample, MATCH_CAMERA_DISTANCE_M};
+use crate::descriptor::metric::fpr_at_95_any;
 use crate::descriptor::tdf::PatchScratch;
-use crate::error::{ConfigErrors, ConfigIssue, Error, Result};
+use crate::error::{ConfigErrors, Error, Result};
 use indicatif::ProgressStyle;
 use rayon::prelude::*;
 use serde::Deserialize;
@@ -89,21 +89,7 @@ pub fn load_config(path: &Path) -> Result<TrainConfig> {
     let mut c = Checker::new("");
     cfg.check(&mut c);
     if !c.violations.is_empty() {
-        let issues = c
-            .violations
-            .into_iter()
-            .map(|v| {
-                let loc = crate::config::yaml::locate(&text, &[v.field.as_str()]);
-                ConfigIssue {
-                    file: path.to_path_buf(),
-                    line: loc.map(|l| l.0),
-                    column: loc.map(|l| l.1),
-                    field: v.field.clone(),
-                    message: v.message(),
-                }
-            })
-            .collect();
-        return Err(ConfigErrors(issues).into());
+        return Err(ConfigErrors(crate::config::located(c.violations, path, &text, &[])).into());
     }
     let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
     let fix = |p: &PathBuf| crate::config::normalize(&base.join(p));
@@ -165,8 +151,14 @@ fn batch_gradients(
             }
             Some(seed) => {
                 let mut rng = crate::util::rng::Rng::substream(seed, i as u64);
-                let ya = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::y_axis(), rng.range(0.0, std::f64::consts::TAU));
-                let yb = nalgebra::Rotation3::from_axis_angle(&nalgebra::Vector3::y_axis(), rng.range(0.0, std::f64::consts::TAU));
+                let ya = nalgebra::Rotation3::from_axis_angle(
+                    &nalgebra::Vector3::y_axis(),
+                    rng.range(0.0, std::f64::consts::TAU),
+                );
+                let yb = nalgebra::Rotation3::from_axis_angle(
+                    &nalgebra::Vector3::y_axis(),
+                    rng.range(0.0, std::f64::consts::TAU),
+                );
                 frags[p.a.fragment].occupancy.patch_rotated(&p.a.center, &ya, s, pa);
                 frags[p.b.fragment].occupancy.patch_rotated(&p.b.center, &yb, s, pb);
             }
@@ -243,10 +235,18 @@ pub struct TrainSummary {
 pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     let cfg = load_config(cfg_path)?;
     let t0 = Instant::now();
-    eprintln!("train: loading fragments of {} training and {} validation scenes", cfg.scenes.len(), cfg.validation_scenes.len());
+    eprintln!(
+        "train: loading fragments of {} training and {} validation scenes",
+        cfg.scenes.len(),
+        cfg.validation_scenes.len()
+    );
     let frags = load_scenes(&cfg.scenes)?;
     let val_frags = load_scenes(&cfg.validation_scenes)?;
-    let val_pairs = Miner::new(&val_frags, 2000, cfg.seed ^ 0x7a11, MATCH_CAMERA_DISTANCE_M)?.pairs(&val_frags, cfg.validation_pairs, cfg.seed ^ 0x5eed);
+    let val_pairs = Miner::new(&val_frags, 2000, cfg.seed ^ 0x7a11, MATCH_CAMERA_DISTANCE_M)?.pairs(
+        &val_frags,
+        cfg.validation_pairs,
+        cfg.seed ^ 0x5eed,
+    );
     let miner = Miner::new(&frags, 20000, cfg.seed, MATCH_CAMERA_DISTANCE_M)?;
     eprintln!(
         "train: {} fragments, {} of {} sampled points have a match partner; {} validation pairs from {} fragments",
@@ -266,7 +266,10 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         if net.width != cfg.width {
             return Err(Error::input(
                 &ckpt,
-                format!("checkpoint width {} differs from the config's {}: remove the output folder to start over", net.width, cfg.width),
+                format!(
+                    "checkpoint width {} differs from the config's {}: remove the output folder to start over",
+                    net.width, cfg.width
+                ),
             ));
         }
         let it = net.provenance.iterations;
@@ -285,11 +288,8 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         cfg.validation_scenes.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
     );
     let log_path = cfg.output.join("train_log.csv");
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(&log_path)
-        .map_err(|e| Error::io(&log_path, e))?;
+    let mut log =
+        std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(|e| Error::io(&log_path, e))?;
     if start == 0 {
         use std::io::Write;
         writeln!(log, "iteration,loss,validation_fpr95,seconds").map_err(|e| Error::io(&log_path, e))?;

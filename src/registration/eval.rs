@@ -51,7 +51,11 @@ pub fn parse_info(text: &str, path: &Path) -> Result<Vec<InfoEntry>> {
         for (r, &(ln, row)) in block[1..].iter().enumerate() {
             let vals: Vec<&str> = row.split_whitespace().collect();
             if vals.len() != 6 {
-                return Err(Error::input_at(path, ln, format!("expected 6 numbers in a matrix row, found {}", vals.len())));
+                return Err(Error::input_at(
+                    path,
+                    ln,
+                    format!("expected 6 numbers in a matrix row, found {}", vals.len()),
+                ));
             }
             for (c, v) in vals.iter().enumerate() {
                 m[(r, c)] = v

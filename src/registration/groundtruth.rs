@@ -22,7 +22,9 @@ pub const CORRESPONDENCE_DISTANCE_M: f64 = 0.006;
 pub const MAX_CORRESPONDENCES: usize = 5000;
 
 fn bounds(points: impl Iterator<Item = Vector3<f64>>) -> (Vector3<f64>, Vector3<f64>) {
-    points.fold((Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)), |(lo, hi), p| (lo.inf(&p), hi.sup(&p)))
+    points.fold((Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY)), |(lo, hi), p| {
+        (lo.inf(&p), hi.sup(&p))
+    })
 }
 
 fn skew(q: &Vector3<f64>) -> Matrix3<f64> {
@@ -44,7 +46,11 @@ pub fn information(points: &[Vector3<f64>]) -> Matrix6<f64> {
 /// gt.log and gt.info entries for fragments with clouds (fragment
 /// coordinates) and `world_from_fragment` poses, for pairs whose overlap is
 /// at least `min_overlap` (the protocol: `MIN_OVERLAP`); also each pair's overlap.
-pub fn ground_truth(clouds: &[Vec<[f32; 3]>], poses: &[Pose], min_overlap: f64) -> (Vec<LogEntry>, Vec<InfoEntry>, Vec<f64>) {
+pub fn ground_truth(
+    clouds: &[Vec<[f32; 3]>],
+    poses: &[Pose],
+    min_overlap: f64,
+) -> (Vec<LogEntry>, Vec<InfoEntry>, Vec<f64>) {
     let n = clouds.len();
     let down: Vec<Vec<Vector3<f64>>> = clouds.par_iter().map(|c| voxel_downsample(c, GT_VOXEL_M)).collect();
     let pairs: Vec<(usize, usize)> = (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).collect();

@@ -90,9 +90,7 @@ pub fn mutual_matches(nn: &NearestNeighbours, ratio: Option<f32>) -> Vec<(usize,
         .iter()
         .enumerate()
         .filter(|(i, (j, d1, d2))| {
-            *j != usize::MAX
-                && nn.b_to_a[*j] == *i
-                && ratio.is_none_or(|r| d1.sqrt() < r * d2.sqrt())
+            *j != usize::MAX && nn.b_to_a[*j] == *i && ratio.is_none_or(|r| d1.sqrt() < r * d2.sqrt())
         })
         .map(|(i, (j, _, _))| (i, *j))
         .collect()

@@ -12,10 +12,10 @@
 
 use super::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
-use crate::descriptor::Method;
 use crate::descriptor::data::TDF_VOXEL_M;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
 use crate::descriptor::tdf::{Occupancy, PatchScratch, PATCH_VOXELS};
+use crate::descriptor::Method;
 use crate::nn::Network;
 use crate::util::rng::Rng;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -155,7 +155,8 @@ impl Surface {
         }
         // Every 4th point estimates the fraction to well under a percent.
         let pts: Vec<&Vector3<f64>> = other.points.iter().step_by(4).collect();
-        let close = pts.par_iter().filter(|p| self.nearest_within(&(t * Point3::from(***p)).coords, dist).is_some()).count();
+        let close =
+            pts.par_iter().filter(|p| self.nearest_within(&(t * Point3::from(***p)).coords, dist).is_some()).count();
         close as f64 / pts.len() as f64
     }
 }
@@ -270,7 +271,11 @@ mod tests {
         };
         let (x, y, z) = (Vector3::x(), Vector3::y(), Vector3::z());
         face(Vector3::new(-0.8, -0.8, 0.0), x * 1.6, y * 1.6);
-        for (c, s) in [(Vector3::new(-0.5, -0.4, 0.0), 0.3), (Vector3::new(0.2, 0.1, 0.0), 0.45), (Vector3::new(-0.1, 0.45, 0.0), 0.2)] {
+        for (c, s) in [
+            (Vector3::new(-0.5, -0.4, 0.0), 0.3),
+            (Vector3::new(0.2, 0.1, 0.0), 0.45),
+            (Vector3::new(-0.1, 0.45, 0.0), 0.2),
+        ] {
             face(c + z * s, x * s, y * s);
             face(c, x * s, z * s);
             face(c, y * s, z * s);
@@ -283,7 +288,10 @@ mod tests {
     #[test]
     fn fpfh_registration_recovers_a_known_motion() {
         let a = scene();
-        let truth = Isometry3::from_parts(Translation3::new(0.12, -0.05, 0.03), UnitQuaternion::from_euler_angles(0.05, -0.03, 0.4));
+        let truth = Isometry3::from_parts(
+            Translation3::new(0.12, -0.05, 0.03),
+            UnitQuaternion::from_euler_angles(0.05, -0.03, 0.4),
+        );
         // B in its own frame: p_b = truth⁻¹ · p_a, so truth maps B into A.
         let inv = truth.inverse();
         let b: Vec<[f32; 3]> = a

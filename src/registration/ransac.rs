@@ -117,7 +117,13 @@ pub fn ransac<E: Estimator>(e: &E, p: &RansacParams) -> RansacReport<E::Model> {
         }
     }
     let Some((_, model)) = best else {
-        return RansacReport { success: false, trials: done, inliers: Vec::new(), model: None, seconds: t0.elapsed().as_secs_f64() };
+        return RansacReport {
+            success: false,
+            trials: done,
+            inliers: Vec::new(),
+            model: None,
+            seconds: t0.elapsed().as_secs_f64(),
+        };
     };
     let mut res = vec![0f64; n];
     e.residuals2(&model, &mut res);
@@ -225,10 +231,8 @@ mod tests {
     #[test]
     fn ransac_recovers_a_rigid_motion_among_outliers() {
         let mut rng = Rng::new(3);
-        let truth = Isometry3::from_parts(
-            Translation3::new(0.3, -0.2, 1.1),
-            UnitQuaternion::from_euler_angles(0.3, -0.5, 1.2),
-        );
+        let truth =
+            Isometry3::from_parts(Translation3::new(0.3, -0.2, 1.1), UnitQuaternion::from_euler_angles(0.3, -0.5, 1.2));
         let n = 1000;
         let src: Vec<Vector3<f64>> =
             (0..n).map(|_| Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.5, 3.0))).collect();

@@ -30,7 +30,10 @@ fn paper_real_3dmatch_log_scores_the_papers_figures() {
     let (last, all) = last_line("3dmatch.log", &real);
     assert_eq!(last, "mean recall 66.78% precision 40.09%");
     // The paper's redkitchen row: 85.3 % / 72.1 %.
-    assert!(all.lines().any(|l| l.starts_with("7-scenes-redkitchen") && l.contains("85.30%") && l.contains("72.13%")), "{all}");
+    assert!(
+        all.lines().any(|l| l.starts_with("7-scenes-redkitchen") && l.contains("85.30%") && l.contains("72.13%")),
+        "{all}"
+    );
 }
 
 #[test]
