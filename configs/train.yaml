@@ -14,7 +14,7 @@ batch: 32               # pairs per batch, half matches
 learning_rate: 0.01     # (paper: 0.001 with momentum 0.99; this pair learned faster in 150-iteration trials: validation FPR 65.0 vs 71.2 %)
 momentum: 0.9
 weight_decay: 0.0005
-lr_step: 4000           # halve the learning rate every 4000 iterations
+lr_milestones: [4000, 7000, 8500]   # halve the learning rate at these iterations
 lr_gamma: 0.5
 margin: 1.0
 augment_yaw: true       # random rotation of each training patch about the camera y axis (see src/nn/train.rs)
@@ -22,4 +22,5 @@ seed: 1
 validation_pairs: 2000
 validate_every: 250
 checkpoint_every: 250
+keep_checkpoints: true  # checkpoints/checkpoint-N.mfnet, to pick the shipped model by validation FPR
 output: ../out/train

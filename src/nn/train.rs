@@ -42,6 +42,10 @@ pub struct TrainConfig {
     pub lr_step: u64,
     #[serde(default = "one")]
     pub lr_gamma: f64,
+    /// Multiply the learning rate by `lr_gamma` at each of these iterations
+    /// (a multi-step schedule; instead of `lr_step`).
+    #[serde(default)]
+    pub lr_milestones: Vec<u64>,
     pub momentum: f64,
     pub weight_decay: f64,
     #[serde(default = "one")]
@@ -56,6 +60,10 @@ pub struct TrainConfig {
     pub validation_pairs: usize,
     pub validate_every: u64,
     pub checkpoint_every: u64,
+    /// Also keep every checkpoint as `checkpoints/checkpoint-N.mfnet` (for
+    /// choosing the model by validation FPR afterwards).
+    #[serde(default)]
+    pub keep_checkpoints: bool,
     /// Output folder (checkpoints, log, final model), relative to this file.
     pub output: PathBuf,
 }
@@ -76,6 +84,18 @@ impl TrainConfig {
         c.in_range("weight_decay", self.weight_decay, 0.0, 0.1);
         c.positive("margin", self.margin);
         c.in_range("lr_gamma", self.lr_gamma, 1e-6, 1.0);
+        c.rule(
+            self.lr_milestones.is_empty() || self.lr_step == 0,
+            "lr_milestones",
+            format!("{:?}", self.lr_milestones),
+            "either lr_step or lr_milestones, not both",
+        );
+        c.rule(
+            self.lr_milestones.windows(2).all(|w| w[0] < w[1]),
+            "lr_milestones",
+            format!("{:?}", self.lr_milestones),
+            "increasing iteration numbers",
+        );
         c.at_least("validation_pairs", self.validation_pairs, 100);
         c.at_least("validate_every", self.validate_every, 1);
         c.at_least("checkpoint_every", self.checkpoint_every, 1);
@@ -308,8 +328,7 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         let pairs = miner.pairs(&frags, cfg.batch, cfg.seed.wrapping_mul(1_000_003).wrapping_add(it));
         let augment = cfg.augment_yaw.then(|| cfg.seed.wrapping_mul(7_919).wrapping_add(it) ^ 0xa46);
         let (loss, grads) = batch_gradients(&net, &frags, &pairs, margin, augment);
-        let steps = it.checked_div(cfg.lr_step).unwrap_or(0);
-        let lr = cfg.learning_rate * cfg.lr_gamma.powi(steps as i32);
+        let lr = learning_rate(&cfg, it);
         sgd_step(&mut net, &mut vel, &grads, cfg.batch, lr, cfg.momentum, cfg.weight_decay);
         last_loss = loss / cfg.batch as f64;
         if !last_loss.is_finite() {
@@ -360,6 +379,11 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
             let v = Network { width: net.width, convs: vel.clone(), provenance: net.provenance.clone() };
             weights::save(&v, &vel_path)?;
             weights::save(&net, &ckpt)?;
+            if cfg.keep_checkpoints {
+                let dir = cfg.output.join("checkpoints");
+                std::fs::create_dir_all(&dir).map_err(|e| Error::io(&dir, e))?;
+                weights::save(&net, &dir.join(format!("checkpoint-{done}.mfnet")))?;
+            }
         }
     }
     pb.finish_and_clear();
@@ -373,6 +397,16 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         model,
         params: net.params(),
     })
+}
+
+/// The learning rate of iteration `it` (0-based) under the config's schedule.
+fn learning_rate(cfg: &TrainConfig, it: u64) -> f64 {
+    let steps = if cfg.lr_milestones.is_empty() {
+        it.checked_div(cfg.lr_step).unwrap_or(0)
+    } else {
+        cfg.lr_milestones.iter().filter(|&&m| it >= m).count() as u64
+    };
+    cfg.learning_rate * cfg.lr_gamma.powi(steps as i32)
 }
 
 #[cfg(test)]
@@ -391,6 +425,28 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn milestones_reproduce_the_step_schedule_before_the_first_extra_one() {
+        let text = "scenes: [a.yaml]\nvalidation_scenes: [b.yaml]\nwidth: 0.125\niterations: 10\nbatch: 4\n\
+                    learning_rate: 0.01\nmomentum: 0.9\nweight_decay: 0.0\nlr_step: 4000\nlr_gamma: 0.5\nseed: 1\n\
+                    validation_pairs: 100\nvalidate_every: 5\ncheckpoint_every: 5\noutput: o\n";
+        let step: TrainConfig = serde_yaml::from_str(text).unwrap();
+        let mut multi = step.clone();
+        multi.lr_step = 0;
+        multi.lr_milestones = vec![4000, 7000, 8500];
+        for it in [0, 3999, 4000, 6999] {
+            assert_eq!(learning_rate(&step, it), learning_rate(&multi, it), "iteration {it}");
+        }
+        assert_eq!(learning_rate(&multi, 7000), 0.0025);
+        assert_eq!(learning_rate(&multi, 8500), 0.00125);
+        assert_eq!(learning_rate(&step, 8000), 0.0025);
+        let mut c = Checker::new("");
+        let mut both = multi.clone();
+        both.lr_step = 4000;
+        both.check(&mut c);
+        assert_eq!(c.violations.len(), 1);
     }
 
     #[test]
