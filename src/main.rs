@@ -121,6 +121,16 @@ enum Command {
         /// Result .log (the transform mapping B into A; default register.log)
         #[arg(long, default_value = "register.log")]
         out: PathBuf,
+        /// Ground truth to report the error against: a .log with one transform (B into A), or a
+        /// trajectory of fragment poses (e.g. fragments.log) with --pair choosing A and B
+        #[arg(long)]
+        truth: Option<PathBuf>,
+        /// Keypoint sampling: random (the paper) or salient (the most curved quarter of the surface)
+        #[arg(long, default_value = "random")]
+        sampling: String,
+        /// Indices of A and B in the --truth trajectory
+        #[arg(long, default_value = "0,1", value_delimiter = ',')]
+        pair: Vec<usize>,
     },
     /// Train the 3DMatch descriptor network (self-supervised, from training scenes' fragments)
     Train {
@@ -397,7 +407,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             });
             println!("{v}");
         }
-        Command::Register { a, b, descriptor, keypoints, seed, weights, out } => {
+        Command::Register { a, b, descriptor, keypoints, seed, weights, out, truth, pair: ab, sampling } => {
             use matchfuse::registration::pair;
             let method = matchfuse::descriptor::Method::parse(&descriptor)
                 .ok_or_else(|| Error::Usage(format!("--descriptor {descriptor}: expected 3dmatch, fpfh or spin")))?;
@@ -413,11 +423,34 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
                 Ok(m.vertices)
             };
+            if ab.len() != 2 {
+                return Err(Error::Usage(format!("--pair: expected two indices like 0,1, got {ab:?}")).into());
+            }
+            let truth = match &truth {
+                None => None,
+                Some(t) => {
+                    use matchfuse::io::trajectory::{log_to_trajectory, read_log};
+                    let poses = log_to_trajectory(&read_log(t)?, t)?;
+                    Some(match poses.len() {
+                        1 => poses[0],
+                        n if ab[0] < n && ab[1] < n => poses[ab[0]].inverse() * poses[ab[1]],
+                        n => {
+                            return Err(Error::input(
+                                t,
+                                format!("--pair {},{}: the trajectory has {n} poses", ab[0], ab[1]),
+                            )
+                            .into())
+                        }
+                    })
+                }
+            };
             let t0 = std::time::Instant::now();
             let (ca, cb) = (read(&a)?, read(&b)?);
-            let fa = pair::describe(&ca, pair::sample_keypoints(&ca, keypoints, seed), method, &net);
-            let fb = pair::describe(&cb, pair::sample_keypoints(&cb, keypoints, seed + 1), method, &net);
+            let sampling = pair::KeypointSampling::parse(&sampling)
+                .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
             let (sa, sb) = (pair::Surface::new(&ca), pair::Surface::new(&cb));
+            let fa = pair::describe(&ca, pair::keypoints(&ca, &sa, keypoints, sampling, seed), method, &net);
+            let fb = pair::describe(&cb, pair::keypoints(&cb, &sb, keypoints, sampling, seed + 1), method, &net);
             let r = pair::register(&fa, &fb, &sa, &sb, seed);
             let m = r.transform.to_homogeneous();
             for row in 0..4 {
@@ -442,6 +475,21 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 t0.elapsed().as_secs_f64(),
                 out.display()
             );
+            if let Some(t) = truth {
+                let e = pair::pose_error(&r.transform, &t, &sb);
+                let good = r.matched.iter().filter(|(pb, pa)| (t * nalgebra::Point3::from(*pb) - nalgebra::Point3::from(*pa)).norm() < 0.05).count();
+                println!(
+                    "matches within 5 cm under the truth: {good} of {} ({:.1}%)",
+                    r.matches,
+                    100.0 * good as f64 / r.matches.max(1) as f64
+                );
+                println!(
+                    "error against the truth: rotation {:.2} deg, translation {:.2} cm, RMS over B's points {:.2} cm",
+                    e.rotation_rad.to_degrees(),
+                    100.0 * e.translation_m,
+                    100.0 * e.rms_m
+                );
+            }
         }
         Command::Train { config } => {
             let r = matchfuse::nn::train::run(&config)?;

@@ -14,6 +14,8 @@ source:
       walls: textured
       floor: textured
       furniture: textured
-    trajectory:
-      loops: 1.0
+    trajectory:              # two wide laps: fragments revisit places (loop closures for the registration
+      loops: 2.0             # benchmark) and cameras >= 1 m apart share views (keypoint matches)
+      radius_fraction: 0.6
+      look_around_deg: 30
 output: ../../out/test-01

@@ -89,17 +89,22 @@ pub fn run_scene(
         let mut reported = Vec::new();
         let mut ransac_s = 0.0;
         let mut pairs = 0;
+        let mut csv = String::from("i,j,matches,inliers,trials,overlap,reported\n");
         for i in 0..n {
             for j in i + 1..n {
                 let r = register(&feats[i], &feats[j], &surfaces[i], &surfaces[j], seed);
                 ransac_s += r.ransac_seconds;
                 pairs += 1;
-                if r.success && r.overlap > REPORT_OVERLAP {
+                let report = r.success && r.overlap > REPORT_OVERLAP;
+                csv += &format!("{i},{j},{},{},{},{:.4},{}\n", r.matches, r.inliers, r.trials, r.overlap, report as u8);
+                if report {
                     reported.push(LogEntry { i, j, n, matrix: r.transform.to_homogeneous() });
                 }
             }
         }
         save_log(&dir.join(format!("{}.log", m.name())), &reported)?;
+        let csv_path = dir.join(format!("{}-pairs.csv", m.name()));
+        write_file(&csv_path, |w| w.write_all(csv.as_bytes()).map_err(|e| Error::io(&csv_path, e)))?;
         out.push(MethodScene {
             method: m.name().into(),
             score: score(&scene.name, &gt30, &info30, &reported),

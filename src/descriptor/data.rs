@@ -73,17 +73,29 @@ pub fn gt_fragment_dir(scene: &Scene) -> PathBuf {
 /// poses, synthesising a synthetic scene first when needed.
 pub fn gt_fragments(scene: &Scene) -> Result<Vec<Fragment>> {
     let dir = gt_fragment_dir(scene);
-    if !dir.join("fragments.log").is_file() {
-        if let Source::Synthetic { spec, dir } = &scene.source {
-            if !crate::synth::is_synthesized(spec, dir) {
-                crate::synth::synthesize(spec, dir)?;
-            }
+    // The fragments are rebuilt whenever what they are made of changes (the
+    // scene's source, frames, intrinsics or fragment config).
+    let stamp_path = dir.join("inputs.txt");
+    let stamp = format!(
+        "{:?}\n{:?}\n{:?}\n{:?}\n",
+        scene.source, scene.frames, scene.intrinsics, scene.pipeline.fragment
+    );
+    let mut stale = std::fs::read_to_string(&stamp_path).ok().as_deref() != Some(stamp.as_str());
+    if let Source::Synthetic { spec, dir } = &scene.source {
+        if !crate::synth::is_synthesized(spec, dir) {
+            crate::synth::synthesize(spec, dir)?;
+            stale = true;
         }
+    }
+    if stale || !dir.join("fragments.log").is_file() {
         let mut s = scene.clone();
         s.pipeline.fragment.poses = FragmentPoses::Given;
         s.output = scene.output.join("gt");
         let ds = crate::stages::ingest::open_dataset(&s)?;
         crate::stages::fragments::run(&s, &ds)?;
+        crate::util::atomic::write_file(&stamp_path, |w| {
+            std::io::Write::write_all(w, stamp.as_bytes()).map_err(|e| Error::io(&stamp_path, e))
+        })?;
     }
     load_fragments(&dir, &scene.name)
 }

@@ -120,21 +120,45 @@ pub fn col2im_range(dcol: &[f32], d: usize, cin: usize, n0: usize, n1: usize, gr
 pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, out: &mut [f32], relu: bool, par: Par) {
     let o = conv_out(d);
     let n = o * o * o;
-    let k = conv.k();
-    let tile = if matches!(par, Par::Seq) { TILE } else { n };
-    col.resize(tile.min(n) * k, 0.0);
     let out = &mut out[..n * conv.cout];
+    if matches!(par, Par::Seq) {
+        conv_forward_tiles(conv, input, d, 0, col, out, relu);
+        return;
+    }
+    // One patch on several threads: the output tiles (im2col + a
+    // single-threaded GEMM each) are shared out across the threads, so the
+    // im2col is parallel too; one GEMM over the whole volume split by faer
+    // left the im2col serial and, with Cout as small as 8, parallelised
+    // poorly.
+    use rayon::prelude::*;
+    let chunk = TILE * conv.cout;
+    out.par_chunks_mut(chunk).enumerate().for_each(|(t, dst)| {
+        TILE_COL.with_borrow_mut(|col| conv_forward_tiles(conv, input, d, t * TILE, col, dst, relu));
+    });
+}
+
+thread_local! {
+    /// im2col scratch of the parallel single-patch forward, per thread.
+    static TILE_COL: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Forward of the output voxels `n0 .. n0 + out.len()/cout`, tile by tile
+/// (each tile's columns stay in cache between im2col and the GEMM).
+fn conv_forward_tiles(conv: &Conv3, input: &[f32], d: usize, n0: usize, col: &mut Vec<f32>, out: &mut [f32], relu: bool) {
+    let k = conv.k();
+    let count = out.len() / conv.cout;
+    col.resize(TILE.min(count) * k, 0.0);
     for v in out.chunks_exact_mut(conv.cout) {
         v.copy_from_slice(&conv.b);
     }
     let lhs = MatRef::from_column_major_slice(&conv.w, conv.cout, k);
-    for n0 in (0..n).step_by(tile) {
-        let n1 = (n0 + tile).min(n);
-        let m = n1 - n0;
-        im2col_range(input, d, conv.cin, n0, n1, col);
-        let dst = MatMut::from_column_major_slice_mut(&mut out[n0 * conv.cout..n1 * conv.cout], conv.cout, m);
+    for a in (0..count).step_by(TILE) {
+        let b = (a + TILE).min(count);
+        let m = b - a;
+        im2col_range(input, d, conv.cin, n0 + a, n0 + b, col);
+        let dst = MatMut::from_column_major_slice_mut(&mut out[a * conv.cout..b * conv.cout], conv.cout, m);
         let rhs = MatRef::from_column_major_slice(&col[..m * k], k, m);
-        matmul(dst, Accum::Add, lhs, rhs, 1.0f32, par);
+        matmul(dst, Accum::Add, lhs, rhs, 1.0f32, Par::Seq);
     }
     if relu {
         for v in out.iter_mut() {

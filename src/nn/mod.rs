@@ -433,6 +433,10 @@ mod tests {
         assert_eq!(&all[net.descriptor_dim()..2 * net.descriptor_dim()], &one[..]);
         assert!(all.iter().all(|v| v.is_finite()));
         assert!(all.iter().any(|v| *v != 0.0));
+        // One patch on several threads (the tiles shared out) gives the same bits.
+        let mut ws = Workspace::default();
+        net.forward_par(&patches[PATCH_VOXELS..2 * PATCH_VOXELS], &mut ws, faer::Par::rayon(2));
+        assert_eq!(ws.output(), &one[..]);
     }
 
     #[test]

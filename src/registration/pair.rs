@@ -44,6 +44,42 @@ pub fn sample_keypoints(cloud: &[[f32; 3]], count: usize, seed: u64) -> Vec<Vect
     idx[..k].iter().map(|&i| Vector3::new(cloud[i][0] as f64, cloud[i][1] as f64, cloud[i][2] as f64)).collect()
 }
 
+/// How keypoints are chosen on a fragment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum KeypointSampling {
+    /// Uniformly among the surface points (the paper).
+    Random,
+    /// Uniformly among the most curved quarter of the 1 cm surface points
+    /// (surface variation), so few keypoints land on walls and floors,
+    /// whose patches all look alike to every descriptor.
+    Salient,
+}
+
+impl KeypointSampling {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "random" => Some(Self::Random),
+            "salient" => Some(Self::Salient),
+            _ => None,
+        }
+    }
+}
+
+/// `count` keypoints of a fragment (seeded).
+pub fn keypoints(cloud: &[[f32; 3]], surface: &Surface, count: usize, sampling: KeypointSampling, seed: u64) -> Vec<Vector3<f64>> {
+    match sampling {
+        KeypointSampling::Random => sample_keypoints(cloud, count, seed),
+        KeypointSampling::Salient => {
+            let mut order: Vec<usize> = (0..surface.points.len()).collect();
+            order.sort_by(|&a, &b| surface.variation[b].total_cmp(&surface.variation[a]));
+            let pool = (order.len() / 4).max(count.min(order.len()));
+            let pts: Vec<[f32; 3]> =
+                order[..pool].iter().map(|&i| surface.points[i].map(|v| v as f32).into()).collect();
+            sample_keypoints(&pts, count, seed)
+        }
+    }
+}
+
 /// Describe `keypoints` of a fragment (cloud in fragment coordinates; the
 /// camera, for normal orientation, at its origin).
 pub fn describe(cloud: &[[f32; 3]], keypoints: Vec<Vector3<f64>>, method: Method, net: &Network) -> Features {
@@ -75,6 +111,9 @@ pub fn describe(cloud: &[[f32; 3]], keypoints: Vec<Vector3<f64>>, method: Method
 pub struct Surface {
     pub points: Vec<Vector3<f64>>,
     pub normals: Vec<Vector3<f64>>,
+    /// Surface variation λ₀ / (λ₀ + λ₁ + λ₂) of each point's 5 cm
+    /// neighbourhood (0 on a plane, up to 1/3 at corners and clutter).
+    pub variation: Vec<f32>,
     /// Points by `CELL_M` cell, for bounded nearest-neighbour queries (a
     /// k-d tree's nearest query far from the surface visits most leaves).
     cells: std::collections::HashMap<(i32, i32, i32), Vec<u32>>,
@@ -92,7 +131,7 @@ impl Surface {
         let points = voxel_downsample(cloud, 0.01);
         let pts: Vec<[f32; 3]> = points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
         let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&pts).expect("finite points");
-        let normals = points
+        let (normals, variation): (Vec<Vector3<f64>>, Vec<f32>) = points
             .par_iter()
             .map(|p| {
                 let q = [p.x as f32, p.y as f32, p.z as f32];
@@ -105,25 +144,22 @@ impl Surface {
                     .map(|h| points[h.item as usize])
                     .collect();
                 if nb.len() < 3 {
-                    return -p.normalize();
+                    return (-p.normalize(), 0.0);
                 }
                 let mean = nb.iter().sum::<Vector3<f64>>() / nb.len() as f64;
                 let c = nb.iter().fold(nalgebra::Matrix3::zeros(), |c, x| c + (x - mean) * (x - mean).transpose());
                 let e = c.symmetric_eigen();
                 let k = (0..3).min_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b])).unwrap();
                 let n: Vector3<f64> = e.eigenvectors.column(k).into_owned();
-                if n.dot(&(-p)) < 0.0 {
-                    -n
-                } else {
-                    n
-                }
+                let var = (e.eigenvalues[k] / e.eigenvalues.sum().max(1e-12)) as f32;
+                (if n.dot(&(-p)) < 0.0 { -n } else { n }, var)
             })
-            .collect();
+            .unzip();
         let mut cells: std::collections::HashMap<(i32, i32, i32), Vec<u32>> = std::collections::HashMap::new();
         for (i, p) in points.iter().enumerate() {
             cells.entry(cell_of(p)).or_default().push(i as u32);
         }
-        Surface { points, normals, cells }
+        Surface { points, normals, variation, cells }
     }
 
     /// Nearest point within `r ≤ CELL_M` of `p`: (index, squared distance).
@@ -209,6 +245,8 @@ pub struct PairResult {
     /// Maps B into A.
     pub transform: Isometry3<f64>,
     pub matches: usize,
+    /// The mutual matches' positions: (in B, in A).
+    pub matched: Vec<(Vector3<f64>, Vector3<f64>)>,
     pub inliers: usize,
     pub trials: usize,
     /// Fraction of B's points within 0.05 m of A after alignment.
@@ -232,6 +270,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
             success: false,
             transform: Isometry3::identity(),
             matches: m.len(),
+            matched: src.iter().copied().zip(dst.iter().copied()).collect(),
             inliers: r.inliers.len(),
             trials: r.trials,
             overlap: 0.0,
@@ -245,11 +284,32 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
         success: true,
         transform: refined,
         matches: m.len(),
+        matched: src.iter().copied().zip(dst.iter().copied()).collect(),
         inliers: r.inliers.len(),
         trials: r.trials,
         overlap,
         ransac_seconds,
         seconds: t0.elapsed().as_secs_f64(),
+    }
+}
+
+/// How far an estimated transform is from the truth: rotation error
+/// (radians), translation error (m), and the RMS distance between B's
+/// points moved by each (m).
+#[derive(Debug, Clone, Copy, serde::Serialize)]
+pub struct PoseError {
+    pub rotation_rad: f64,
+    pub translation_m: f64,
+    pub rms_m: f64,
+}
+
+pub fn pose_error(est: &Isometry3<f64>, truth: &Isometry3<f64>, b: &Surface) -> PoseError {
+    let e = truth.inverse() * est;
+    let sq: f64 = b.points.iter().map(|p| (est * Point3::from(*p) - truth * Point3::from(*p)).norm_squared()).sum();
+    PoseError {
+        rotation_rad: e.rotation.angle(),
+        translation_m: e.translation.vector.norm(),
+        rms_m: (sq / b.points.len().max(1) as f64).sqrt(),
     }
 }
 
@@ -311,5 +371,9 @@ mod tests {
         assert!(err.translation.vector.norm() < 0.01, "translation error {}", err.translation.vector.norm());
         assert!(err.rotation.angle() < 0.01, "rotation error {}", err.rotation.angle());
         assert!(r.overlap > 0.9, "overlap {}", r.overlap);
+        let e = pose_error(&r.transform, &truth, &sb);
+        assert!(e.rms_m < 0.01 && e.rotation_rad < 0.01 && e.translation_m < 0.01, "{e:?}");
+        let off = Isometry3::from_parts(Translation3::new(0.1, 0.0, 0.0), UnitQuaternion::identity()) * truth;
+        assert!((pose_error(&off, &truth, &sb).rms_m - 0.1).abs() < 1e-9);
     }
 }
