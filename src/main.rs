@@ -461,11 +461,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 matchfuse::io::trajectory::write_log(w, &[entry]).map_err(|e| Error::io(&out, e))
             })?;
             println!(
-                "register {} ({} keypoints each): {}; {} mutual matches, {} inliers after {} RANSAC trials ({:.2} s), overlap {:.1}%; describe {:.2} + {:.2} s, {:.2} s in all -> {}",
+                "register {} ({} keypoints each): {}; {} mutual matches ({:.3} s), {} inliers after {} RANSAC trials ({:.3} s), overlap {:.1}%; describe {:.2} + {:.2} s, {:.2} s in all -> {}",
                 method.name(),
                 keypoints,
                 if r.success { "registered" } else { "FAILED (no consistent transform)" },
                 r.matches,
+                r.matching_seconds,
                 r.inliers,
                 r.trials,
                 r.ransac_seconds,
@@ -477,7 +478,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             if let Some(t) = truth {
                 let e = pair::pose_error(&r.transform, &t, &sb);
-                let good = r.matched.iter().filter(|(pb, pa)| (t * nalgebra::Point3::from(*pb) - nalgebra::Point3::from(*pa)).norm() < 0.05).count();
+                let good = r
+                    .matched
+                    .iter()
+                    .filter(|(pb, pa)| (t * nalgebra::Point3::from(*pb) - nalgebra::Point3::from(*pa)).norm() < 0.05)
+                    .count();
                 println!(
                     "matches within 5 cm under the truth: {good} of {} ({:.1}%)",
                     r.matches,
@@ -539,7 +544,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     if !json {
                         for m in &r.methods {
                             println!(
-                                "{:<14} {:<8} recall {:>6.2}% precision {:>7} ({} of {} gt pairs, {} reported) | 10-30% overlap: recall {:>6.2}% of {} | {:.2} s/pair (RANSAC {:.3} s)",
+                                "{:<14} {:<8} recall {:>6.2}% precision {:>7} ({} of {} gt pairs, {} reported) | 10-30% overlap: recall {:>6.2}% of {} | {:.2} s/pair (matching {:.3} + RANSAC {:.3} s; describing {:.1} s/fragment)",
                                 r.scene,
                                 m.method,
                                 100.0 * m.score.recall,
@@ -550,7 +555,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                                 100.0 * m.low_overlap.recall,
                                 m.low_overlap.gt_pairs,
                                 m.seconds_per_pair,
-                                m.ransac_seconds_per_pair
+                                m.matching_seconds_per_pair,
+                                m.ransac_seconds_per_pair,
+                                m.describe_seconds_per_fragment
                             );
                         }
                     }

@@ -28,6 +28,9 @@ pub struct MethodScene {
     pub low_overlap: SceneScore,
     pub seconds_per_pair: f64,
     pub ransac_seconds_per_pair: f64,
+    pub matching_seconds_per_pair: f64,
+    /// Describing one fragment's keypoints (seconds, mean over fragments).
+    pub describe_seconds_per_fragment: f64,
 }
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -88,12 +91,14 @@ pub fn run_scene(
         let t0 = Instant::now();
         let mut reported = Vec::new();
         let mut ransac_s = 0.0;
+        let mut matching_s = 0.0;
         let mut pairs = 0;
         let mut csv = String::from("i,j,matches,inliers,trials,overlap,reported\n");
         for i in 0..n {
             for j in i + 1..n {
                 let r = register(&feats[i], &feats[j], &surfaces[i], &surfaces[j], seed);
                 ransac_s += r.ransac_seconds;
+                matching_s += r.matching_seconds;
                 pairs += 1;
                 let report = r.success && r.overlap > REPORT_OVERLAP;
                 csv += &format!("{i},{j},{},{},{},{:.4},{}\n", r.matches, r.inliers, r.trials, r.overlap, report as u8);
@@ -111,6 +116,8 @@ pub fn run_scene(
             low_overlap: score(&scene.name, &gtlo, &infolo, &reported),
             seconds_per_pair: t0.elapsed().as_secs_f64() / pairs.max(1) as f64,
             ransac_seconds_per_pair: ransac_s / pairs.max(1) as f64,
+            matching_seconds_per_pair: matching_s / pairs.max(1) as f64,
+            describe_seconds_per_fragment: feats.iter().map(|f| f.seconds).sum::<f64>() / n.max(1) as f64,
         });
     }
     Ok(SceneReport { scene: scene.name, fragments: n, pairs: n * (n - 1) / 2, dir, methods: out })

@@ -76,10 +76,8 @@ pub fn gt_fragments(scene: &Scene) -> Result<Vec<Fragment>> {
     // The fragments are rebuilt whenever what they are made of changes (the
     // scene's source, frames, intrinsics or fragment config).
     let stamp_path = dir.join("inputs.txt");
-    let stamp = format!(
-        "{:?}\n{:?}\n{:?}\n{:?}\n",
-        scene.source, scene.frames, scene.intrinsics, scene.pipeline.fragment
-    );
+    let stamp =
+        format!("{:?}\n{:?}\n{:?}\n{:?}\n", scene.source, scene.frames, scene.intrinsics, scene.pipeline.fragment);
     let mut stale = std::fs::read_to_string(&stamp_path).ok().as_deref() != Some(stamp.as_str());
     if let Source::Synthetic { spec, dir } = &scene.source {
         if !crate::synth::is_synthesized(spec, dir) {

@@ -131,6 +131,23 @@ pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, o
     // left the im2col serial and, with Cout as small as 8, parallelised
     // poorly.
     use rayon::prelude::*;
+    if n.div_ceil(TILE) < 2 * rayon::current_num_threads() {
+        // Too few tiles to share out (the last, widest layers: 125 and 27
+        // output voxels): one GEMM that faer splits across the threads.
+        let k = conv.k();
+        col.resize(n * k, 0.0);
+        im2col_range(input, d, conv.cin, 0, n, col);
+        for v in out.chunks_exact_mut(conv.cout) {
+            v.copy_from_slice(&conv.b);
+        }
+        let lhs = MatRef::from_column_major_slice(&conv.w, conv.cout, k);
+        let rhs = MatRef::from_column_major_slice(&col[..n * k], k, n);
+        matmul(MatMut::from_column_major_slice_mut(out, conv.cout, n), Accum::Add, lhs, rhs, 1.0f32, par);
+        if relu {
+            out.iter_mut().for_each(|v| *v = v.max(0.0));
+        }
+        return;
+    }
     let chunk = TILE * conv.cout;
     out.par_chunks_mut(chunk).enumerate().for_each(|(t, dst)| {
         TILE_COL.with_borrow_mut(|col| conv_forward_tiles(conv, input, d, t * TILE, col, dst, relu));
@@ -144,7 +161,15 @@ thread_local! {
 
 /// Forward of the output voxels `n0 .. n0 + out.len()/cout`, tile by tile
 /// (each tile's columns stay in cache between im2col and the GEMM).
-fn conv_forward_tiles(conv: &Conv3, input: &[f32], d: usize, n0: usize, col: &mut Vec<f32>, out: &mut [f32], relu: bool) {
+fn conv_forward_tiles(
+    conv: &Conv3,
+    input: &[f32],
+    d: usize,
+    n0: usize,
+    col: &mut Vec<f32>,
+    out: &mut [f32],
+    relu: bool,
+) {
     let k = conv.k();
     let count = out.len() / conv.cout;
     col.resize(TILE.min(count) * k, 0.0);
@@ -219,28 +244,48 @@ pub fn conv_backward(
 
 /// 2³ max-pooling with stride 2 on a `d³ × c` volume (d even); `arg` records
 /// the winning input index per output for the backward pass.
-pub fn maxpool_forward(input: &[f32], d: usize, c: usize, out: &mut [f32], arg: &mut Vec<u32>) {
+pub fn maxpool_forward(input: &[f32], d: usize, c: usize, out: &mut [f32], arg: &mut Vec<u32>, par: Par) {
     let o = d / 2;
     arg.resize(o * o * o * c, 0);
-    for z in 0..o {
+    let slab = o * o * c;
+    let out = &mut out[..o * o * o * c];
+    // One output z-slab: for each output voxel, the channel vectors of its
+    // eight input voxels are compared lane-wise (channels are contiguous).
+    let pool_slab = |z: usize, out: &mut [f32], arg: &mut [u32]| {
         for y in 0..o {
             for x in 0..o {
-                let dst = ((z * o + y) * o + x) * c;
-                for ch in 0..c {
-                    let mut best = f32::NEG_INFINITY;
-                    let mut bi = 0;
-                    for (dz, dy, dx) in CORNERS {
-                        let i = (((2 * z + dz) * d + 2 * y + dy) * d + 2 * x + dx) * c + ch;
-                        if input[i] > best {
-                            best = input[i];
-                            bi = i;
+                let dst = (y * o + x) * c;
+                let (best, bi) = (&mut out[dst..dst + c], &mut arg[dst..dst + c]);
+                for (k, (dz, dy, dx)) in CORNERS.into_iter().enumerate() {
+                    let i0 = (((2 * z + dz) * d + 2 * y + dy) * d + 2 * x + dx) * c;
+                    let src = &input[i0..i0 + c];
+                    if k == 0 {
+                        best.copy_from_slice(src);
+                        for (ch, a) in bi.iter_mut().enumerate() {
+                            *a = (i0 + ch) as u32;
+                        }
+                        continue;
+                    }
+                    for (ch, ((b, a), &v)) in best.iter_mut().zip(bi.iter_mut()).zip(src).enumerate() {
+                        if v > *b {
+                            *b = v;
+                            *a = (i0 + ch) as u32;
                         }
                     }
-                    out[dst + ch] = best;
-                    arg[dst + ch] = bi as u32;
                 }
             }
         }
+    };
+    if matches!(par, Par::Seq) {
+        for (z, (o_, a_)) in out.chunks_mut(slab).zip(arg.chunks_mut(slab)).enumerate() {
+            pool_slab(z, o_, a_);
+        }
+    } else {
+        use rayon::prelude::*;
+        out.par_chunks_mut(slab)
+            .zip(arg.par_chunks_mut(slab))
+            .enumerate()
+            .for_each(|(z, (o_, a_))| pool_slab(z, o_, a_));
     }
 }
 

@@ -154,7 +154,7 @@ impl Network {
             if i == POOL_AFTER {
                 let p = d / 2;
                 ws.pooled.resize(p * p * p * c.cout, 0.0);
-                maxpool_forward(&ws.acts[i + 1], d, c.cout, &mut ws.pooled, &mut ws.arg);
+                maxpool_forward(&ws.acts[i + 1], d, c.cout, &mut ws.pooled, &mut ws.arg, par);
                 d = p;
             }
         }
@@ -319,12 +319,12 @@ mod tests {
         let loss = |x: &[f32]| -> f64 {
             let mut out = vec![0.0; o * o * o * c];
             let mut arg = Vec::new();
-            maxpool_forward(x, d, c, &mut out, &mut arg);
+            maxpool_forward(x, d, c, &mut out, &mut arg, faer::Par::Seq);
             out.iter().zip(&r).map(|(a, b)| (a.max(0.0) as f64) * (*b as f64)).sum()
         };
         let mut out = vec![0.0; o * o * o * c];
         let mut arg = Vec::new();
-        maxpool_forward(&input, d, c, &mut out, &mut arg);
+        maxpool_forward(&input, d, c, &mut out, &mut arg, faer::Par::Seq);
         let g: Vec<f32> = r.iter().zip(&out).map(|(r, o)| if *o > 0.0 { *r } else { 0.0 }).collect();
         let mut gin = vec![0.0; input.len()];
         maxpool_backward(&g, &arg, &mut gin);

@@ -66,7 +66,13 @@ impl KeypointSampling {
 }
 
 /// `count` keypoints of a fragment (seeded).
-pub fn keypoints(cloud: &[[f32; 3]], surface: &Surface, count: usize, sampling: KeypointSampling, seed: u64) -> Vec<Vector3<f64>> {
+pub fn keypoints(
+    cloud: &[[f32; 3]],
+    surface: &Surface,
+    count: usize,
+    sampling: KeypointSampling,
+    seed: u64,
+) -> Vec<Vector3<f64>> {
     match sampling {
         KeypointSampling::Random => sample_keypoints(cloud, count, seed),
         KeypointSampling::Salient => {
@@ -251,6 +257,8 @@ pub struct PairResult {
     pub trials: usize,
     /// Fraction of B's points within 0.05 m of A after alignment.
     pub overlap: f64,
+    /// Descriptor matching (GEMM distances, mutual nearest neighbours).
+    pub matching_seconds: f64,
     pub ransac_seconds: f64,
     pub seconds: f64,
 }
@@ -260,6 +268,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
     let t0 = Instant::now();
     let nn = nearest(&b.descriptors, &a.descriptors, b.dim);
     let m = mutual_matches(&nn, None);
+    let matching_seconds = t0.elapsed().as_secs_f64();
     let src: Vec<Vector3<f64>> = m.iter().map(|&(i, _)| b.keypoints[i]).collect();
     let dst: Vec<Vector3<f64>> = m.iter().map(|&(_, j)| a.keypoints[j]).collect();
     let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
@@ -274,6 +283,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
             inliers: r.inliers.len(),
             trials: r.trials,
             overlap: 0.0,
+            matching_seconds,
             ransac_seconds,
             seconds: t0.elapsed().as_secs_f64(),
         };
@@ -288,6 +298,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
         inliers: r.inliers.len(),
         trials: r.trials,
         overlap,
+        matching_seconds,
         ransac_seconds,
         seconds: t0.elapsed().as_secs_f64(),
     }
