@@ -67,3 +67,62 @@ fn missing_or_malformed_registration_files_are_clear_errors() {
     assert_eq!(o.code, 2);
     assert!(o.stderr.contains("gt.info:2"), "{}", o.stderr);
 }
+
+/// A small synthetic scene: three 20-frame fragments along a short arc, so
+/// every pair overlaps (the first and last frames are 36° apart).
+const SMALL_SCENE: &str = "name: small\nsource:\n  synthetic:\n    seed: 44\n    frames: 60\n    noise: none\n    camera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\n    trajectory: {loops: 0.1}\noutput: out\noverrides:\n  fragment: {frames: 20}\n";
+
+#[test]
+fn bench_registration_builds_ground_truth_and_registers_a_small_scene() {
+    let tmp = tempfile::tempdir().unwrap();
+    std::fs::write(tmp.path().join("s.yaml"), SMALL_SCENE).unwrap();
+    let o = matchfuse(&["bench", "registration", "s.yaml", "--methods", "fpfh", "--keypoints", "2000"], tmp.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let d = tmp.path().join("out/gt/fragments");
+    // All three pairs overlap ≥ 30 %; only (0, 2) is non-consecutive, and FPFH finds it.
+    let gt = matchfuse::io::trajectory::read_log(&d.join("gt.log")).unwrap();
+    assert_eq!(gt.iter().map(|e| (e.i, e.j)).collect::<Vec<_>>(), vec![(0, 1), (0, 2), (1, 2)]);
+    assert!(o.stdout.lines().any(|l| l == "fpfh mean recall 100.00% precision 100.00%"), "{}", o.stdout);
+    let csv = std::fs::read_to_string(d.join("fpfh-pairs.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4, "{csv}");
+    // `register` against the truth, on the same fragments.
+    let o = matchfuse(
+        &[
+            "register",
+            "out/gt/fragments/cloud_bin_0.ply",
+            "out/gt/fragments/cloud_bin_2.ply",
+            "--descriptor",
+            "fpfh",
+            "--keypoints",
+            "2000",
+            "--truth",
+            "out/gt/fragments/fragments.log",
+            "--pair",
+            "0,2",
+            "--out",
+            "r.log",
+        ],
+        tmp.path(),
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let line = o.stdout.lines().find(|l| l.starts_with("error against the truth")).expect("error line");
+    let cm: f64 = line.split("RMS over B's points ").nth(1).unwrap().trim_end_matches(" cm").parse().unwrap();
+    assert!(cm < 1.0, "{line}");
+    let log = matchfuse::io::trajectory::read_log(&tmp.path().join("r.log")).unwrap();
+    assert_eq!((log[0].i, log[0].j), (0, 1));
+    // A --pair outside the trajectory is a clear error.
+    let o = matchfuse(
+        &[
+            "register",
+            "out/gt/fragments/cloud_bin_0.ply",
+            "out/gt/fragments/cloud_bin_2.ply",
+            "--truth",
+            "out/gt/fragments/fragments.log",
+            "--pair",
+            "0,7",
+        ],
+        tmp.path(),
+    );
+    assert_eq!(o.code, 2);
+    assert!(o.stderr.contains("fragments.log") && o.stderr.contains("3 poses"), "{}", o.stderr);
+}
