@@ -3,7 +3,8 @@ the reconstruction system's defaults (voxel 0.05 m, normals over 2 voxels,
 FPFH radius 5 voxels / max 100 neighbours, RANSAC distance 1.4 voxels,
 1 000 000 iterations / 0.999 confidence, edge-length 0.9 and distance
 checkers; FGR with its option at distance 0.5 * 1.4 voxels), ICP refinement
-as in the system (point-to-plane at 1.4 voxels), on a scene's fragments
+as in the system's finest scale (point-to-plane at 1.4 × voxel/4 on clouds
+downsampled to voxel/4, 30 iterations), on a scene's fragments
 (cloud_bin_K.ply). Writes open3d_ransac.log and open3d_fgr.log beside them
 (pairs reported when the aligned overlap within 0.05 m exceeds 0.30, the same
 rule as ours) and prints the time per pair of each method.
@@ -20,6 +21,9 @@ import numpy as np
 import open3d as o3d
 
 VOXEL = 0.05
+# Refinement and overlap run on clouds at a quarter of the registration
+# voxel (the finest scale of the reconstruction system's multi-scale ICP).
+FINE = VOXEL / 4
 
 
 def load(d, k):
@@ -28,21 +32,20 @@ def load(d, k):
     down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * VOXEL, max_nn=30))
     fpfh = o3d.pipelines.registration.compute_fpfh_feature(
         down, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * VOXEL, max_nn=100))
-    fine = pcd.voxel_down_sample(0.01)
+    fine = pcd.voxel_down_sample(FINE)
     fine.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.05, max_nn=30))
     return down, fpfh, fine
 
 
 def overlap(a, b, t):
-    bb = o3d.geometry.PointCloud(b)
-    bb.transform(t)
-    d = np.asarray(bb.compute_point_cloud_distance(a))
-    return float((d < 0.05).mean()) if d.size else 0.0
+    # Fraction of b's points within 0.05 m of a after t (our overlap rule).
+    return o3d.pipelines.registration.evaluate_registration(b, a, 0.05, t).fitness
 
 
 def refine(a, b, t):
     r = o3d.pipelines.registration.registration_icp(
-        b, a, 1.4 * 0.01 * 2, t, o3d.pipelines.registration.TransformationEstimationPointToPlane())
+        b, a, 1.4 * FINE, t, o3d.pipelines.registration.TransformationEstimationPointToPlane(),
+        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30))
     return r.transformation
 
 
