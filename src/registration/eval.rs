@@ -165,8 +165,14 @@ pub fn score_dir(dir: &Path, name: &str) -> Result<SceneScore> {
     let gt = parse_log(&read_text(&p("gt.log"))?, &p("gt.log"))?;
     let info = parse_info(&read_text(&p("gt.info"))?, &p("gt.info"))?;
     let result = parse_log(&read_text(&p(name))?, &p(name))?;
-    let scene = dir.file_name().map(|f| f.to_string_lossy().into_owned()).unwrap_or_else(|| dir.display().to_string());
-    let scene = scene.strip_suffix("-evaluation").unwrap_or(&scene).to_string();
+    // The paper's folders are `<scene>-evaluation`; ours are `<output>/gt/fragments`.
+    let names: Vec<String> =
+        dir.components().rev().take(3).map(|c| c.as_os_str().to_string_lossy().into_owned()).collect();
+    let scene = match names.as_slice() {
+        [f, g, out, ..] if f == "fragments" && g == "gt" => out.clone(),
+        [last, ..] => last.strip_suffix("-evaluation").unwrap_or(last).to_string(),
+        [] => dir.display().to_string(),
+    };
     Ok(score(&scene, &gt, &info, &result))
 }
 

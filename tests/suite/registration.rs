@@ -83,6 +83,11 @@ fn bench_registration_builds_ground_truth_and_registers_a_small_scene() {
     let gt = matchfuse::io::trajectory::read_log(&d.join("gt.log")).unwrap();
     assert_eq!(gt.iter().map(|e| (e.i, e.j)).collect::<Vec<_>>(), vec![(0, 1), (0, 2), (1, 2)]);
     assert!(o.stdout.lines().any(|l| l == "fpfh mean recall 100.00% precision 100.00%"), "{}", o.stdout);
+    // Scoring the written log again names the row after the scene's output folder.
+    let e = matchfuse(&["bench", "registration", "--eval", "fpfh.log", "out/gt/fragments"], tmp.path());
+    assert_eq!(e.code, 0, "{}", e.stderr);
+    assert!(e.stdout.lines().nth(1).is_some_and(|l| l.starts_with("out ")), "{}", e.stdout);
+    assert_eq!(e.stdout.lines().last(), Some("mean recall 100.00% precision 100.00%"));
     let csv = std::fs::read_to_string(d.join("fpfh-pairs.csv")).unwrap();
     assert_eq!(csv.lines().count(), 4, "{csv}");
     // `register` against the truth, on the same fragments.
