@@ -450,6 +450,18 @@ mod tests {
     }
 
     #[test]
+    fn the_shipped_training_configs_load() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        for (file, width) in [("train.yaml", 0.125), ("train-w025.yaml", 0.25)] {
+            let cfg = load_config(&dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+            assert_eq!(cfg.width, width);
+            assert!(cfg.scenes.iter().chain(&cfg.validation_scenes).all(|p| p.is_file()), "{file}: {:?}", cfg.scenes);
+            let is_test = |p: &PathBuf| p.parent().and_then(|d| d.file_name()).is_some_and(|d| d == "test");
+            assert!(!cfg.scenes.iter().any(is_test), "{file} trains on a test scene");
+        }
+    }
+
+    #[test]
     fn a_tiny_training_run_lowers_the_loss() {
         // Matches: the same plane, slightly shifted; non-matches: planes of
         // very different orientation. A 1/32-width network learns to tell
