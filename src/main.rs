@@ -477,16 +477,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 out.display()
             );
             if let Some(t) = truth {
-                let e = pair::pose_error(&r.transform, &t, &sb);
-                let good = r
-                    .matched
-                    .iter()
-                    .filter(|(pb, pa)| (t * nalgebra::Point3::from(*pb) - nalgebra::Point3::from(*pa)).norm() < 0.05)
-                    .count();
+                let e = pair::pose_error(&r, &t, &sb);
                 println!(
-                    "matches within 5 cm under the truth: {good} of {} ({:.1}%)",
+                    "matches within 5 cm under the truth: {} of {} ({:.1}%)",
+                    e.supported_matches,
                     r.matches,
-                    100.0 * good as f64 / r.matches.max(1) as f64
+                    100.0 * e.supported_matches as f64 / r.matches.max(1) as f64
                 );
                 println!(
                     "error against the truth: rotation {:.2} deg, translation {:.2} cm, RMS over B's points {:.2} cm",

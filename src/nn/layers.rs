@@ -122,7 +122,7 @@ pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, o
     let n = o * o * o;
     let out = &mut out[..n * conv.cout];
     if matches!(par, Par::Seq) {
-        conv_forward_tiles(conv, input, d, 0, col, out, relu);
+        conv_forward_tiles(conv, input, d, 0, col, out, relu, TILE, Par::Seq);
         return;
     }
     // One patch on several threads: the output tiles (im2col + a
@@ -134,23 +134,12 @@ pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, o
     if n.div_ceil(TILE) < 2 * rayon::current_num_threads() {
         // Too few tiles to share out (the last, widest layers: 125 and 27
         // output voxels): one GEMM that faer splits across the threads.
-        let k = conv.k();
-        col.resize(n * k, 0.0);
-        im2col_range(input, d, conv.cin, 0, n, col);
-        for v in out.chunks_exact_mut(conv.cout) {
-            v.copy_from_slice(&conv.b);
-        }
-        let lhs = MatRef::from_column_major_slice(&conv.w, conv.cout, k);
-        let rhs = MatRef::from_column_major_slice(&col[..n * k], k, n);
-        matmul(MatMut::from_column_major_slice_mut(out, conv.cout, n), Accum::Add, lhs, rhs, 1.0f32, par);
-        if relu {
-            out.iter_mut().for_each(|v| *v = v.max(0.0));
-        }
+        conv_forward_tiles(conv, input, d, 0, col, out, relu, n, par);
         return;
     }
     let chunk = TILE * conv.cout;
     out.par_chunks_mut(chunk).enumerate().for_each(|(t, dst)| {
-        TILE_COL.with_borrow_mut(|col| conv_forward_tiles(conv, input, d, t * TILE, col, dst, relu));
+        TILE_COL.with_borrow_mut(|col| conv_forward_tiles(conv, input, d, t * TILE, col, dst, relu, TILE, Par::Seq));
     });
 }
 
@@ -159,8 +148,10 @@ thread_local! {
     static TILE_COL: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-/// Forward of the output voxels `n0 .. n0 + out.len()/cout`, tile by tile
-/// (each tile's columns stay in cache between im2col and the GEMM).
+/// Forward of the output voxels `n0 .. n0 + out.len()/cout`, `tile` voxels
+/// at a time (each tile's columns stay in cache between im2col and the
+/// GEMM), each tile's GEMM with parallelism `par`.
+#[allow(clippy::too_many_arguments)]
 fn conv_forward_tiles(
     conv: &Conv3,
     input: &[f32],
@@ -169,21 +160,23 @@ fn conv_forward_tiles(
     col: &mut Vec<f32>,
     out: &mut [f32],
     relu: bool,
+    tile: usize,
+    par: Par,
 ) {
     let k = conv.k();
     let count = out.len() / conv.cout;
-    col.resize(TILE.min(count) * k, 0.0);
+    col.resize(tile.min(count) * k, 0.0);
     for v in out.chunks_exact_mut(conv.cout) {
         v.copy_from_slice(&conv.b);
     }
     let lhs = MatRef::from_column_major_slice(&conv.w, conv.cout, k);
-    for a in (0..count).step_by(TILE) {
-        let b = (a + TILE).min(count);
+    for a in (0..count).step_by(tile) {
+        let b = (a + tile).min(count);
         let m = b - a;
         im2col_range(input, d, conv.cin, n0 + a, n0 + b, col);
         let dst = MatMut::from_column_major_slice_mut(&mut out[a * conv.cout..b * conv.cout], conv.cout, m);
         let rhs = MatRef::from_column_major_slice(&col[..m * k], k, m);
-        matmul(dst, Accum::Add, lhs, rhs, 1.0f32, Par::Seq);
+        matmul(dst, Accum::Add, lhs, rhs, 1.0f32, par);
     }
     if relu {
         for v in out.iter_mut() {

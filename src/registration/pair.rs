@@ -274,12 +274,13 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
     let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
     let r = ransac(&e, &RansacParams { seed, ..Default::default() });
     let ransac_seconds = r.seconds;
+    let matched: Vec<(Vector3<f64>, Vector3<f64>)> = src.into_iter().zip(dst).collect();
     let Some(model) = r.model.filter(|_| r.success) else {
         return PairResult {
             success: false,
             transform: Isometry3::identity(),
             matches: m.len(),
-            matched: src.iter().copied().zip(dst.iter().copied()).collect(),
+            matched,
             inliers: r.inliers.len(),
             trials: r.trials,
             overlap: 0.0,
@@ -294,7 +295,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
         success: true,
         transform: refined,
         matches: m.len(),
-        matched: src.iter().copied().zip(dst.iter().copied()).collect(),
+        matched,
         inliers: r.inliers.len(),
         trials: r.trials,
         overlap,
@@ -304,23 +305,30 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
     }
 }
 
-/// How far an estimated transform is from the truth: rotation error
-/// (radians), translation error (m), and the RMS distance between B's
-/// points moved by each (m).
+/// How far a registration is from the truth: rotation error (radians),
+/// translation error (m), the RMS distance between B's points moved by each
+/// (m), and how many of its matches the truth maps within 5 cm.
 #[derive(Debug, Clone, Copy, serde::Serialize)]
 pub struct PoseError {
     pub rotation_rad: f64,
     pub translation_m: f64,
     pub rms_m: f64,
+    pub supported_matches: usize,
 }
 
-pub fn pose_error(est: &Isometry3<f64>, truth: &Isometry3<f64>, b: &Surface) -> PoseError {
+pub fn pose_error(r: &PairResult, truth: &Isometry3<f64>, b: &Surface) -> PoseError {
+    let est = &r.transform;
     let e = truth.inverse() * est;
     let sq: f64 = b.points.iter().map(|p| (est * Point3::from(*p) - truth * Point3::from(*p)).norm_squared()).sum();
     PoseError {
         rotation_rad: e.rotation.angle(),
         translation_m: e.translation.vector.norm(),
         rms_m: (sq / b.points.len().max(1) as f64).sqrt(),
+        supported_matches: r
+            .matched
+            .iter()
+            .filter(|(pb, pa)| (truth * Point3::from(*pb) - Point3::from(*pa)).norm() < 0.05)
+            .count(),
     }
 }
 
@@ -382,9 +390,10 @@ mod tests {
         assert!(err.translation.vector.norm() < 0.01, "translation error {}", err.translation.vector.norm());
         assert!(err.rotation.angle() < 0.01, "rotation error {}", err.rotation.angle());
         assert!(r.overlap > 0.9, "overlap {}", r.overlap);
-        let e = pose_error(&r.transform, &truth, &sb);
+        let e = pose_error(&r, &truth, &sb);
         assert!(e.rms_m < 0.01 && e.rotation_rad < 0.01 && e.translation_m < 0.01, "{e:?}");
         let off = Isometry3::from_parts(Translation3::new(0.1, 0.0, 0.0), UnitQuaternion::identity()) * truth;
-        assert!((pose_error(&off, &truth, &sb).rms_m - 0.1).abs() < 1e-9);
+        let shifted = PairResult { transform: off, ..r.clone() };
+        assert!((pose_error(&shifted, &truth, &sb).rms_m - 0.1).abs() < 1e-9);
     }
 }
