@@ -15,6 +15,7 @@ pub mod io;
 pub mod nn;
 pub mod registration;
 pub mod report;
+pub mod sift;
 pub mod stages;
 pub mod synth;
 pub mod tracking;
