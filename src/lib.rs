@@ -4,6 +4,7 @@
 //! Layers, lowest first; nothing imports upward:
 //! `util → geometry → io → datasets → config → synth → stages → (bin)`.
 
+pub mod ba;
 pub mod bench;
 pub mod config;
 pub mod consistency;
