@@ -22,3 +22,42 @@ tracking:                 # frame-to-model point-to-plane ICP inside fragments
   max_step_deg: 20
   photometric_weight: 0.3 # intensity term; keeps ICP from sliding along flat textured walls (0 = off)
   photometric_from_level: 2  # coarsest level (0 = finest) with the intensity term
+features:                 # geometric keypoints and descriptors on each fragment
+  descriptor: 3dmatch     # 3dmatch | fpfh | spin
+  keypoints: 2500         # per fragment (paper: 5000)
+  weights: ""             # a .mfnet file; empty = the shipped model
+  seed: 1
+colour:                   # SIFT-style features on keyframes
+  keyframe_every: 10      # every k-th frame of a fragment
+  max_features: 1500      # per keyframe, strongest first
+  contrast_threshold: 0.04
+  edge_threshold: 10
+  upsample: false
+  ratio: 0.8              # Lowe's ratio test
+  depth_edge_fraction: 0.03   # drop keypoints on depth edges
+matching:                 # fragment pairs: candidates, RANSAC verification, merging
+  mode: both              # geometry | colour | both
+  candidates_per_fragment: 8   # best pairs by descriptor-space retrieval (+ consecutive)
+  retrieval_descriptors: 256
+  min_inliers: 15         # per modality
+  min_inlier_ratio: 0.0
+  min_overlap: 0.2        # of the second fragment within 5 cm after alignment
+  geometry_threshold_m: 0.05
+  colour_threshold_m: 0.03
+  agree_deg: 5            # both modalities verified: their models must agree
+  agree_m: 0.1
+  seed: 1
+ba:                       # bundle adjustment of fragment poses and landmarks
+  init: global            # global (rotation sync + translation averaging) | odometry
+  kernel: cauchy          # squared | huber | cauchy | geman_mcclure
+  kernel_scale: 3.0       # in sigma units
+  max_iterations: 50
+  reject_edge_m: 0.05     # pair edges with a larger median residual are rejected, worst first
+  max_rejections: 10
+  odometry: true          # tracking links between consecutive fragments as constraints
+  odometry_sigma_m: 0.02
+  odometry_points: 20
+global:                   # the final TSDF
+  voxel_size_m: 0.01
+  truncation_m: 0.04
+  frame_step: 1

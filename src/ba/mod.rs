@@ -49,19 +49,8 @@ pub struct Problem {
     pub observations: Vec<Observation>,
 }
 
-/// Robust kernels ρ(s) of the squared whitened residual s = ‖e‖².
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Kernel {
-    /// ρ(s) = s.
-    Squared,
-    /// ρ(s) = s for s ≤ δ², 2δ√s − δ² beyond.
-    Huber,
-    /// ρ(s) = δ² ln(1 + s/δ²).
-    Cauchy,
-    /// ρ(s) = δ² s / (δ² + s) (redescending).
-    GemanMcclure,
-}
+/// Robust kernels ρ(s) of the squared whitened residual s = ‖e‖² (the config's enum).
+pub use crate::config::pipeline::RobustKernel as Kernel;
 
 impl Kernel {
     /// (ρ(s), ρ'(s)) with scale δ.

@@ -16,6 +16,219 @@ pub struct PipelineConfig {
     pub fragment: FragmentConfig,
     pub tsdf: TsdfConfig,
     pub tracking: TrackingConfig,
+    pub features: FeaturesConfig,
+    pub colour: ColourConfig,
+    pub matching: MatchingConfig,
+    pub ba: BaConfig,
+    pub global: GlobalConfig,
+}
+
+/// Geometric keypoints and descriptors on each fragment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FeaturesConfig {
+    /// `3dmatch`, `fpfh` or `spin`. Default `3dmatch`.
+    pub descriptor: String,
+    /// Keypoints per fragment (paper: 5000). Default 2500 (≈ 5 s per fragment with the shipped model on 2 cores).
+    pub keypoints: usize,
+    /// A `.mfnet` weights file (relative to the pipeline file's folder); empty = the shipped model. Default empty.
+    pub weights: String,
+    /// Seed of the keypoint sampling. Default 1.
+    pub seed: u64,
+}
+
+impl Default for FeaturesConfig {
+    fn default() -> Self {
+        FeaturesConfig { descriptor: "3dmatch".into(), keypoints: 2500, weights: String::new(), seed: 1 }
+    }
+}
+
+/// SIFT-style colour features on keyframes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ColourConfig {
+    /// Every k-th frame of a fragment is a keyframe (its first frame always). Default 10.
+    pub keyframe_every: usize,
+    /// Keypoints per keyframe at most, strongest first. Default 1500.
+    pub max_features: usize,
+    /// DoG contrast threshold (OpenCV's 0.04). Default 0.04.
+    pub contrast_threshold: f64,
+    /// Principal-curvature ratio limit. Default 10.
+    pub edge_threshold: f64,
+    /// Double the image first. Default false.
+    pub upsample: bool,
+    /// Lowe's ratio test. Default 0.8.
+    pub ratio: f64,
+    /// A keypoint whose 3×3 depth neighbourhood spans more than this fraction of its depth is on a depth edge and dropped. Default 0.03.
+    pub depth_edge_fraction: f64,
+}
+
+impl Default for ColourConfig {
+    fn default() -> Self {
+        ColourConfig {
+            keyframe_every: 10,
+            max_features: 1500,
+            contrast_threshold: 0.04,
+            edge_threshold: 10.0,
+            upsample: false,
+            ratio: 0.8,
+            depth_edge_fraction: 0.03,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MatchingMode {
+    /// 3DMatch (or the configured descriptor) matches only.
+    Geometry,
+    /// SIFT matches only.
+    Colour,
+    /// Both, merged.
+    Both,
+}
+
+impl MatchingMode {
+    pub fn name(self) -> &'static str {
+        match self {
+            MatchingMode::Geometry => "geometry",
+            MatchingMode::Colour => "colour",
+            MatchingMode::Both => "both",
+        }
+    }
+    pub fn geometry(self) -> bool {
+        self != MatchingMode::Colour
+    }
+    pub fn colour(self) -> bool {
+        self != MatchingMode::Geometry
+    }
+}
+
+/// Fragment-pair matching and verification.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MatchingConfig {
+    /// `geometry`, `colour` or `both`. Default `both`.
+    pub mode: MatchingMode,
+    /// Pairs registered per fragment, best by descriptor-space retrieval (consecutive fragments always). Default 8.
+    pub candidates_per_fragment: usize,
+    /// Descriptors per fragment used by the retrieval score. Default 256.
+    pub retrieval_descriptors: usize,
+    /// RANSAC inliers a modality needs to verify a pair. Default 15.
+    pub min_inliers: usize,
+    /// ... and this fraction of its matches. Default 0.
+    pub min_inlier_ratio: f64,
+    /// Fraction of the second fragment within 5 cm of the first after alignment a verified pair needs. Default 0.2.
+    pub min_overlap: f64,
+    /// RANSAC inlier threshold for geometric matches (3DMatch: 0.05 m). Default 0.05.
+    pub geometry_threshold_m: f64,
+    /// RANSAC inlier threshold for colour matches. Default 0.03.
+    pub colour_threshold_m: f64,
+    /// Models of the two modalities agree within this rotation (degrees) ... Default 5.
+    pub agree_deg: f64,
+    /// ... and translation (metres). Default 0.1.
+    pub agree_m: f64,
+    /// RANSAC seed. Default 1.
+    pub seed: u64,
+}
+
+impl Default for MatchingConfig {
+    fn default() -> Self {
+        MatchingConfig {
+            mode: MatchingMode::Both,
+            candidates_per_fragment: 8,
+            retrieval_descriptors: 256,
+            min_inliers: 15,
+            min_inlier_ratio: 0.0,
+            min_overlap: 0.2,
+            geometry_threshold_m: 0.05,
+            colour_threshold_m: 0.03,
+            agree_deg: 5.0,
+            agree_m: 0.1,
+            seed: 1,
+        }
+    }
+}
+
+/// Robust kernels of bundle adjustment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobustKernel {
+    /// ρ(s) = s.
+    Squared,
+    /// ρ(s) = s for s ≤ δ², 2δ√s − δ² beyond.
+    Huber,
+    /// ρ(s) = δ² ln(1 + s/δ²).
+    Cauchy,
+    /// ρ(s) = δ² s / (δ² + s) (redescending).
+    GemanMcclure,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum BaInit {
+    /// Rotation synchronisation and translation averaging (clarabel LPs).
+    Global,
+    /// The odometry chain of the fragment stage.
+    Odometry,
+}
+
+/// Bundle adjustment of fragment poses and landmarks.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BaConfig {
+    /// `global` or `odometry`. Default `global`.
+    pub init: BaInit,
+    /// `squared`, `huber`, `cauchy` or `geman_mcclure`. Default `cauchy`.
+    pub kernel: RobustKernel,
+    /// Kernel scale in whitened units (σ). Default 3.
+    pub kernel_scale: f64,
+    /// Levenberg–Marquardt iterations at most. Default 50.
+    pub max_iterations: usize,
+    /// A pair edge whose median correspondence residual after BA exceeds this is rejected (metres; the worst one per round). Default 0.05.
+    pub reject_edge_m: f64,
+    /// Rounds of edge rejection at most. Default 10.
+    pub max_rejections: usize,
+    /// Use the tracking link between consecutive fragments as constraints. Default true.
+    pub odometry: bool,
+    /// σ of the odometry link's virtual correspondences (metres). Default 0.02.
+    pub odometry_sigma_m: f64,
+    /// Virtual correspondences per odometry link. Default 20.
+    pub odometry_points: usize,
+}
+
+impl Default for BaConfig {
+    fn default() -> Self {
+        BaConfig {
+            init: BaInit::Global,
+            kernel: RobustKernel::Cauchy,
+            kernel_scale: 3.0,
+            max_iterations: 50,
+            reject_edge_m: 0.05,
+            max_rejections: 10,
+            odometry: true,
+            odometry_sigma_m: 0.02,
+            odometry_points: 20,
+        }
+    }
+}
+
+/// The global TSDF of every frame at its optimised pose.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GlobalConfig {
+    /// Voxel edge (metres). Default 0.01.
+    pub voxel_size_m: f64,
+    /// Truncation (metres). Default 0.04.
+    pub truncation_m: f64,
+    /// Integrate every k-th frame. Default 1.
+    pub frame_step: usize,
+}
+
+impl Default for GlobalConfig {
+    fn default() -> Self {
+        GlobalConfig { voxel_size_m: 0.01, truncation_m: 0.04, frame_step: 1 }
+    }
 }
 
 /// Frame-to-model tracking inside fragments (KinectFusion-style
@@ -151,6 +364,56 @@ impl PipelineConfig {
             );
             c.at_least("max_weight", t.max_weight, 1.0);
             c.at_least("memory_budget_mb", t.memory_budget_mb, 16);
+        });
+        c.section("features", |c| {
+            let f = &self.features;
+            c.rule(
+                ["3dmatch", "fpfh", "spin"].contains(&f.descriptor.as_str()),
+                "descriptor",
+                &f.descriptor,
+                "must be 3dmatch, fpfh or spin",
+            );
+            c.at_least("keypoints", f.keypoints, 50);
+        });
+        c.section("colour", |c| {
+            let k = &self.colour;
+            c.at_least("keyframe_every", k.keyframe_every, 1);
+            c.at_least("max_features", k.max_features, 10);
+            c.positive("contrast_threshold", k.contrast_threshold);
+            c.at_least("edge_threshold", k.edge_threshold, 1.0);
+            c.rule(k.ratio > 0.0 && k.ratio <= 1.0, "ratio", k.ratio, "must be in (0, 1]");
+            c.positive("depth_edge_fraction", k.depth_edge_fraction);
+        });
+        c.section("matching", |c| {
+            let m = &self.matching;
+            c.at_least("candidates_per_fragment", m.candidates_per_fragment, 1);
+            c.at_least("retrieval_descriptors", m.retrieval_descriptors, 16);
+            c.at_least("min_inliers", m.min_inliers, 3);
+            c.in_range("min_inlier_ratio", m.min_inlier_ratio, 0.0, 1.0);
+            c.in_range("min_overlap", m.min_overlap, 0.0, 1.0);
+            c.positive("geometry_threshold_m", m.geometry_threshold_m);
+            c.positive("colour_threshold_m", m.colour_threshold_m);
+            c.positive("agree_deg", m.agree_deg);
+            c.positive("agree_m", m.agree_m);
+        });
+        c.section("ba", |c| {
+            let b = &self.ba;
+            c.positive("kernel_scale", b.kernel_scale);
+            c.at_least("max_iterations", b.max_iterations, 1);
+            c.positive("reject_edge_m", b.reject_edge_m);
+            c.positive("odometry_sigma_m", b.odometry_sigma_m);
+            c.at_least("odometry_points", b.odometry_points, 3);
+        });
+        c.section("global", |c| {
+            let g = &self.global;
+            c.positive("voxel_size_m", g.voxel_size_m);
+            c.rule(
+                g.truncation_m > g.voxel_size_m,
+                "truncation_m",
+                g.truncation_m,
+                format!("must be > global.voxel_size_m ({})", g.voxel_size_m),
+            );
+            c.at_least("frame_step", g.frame_step, 1);
         });
         c.section("tracking", |c| {
             let t = &self.tracking;
