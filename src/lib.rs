@@ -14,6 +14,7 @@ pub mod error;
 pub mod geometry;
 pub mod io;
 pub mod nn;
+pub mod pipeline;
 pub mod registration;
 pub mod report;
 pub mod sift;

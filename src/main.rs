@@ -3,6 +3,7 @@
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use matchfuse::config::pipeline::MatchingMode;
 use matchfuse::config::{self, Source};
 use matchfuse::datasets::{Dataset, Layout};
 use matchfuse::Error;
@@ -17,10 +18,24 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
-    /// Run the pipeline on a scene (synthesises a synthetic scene first if it is not on disk)
+    /// Run the pipeline on a scene: synth (if synthetic and not on disk) → ingest → fragments → features → matching → BA → global TSDF → export; up-to-date stages are skipped
     Run {
         /// Scene file (YAML)
         scene: PathBuf,
+        /// Override `matching.mode`: geometry, colour or both
+        #[arg(long)]
+        mode: Option<String>,
+        /// Stop after this stage (ingest, fragments, features, matching, ba): for testing resume
+        #[arg(long, hide = true)]
+        stop_after: Option<String>,
+    },
+    /// Run the scene with matching geometry, colour and both (into <output>/compare/<mode>/) and print one table
+    Compare {
+        /// Scene file (YAML)
+        scene: PathBuf,
+        /// Modes to run, comma-separated
+        #[arg(long, default_value = "geometry,colour,both")]
+        modes: String,
     },
     /// Build the scene's fragments (tracked or given poses) into <output>/fragments
     Fragments {
@@ -248,12 +263,58 @@ fn parse_layout(s: &Option<String>) -> Result<Option<Layout>, Error> {
     }
 }
 
+fn parse_mode(s: &str) -> Result<MatchingMode, Error> {
+    match s {
+        "geometry" => Ok(MatchingMode::Geometry),
+        "colour" | "color" => Ok(MatchingMode::Colour),
+        "both" => Ok(MatchingMode::Both),
+        _ => Err(Error::Usage(format!("matching mode `{s}`: expected geometry, colour or both"))),
+    }
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Run { scene } => {
+        Command::Run { scene, mode, stop_after } => {
             let scene = config::load_scene(&scene)?;
-            let s = matchfuse::stages::run::run(&scene)?;
+            let mode = mode.as_deref().map(parse_mode).transpose()?;
+            let s = matchfuse::pipeline::run(&scene, &matchfuse::pipeline::RunOptions { result_dir: None, mode, stop_after })?;
             println!("{}", s.line);
+        }
+        Command::Compare { scene, modes } => {
+            let scene = config::load_scene(&scene)?;
+            let modes: Vec<MatchingMode> = modes.split(',').map(|m| parse_mode(m.trim())).collect::<Result<_, _>>()?;
+            let mut rows = Vec::new();
+            for m in modes {
+                let dir = scene.output.join("compare").join(m.name());
+                let s = matchfuse::pipeline::run(
+                    &scene,
+                    &matchfuse::pipeline::RunOptions { result_dir: Some(dir), mode: Some(m), stop_after: None },
+                )?;
+                eprintln!("{}", s.line);
+                rows.push((m, s.metrics));
+            }
+            let cm = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{:.2}", 100.0 * x));
+            println!("{}: matching compared", scene.name);
+            println!("| matching | ATE (cm) | RPE (cm) | mesh accuracy median (cm) | completeness | registered pairs | recall | seconds |");
+            println!("|---|---|---|---|---|---|---|---|");
+            for (m, x) in &rows {
+                println!(
+                    "| {} | {} | {} | {} | {} | {}/{} | {} | {:.1} |",
+                    m.name(),
+                    cm(x.ate_rmse_m),
+                    cm(x.rpe_trans_m),
+                    cm(x.mesh_accuracy_median_m),
+                    x.mesh_completeness.map_or("n/a".to_string(), |c| format!("{:.1}%", 100.0 * c)),
+                    x.registered_pairs,
+                    x.candidate_pairs,
+                    x.registration_recall.map_or("n/a".to_string(), |c| format!("{:.1}%", 100.0 * c)),
+                    x.seconds
+                );
+            }
+            let j: Vec<serde_json::Value> =
+                rows.iter().map(|(m, x)| serde_json::json!({ "matching": m.name(), "metrics": x })).collect();
+            let path = scene.output.join("compare").join("compare.json");
+            matchfuse::util::atomic::write_bytes(&path, serde_json::to_string_pretty(&j)?.as_bytes())?;
         }
         Command::Fragments { scene } => {
             let scene = config::load_scene(&scene)?;

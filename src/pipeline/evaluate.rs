@@ -1,0 +1,191 @@
+//! Quality figures against ground truth: ATE (RMSE of camera positions
+//! after the best rigid alignment, Horn 1987) and RPE (RMSE of the
+//! translational error of frame-to-frame motion, TUM's definition with a
+//! one-frame step), mesh accuracy (distance of reconstructed vertices to the
+//! true surface) and completeness (fraction of the true surface, sampled
+//! uniformly by area, within a distance of the reconstruction).
+
+use crate::geometry::mesh_distance::MeshDistance;
+use crate::geometry::Pose;
+use crate::io::ply::Mesh;
+use crate::registration::ransac::kabsch;
+use crate::util::rng::Rng;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+use serde::Serialize;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrajectoryError {
+    pub frames: usize,
+    pub ate_rmse_m: f64,
+    pub ate_max_m: f64,
+    pub rpe_trans_m: f64,
+    pub rpe_rot_deg: f64,
+}
+
+/// Compare estimated and true world_from_camera poses of the same frames.
+pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError> {
+    if est.len() != truth.len() || est.len() < 2 {
+        return None;
+    }
+    let a: Vec<Vector3<f64>> = est.iter().map(|p| p.translation.vector).collect();
+    let b: Vec<Vector3<f64>> = truth.iter().map(|p| p.translation.vector).collect();
+    let align = kabsch(&a, &b)?;
+    let errs: Vec<f64> = a.iter().zip(&b).map(|(x, y)| (align * nalgebra::Point3::from(*x)).coords - y).map(|d| d.norm()).collect();
+    let ate = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
+    let (mut t2, mut r2) = (0.0, 0.0);
+    for i in 1..est.len() {
+        let de = est[i - 1].inverse() * est[i];
+        let dt = truth[i - 1].inverse() * truth[i];
+        let e = dt.inverse() * de;
+        t2 += e.translation.vector.norm_squared();
+        r2 += e.rotation.angle().to_degrees().powi(2);
+    }
+    let m = (est.len() - 1) as f64;
+    Some(TrajectoryError {
+        frames: est.len(),
+        ate_rmse_m: ate,
+        ate_max_m: errs.iter().cloned().fold(0.0, f64::max),
+        rpe_trans_m: (t2 / m).sqrt(),
+        rpe_rot_deg: (r2 / m).sqrt(),
+    })
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct MeshError {
+    /// Reconstructed vertices scored (a sample of at most 200 000).
+    pub vertices: usize,
+    pub accuracy_median_m: f64,
+    pub accuracy_p95_m: f64,
+    /// Fraction of the true surface within `completeness_threshold_m` of the reconstruction.
+    pub completeness: f64,
+    pub completeness_threshold_m: f64,
+    /// Distance from the true surface samples to the reconstruction.
+    pub completeness_median_m: f64,
+    pub completeness_p95_m: f64,
+    pub truth_samples: usize,
+}
+
+fn percentile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// Uniform samples on a mesh's triangles, one per `area_per_sample` m² (seeded).
+pub fn sample_surface(m: &Mesh, area_per_sample: f64, max: usize, seed: u64) -> Vec<Vector3<f64>> {
+    let v = |i: u32| {
+        let p = m.vertices[i as usize];
+        Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+    };
+    let areas: Vec<f64> = m.triangles.iter().map(|t| 0.5 * (v(t[1]) - v(t[0])).cross(&(v(t[2]) - v(t[0]))).norm()).collect();
+    let total: f64 = areas.iter().sum();
+    let count = ((total / area_per_sample) as usize).min(max).max(1);
+    let mut cdf = Vec::with_capacity(areas.len());
+    let mut acc = 0.0;
+    for a in &areas {
+        acc += a;
+        cdf.push(acc);
+    }
+    let mut rng = Rng::new(seed);
+    (0..count)
+        .map(|_| {
+            let x = rng.uniform() * total;
+            let i = cdf.partition_point(|&c| c < x).min(m.triangles.len() - 1);
+            let t = m.triangles[i];
+            let (mut r1, mut r2) = (rng.uniform(), rng.uniform());
+            if r1 + r2 > 1.0 {
+                r1 = 1.0 - r1;
+                r2 = 1.0 - r2;
+            }
+            v(t[0]) + (v(t[1]) - v(t[0])) * r1 + (v(t[2]) - v(t[0])) * r2
+        })
+        .collect()
+}
+
+/// Score a reconstructed mesh against the true surface. Completeness counts
+/// only true surface seen from some camera (`seen` decides), so walls behind
+/// furniture or outside every view do not count against a reconstruction.
+pub fn mesh_error(est: &Mesh, truth: &Mesh, threshold: f64, seen: impl Fn(&Vector3<f64>) -> bool + Sync) -> Option<MeshError> {
+    if est.vertices.is_empty() || truth.triangles.is_empty() {
+        return None;
+    }
+    let cap = 0.5;
+    let gt = MeshDistance::new(&truth.vertices, &truth.triangles, 0.1);
+    let step = (est.vertices.len() / 200_000).max(1);
+    let mut acc: Vec<f64> = est
+        .vertices
+        .par_iter()
+        .step_by(step)
+        .map(|p| gt.distance(&Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64), cap))
+        .collect();
+    let vertices = acc.len();
+    let samples: Vec<Vector3<f64>> =
+        sample_surface(truth, 1e-4, 300_000, 7).into_par_iter().filter(|p| seen(p)).collect();
+    let recon = if est.triangles.is_empty() {
+        None
+    } else {
+        Some(MeshDistance::new(&est.vertices, &est.triangles, 0.1))
+    };
+    let mut comp: Vec<f64> = match &recon {
+        Some(r) => samples.par_iter().map(|p| r.distance(p, cap)).collect(),
+        None => Vec::new(),
+    };
+    let within = comp.iter().filter(|&&d| d <= threshold).count();
+    let completeness = within as f64 / comp.len().max(1) as f64;
+    Some(MeshError {
+        vertices,
+        accuracy_median_m: percentile(&mut acc, 0.5),
+        accuracy_p95_m: percentile(&mut acc, 0.95),
+        completeness,
+        completeness_threshold_m: threshold,
+        completeness_median_m: percentile(&mut comp, 0.5),
+        completeness_p95_m: percentile(&mut comp, 0.95),
+        truth_samples: comp.len(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn ate_is_zero_up_to_a_rigid_motion_and_sees_noise() {
+        let truth: Vec<Pose> = (0..50)
+            .map(|i| {
+                let a = i as f64 * 0.1;
+                Pose::from_parts(Translation3::new(a.cos(), a.sin(), 0.1 * a), UnitQuaternion::from_scaled_axis(Vector3::z() * a))
+            })
+            .collect();
+        let g = Pose::from_parts(Translation3::new(1.0, -2.0, 0.5), UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.2, 0.3)));
+        let moved: Vec<Pose> = truth.iter().map(|p| g * p).collect();
+        let e = trajectory_error(&moved, &truth).unwrap();
+        assert!(e.ate_rmse_m < 1e-9 && e.rpe_trans_m < 1e-9, "{e:?}");
+        let mut rng = Rng::new(1);
+        let noisy: Vec<Pose> = truth
+            .iter()
+            .map(|p| Pose::from_parts(Translation3::from(p.translation.vector + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.01), p.rotation))
+            .collect();
+        let e = trajectory_error(&noisy, &truth).unwrap();
+        assert!(e.ate_rmse_m > 0.012 && e.ate_rmse_m < 0.022, "{e:?}");
+    }
+
+    #[test]
+    fn mesh_scores_a_shifted_plane() {
+        let square = |z: f32| Mesh {
+            vertices: vec![[0.0, 0.0, z], [1.0, 0.0, z], [1.0, 1.0, z], [0.0, 1.0, z]],
+            triangles: vec![[0, 1, 2], [0, 2, 3]],
+            ..Default::default()
+        };
+        let e = mesh_error(&square(0.005), &square(0.0), 0.01, |_| true).unwrap();
+        assert!((e.accuracy_median_m - 0.005).abs() < 1e-6);
+        assert!((e.completeness - 1.0).abs() < 1e-9);
+        let e = mesh_error(&square(0.02), &square(0.0), 0.01, |_| true).unwrap();
+        assert_eq!(e.completeness, 0.0);
+        let s = sample_surface(&square(0.0), 1e-4, 100_000, 1);
+        assert_eq!(s.len(), 10_000);
+    }
+}

@@ -1,0 +1,332 @@
+//! The matching stage: candidate fragment pairs by descriptor-space
+//! retrieval, then per pair geometric matches (mutual nearest neighbours of
+//! the fragment descriptors) and colour matches (SIFT ratio test between
+//! every keyframe pair of the two fragments), each verified on its own by
+//! RANSAC over 3-D positions and an overlap check; verified modalities whose
+//! models agree are merged, otherwise the stronger one is kept. The inlier
+//! correspondences, tagged by source, are the bundle adjuster's input.
+//!
+//! Cost: retrieval O(fragments² · R² · d) for R retrieval descriptors per
+//! fragment (one small GEMM per pair, no registration); registration
+//! O(candidates · (keypoints² · d + keyframes² · sift² · 128)) — linear in
+//! the fragments for a fixed `candidates_per_fragment`.
+
+use super::features::FragmentFeatures;
+use crate::config::pipeline::{MatchingConfig, MatchingMode};
+use crate::registration::matching::{mutual_matches, nearest};
+use crate::registration::ransac::{ransac, RansacParams, RigidEstimator};
+use nalgebra::{Isometry3, Point3, Vector3};
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::{HashMap, HashSet};
+
+/// Occupied cells of a fragment's surface, for a cheap overlap estimate.
+pub struct OverlapGrid {
+    cells: HashSet<(i32, i32, i32)>,
+    /// A sample of the surface points.
+    sample: Vec<Vector3<f64>>,
+}
+
+const CELL: f64 = 0.025;
+
+fn cell(p: &Vector3<f64>) -> (i32, i32, i32) {
+    ((p.x / CELL).floor() as i32, (p.y / CELL).floor() as i32, (p.z / CELL).floor() as i32)
+}
+
+impl OverlapGrid {
+    pub fn new(cloud: &[[f32; 3]]) -> Self {
+        let mut cells = HashSet::new();
+        let mut sample = Vec::new();
+        for p in cloud {
+            let v = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            if cells.insert(cell(&v)) {
+                sample.push(v);
+            }
+        }
+        OverlapGrid { cells, sample }
+    }
+
+    /// Fraction of `other`'s surface (moved by `t`) within about 2.5–5 cm of this one.
+    pub fn overlap(&self, other: &OverlapGrid, t: &Isometry3<f64>) -> f64 {
+        if other.sample.is_empty() {
+            return 0.0;
+        }
+        let hit = other
+            .sample
+            .iter()
+            .filter(|p| {
+                let c = cell(&(t * Point3::from(**p)).coords);
+                (-1..=1).any(|dz| {
+                    (-1..=1).any(|dy| (-1..=1).any(|dx| self.cells.contains(&(c.0 + dx, c.1 + dy, c.2 + dz))))
+                })
+            })
+            .count();
+        hit as f64 / other.sample.len() as f64
+    }
+}
+
+/// A correspondence between feature `a` of fragment A and feature `b` of fragment B.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Correspondence {
+    /// 0 = geometry, 1 = colour.
+    pub source: u8,
+    pub a: u32,
+    pub b: u32,
+}
+
+/// One modality's verification of a pair.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ModalityResult {
+    pub matches: usize,
+    pub inliers: usize,
+    pub trials: usize,
+    pub overlap: f64,
+    pub verified: bool,
+    /// Maps B into A (4×4 row-major).
+    pub transform: [f64; 16],
+}
+
+/// A registered fragment pair.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct PairRecord {
+    pub a: usize,
+    pub b: usize,
+    pub retrieval_score: usize,
+    pub geometry: Option<ModalityResult>,
+    pub colour: Option<ModalityResult>,
+    /// The pair is an edge of the pose graph.
+    pub verified: bool,
+    /// `geometry`, `colour`, `both`, or `conflict:geometry` / `conflict:colour` (the models disagreed; the named one was kept).
+    pub kept: String,
+    pub transform: [f64; 16],
+    pub correspondences: Vec<Correspondence>,
+    pub seconds: f64,
+}
+
+pub fn to_array(t: &Isometry3<f64>) -> [f64; 16] {
+    let m = t.to_homogeneous();
+    let mut a = [0.0; 16];
+    for r in 0..4 {
+        for c in 0..4 {
+            a[4 * r + c] = m[(r, c)];
+        }
+    }
+    a
+}
+
+pub fn from_array(a: &[f64; 16]) -> Isometry3<f64> {
+    let m = nalgebra::Matrix4::from_row_slice(a);
+    crate::geometry::pose::pose_from_matrix(&m).unwrap_or_else(|_| Isometry3::identity())
+}
+
+/// Everything the stage reads per fragment.
+pub struct FragmentInput {
+    pub geometry: Option<FragmentFeatures>,
+    pub colour: Option<FragmentFeatures>,
+    pub grid: OverlapGrid,
+}
+
+/// Mutual matches with a ratio test between two descriptor sets.
+fn ratio_mutual(a: &[f32], b: &[f32], dim: usize, ratio: Option<f32>) -> Vec<(usize, usize)> {
+    if a.is_empty() || b.is_empty() {
+        return Vec::new();
+    }
+    mutual_matches(&nearest(a, b, dim), ratio)
+}
+
+/// The first `r` descriptors of a feature set spread over it evenly.
+fn retrieval_subset(f: &FragmentFeatures, r: usize) -> Vec<f32> {
+    let n = f.len();
+    if n == 0 {
+        return Vec::new();
+    }
+    let step = (n as f64 / r as f64).max(1.0);
+    let mut out = Vec::with_capacity(r.min(n) * f.dim);
+    let mut x = 0.0;
+    while (x as usize) < n && out.len() < r * f.dim {
+        out.extend_from_slice(f.descriptor(x as usize));
+        x += step;
+    }
+    out
+}
+
+/// Candidate pairs (a < b): consecutive fragments, plus each fragment's
+/// `candidates_per_fragment` best partners by retrieval score (mutual
+/// ratio-test matches among `retrieval_descriptors` descriptors per
+/// modality). Returns (a, b, score).
+pub fn candidates(frags: &[FragmentInput], cfg: &MatchingConfig, ratio: f32) -> Vec<(usize, usize, usize)> {
+    let n = frags.len();
+    let r = cfg.retrieval_descriptors;
+    let subsets: Vec<(Vec<f32>, Vec<f32>)> = frags
+        .iter()
+        .map(|f| {
+            (
+                f.geometry.as_ref().map(|g| retrieval_subset(g, r)).unwrap_or_default(),
+                f.colour.as_ref().map(|c| retrieval_subset(c, r)).unwrap_or_default(),
+            )
+        })
+        .collect();
+    let gdim = frags.iter().find_map(|f| f.geometry.as_ref().map(|g| g.dim)).unwrap_or(1);
+    let all: Vec<(usize, usize)> = (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
+    let scores: Vec<usize> = all
+        .par_iter()
+        .map(|&(a, b)| {
+            let g = ratio_mutual(&subsets[a].0, &subsets[b].0, gdim, Some(0.95)).len();
+            let c = ratio_mutual(&subsets[a].1, &subsets[b].1, crate::sift::DESCRIPTOR_DIM, Some(ratio)).len();
+            g + c
+        })
+        .collect();
+    let score: HashMap<(usize, usize), usize> = all.iter().copied().zip(scores.iter().copied()).collect();
+    let mut chosen: HashSet<(usize, usize)> = (0..n.saturating_sub(1)).map(|a| (a, a + 1)).collect();
+    for a in 0..n {
+        let mut others: Vec<(usize, usize)> =
+            (0..n).filter(|&b| b != a).map(|b| (b, score[&(a.min(b), a.max(b))])).collect();
+        others.sort_by(|x, y| y.1.cmp(&x.1).then(x.0.cmp(&y.0)));
+        for &(b, _) in others.iter().take(cfg.candidates_per_fragment) {
+            chosen.insert((a.min(b), a.max(b)));
+        }
+    }
+    let mut out: Vec<(usize, usize, usize)> = chosen.into_iter().map(|(a, b)| (a, b, score[&(a, b)])).collect();
+    out.sort_unstable();
+    out
+}
+
+/// RANSAC over matched 3-D positions: B's points onto A's.
+fn verify(
+    pa: &[Vector3<f64>],
+    pb: &[Vector3<f64>],
+    threshold: f64,
+    cfg: &MatchingConfig,
+    ga: &OverlapGrid,
+    gb: &OverlapGrid,
+    seed: u64,
+) -> ModalityResult {
+    let e = RigidEstimator { src: pb, dst: pa, edge_similarity: 0.9 };
+    let r = ransac(&e, &RansacParams { threshold, seed, ..Default::default() });
+    let model = r.model.filter(|_| r.success).unwrap_or_else(Isometry3::identity);
+    let overlap = if r.success { ga.overlap(gb, &model) } else { 0.0 };
+    let inliers = r.inliers.len();
+    let verified = r.success
+        && inliers >= cfg.min_inliers
+        && inliers as f64 >= cfg.min_inlier_ratio * pa.len() as f64
+        && overlap >= cfg.min_overlap;
+    ModalityResult { matches: pa.len(), inliers, trials: r.trials, overlap, verified, transform: to_array(&model) }
+}
+
+fn agree(x: &Isometry3<f64>, y: &Isometry3<f64>, cfg: &MatchingConfig) -> bool {
+    let d = x.inverse() * y;
+    d.rotation.angle().to_degrees() <= cfg.agree_deg && d.translation.vector.norm() <= cfg.agree_m
+}
+
+/// Register one pair with the enabled modalities.
+pub fn register_pair(
+    fa: &FragmentInput,
+    fb: &FragmentInput,
+    ids: (usize, usize, usize),
+    mode: MatchingMode,
+    cfg: &MatchingConfig,
+    ratio: f32,
+) -> PairRecord {
+    let t0 = std::time::Instant::now();
+    let (a, b, score) = ids;
+    let seed = cfg.seed ^ ((a as u64) << 32 | b as u64);
+    // Geometry: mutual nearest neighbours of the fragment descriptors.
+    let mut geo: Option<(ModalityResult, Vec<(u32, u32)>)> = None;
+    if mode.geometry() {
+        if let (Some(ga), Some(gb)) = (&fa.geometry, &fb.geometry) {
+            let m = ratio_mutual(&ga.descriptors, &gb.descriptors, ga.dim, None);
+            let pa: Vec<Vector3<f64>> = m.iter().map(|&(i, _)| ga.point(i)).collect();
+            let pb: Vec<Vector3<f64>> = m.iter().map(|&(_, j)| gb.point(j)).collect();
+            let res = verify(&pa, &pb, cfg.geometry_threshold_m, cfg, &fa.grid, &fb.grid, seed);
+            let pairs: Vec<(u32, u32)> = m.iter().map(|&(i, j)| (i as u32, j as u32)).collect();
+            geo = Some((res, pairs));
+        }
+    }
+    // Colour: ratio-test matches between every keyframe pair.
+    let mut col: Option<(ModalityResult, Vec<(u32, u32)>)> = None;
+    if mode.colour() {
+        if let (Some(ca), Some(cb)) = (&fa.colour, &fb.colour) {
+            let groups = |f: &FragmentFeatures| -> Vec<(usize, usize)> {
+                let mut g = Vec::new();
+                let mut s = 0;
+                for i in 1..=f.len() {
+                    if i == f.len() || f.frames[i] != f.frames[s] {
+                        g.push((s, i));
+                        s = i;
+                    }
+                }
+                g
+            };
+            let (ka, kb) = (groups(ca), groups(cb));
+            let d = ca.dim;
+            let mut pairs: Vec<(u32, u32)> = Vec::new();
+            for &(a0, a1) in &ka {
+                for &(b0, b1) in &kb {
+                    let m = ratio_mutual(&ca.descriptors[a0 * d..a1 * d], &cb.descriptors[b0 * d..b1 * d], d, Some(ratio));
+                    pairs.extend(m.into_iter().map(|(i, j)| ((a0 + i) as u32, (b0 + j) as u32)));
+                }
+            }
+            let pa: Vec<Vector3<f64>> = pairs.iter().map(|&(i, _)| ca.point(i as usize)).collect();
+            let pb: Vec<Vector3<f64>> = pairs.iter().map(|&(_, j)| cb.point(j as usize)).collect();
+            let res = verify(&pa, &pb, cfg.colour_threshold_m, cfg, &fa.grid, &fb.grid, seed ^ 0x5eed);
+            col = Some((res, pairs));
+        }
+    }
+    let gv = geo.as_ref().is_some_and(|g| g.0.verified);
+    let cv = col.as_ref().is_some_and(|c| c.0.verified);
+    let (kept, transform) = match (gv, cv) {
+        (false, false) => (String::new(), Isometry3::identity()),
+        (true, false) => ("geometry".to_string(), from_array(&geo.as_ref().unwrap().0.transform)),
+        (false, true) => ("colour".to_string(), from_array(&col.as_ref().unwrap().0.transform)),
+        (true, true) => {
+            let (g, c) = (&geo.as_ref().unwrap().0, &col.as_ref().unwrap().0);
+            let (tg, tc) = (from_array(&g.transform), from_array(&c.transform));
+            if agree(&tg, &tc, cfg) {
+                // Colour inliers are the more precise (pixel-accurate keypoints); keep its model as the pair's.
+                ("both".to_string(), tc)
+            } else if g.inliers > c.inliers {
+                ("conflict:geometry".to_string(), tg)
+            } else {
+                ("conflict:colour".to_string(), tc)
+            }
+        }
+    };
+    let verified = gv || cv;
+    let mut correspondences = Vec::new();
+    if verified {
+        let use_geo = gv && (kept == "geometry" || kept == "both" || kept == "conflict:geometry");
+        let use_col = cv && (kept == "colour" || kept == "both" || kept == "conflict:colour");
+        if use_geo {
+            let (ga, gb) = (fa.geometry.as_ref().unwrap(), fb.geometry.as_ref().unwrap());
+            let thr2 = cfg.geometry_threshold_m.powi(2);
+            for &(i, j) in &geo.as_ref().unwrap().1 {
+                let r = ga.point(i as usize) - (transform * Point3::from(gb.point(j as usize))).coords;
+                if r.norm_squared() <= thr2 {
+                    correspondences.push(Correspondence { source: 0, a: i, b: j });
+                }
+            }
+        }
+        if use_col {
+            let (ca, cb) = (fa.colour.as_ref().unwrap(), fb.colour.as_ref().unwrap());
+            let thr2 = cfg.colour_threshold_m.powi(2);
+            for &(i, j) in &col.as_ref().unwrap().1 {
+                let r = ca.point(i as usize) - (transform * Point3::from(cb.point(j as usize))).coords;
+                if r.norm_squared() <= thr2 {
+                    correspondences.push(Correspondence { source: 1, a: i, b: j });
+                }
+            }
+        }
+    }
+    PairRecord {
+        a,
+        b,
+        retrieval_score: score,
+        geometry: geo.map(|g| g.0),
+        colour: col.map(|c| c.0),
+        verified,
+        kept,
+        transform: to_array(&transform),
+        correspondences,
+        seconds: t0.elapsed().as_secs_f64(),
+    }
+}

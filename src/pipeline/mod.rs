@@ -1,0 +1,664 @@
+//! `matchfuse run`: all stages — synth (synthetic scenes) → ingest →
+//! fragments → features → matching → bundle adjustment → global TSDF →
+//! export and evaluation — each writing its outputs atomically. A stage
+//! records a key (a hash of its config section, the keys of the stages it
+//! reads and the code version of its format) beside its outputs; a re-run
+//! skips every stage whose key is unchanged and whose outputs exist, so an
+//! interrupted run resumes where it stopped.
+//!
+//! Outputs in the scene's output folder: `fragments/`, `features/`, and
+//! (in `<output>/` for `run`, in `<output>/compare/<mode>/` for `compare`)
+//! `pairs.json`, `fragments_optimised.log`, `ba.json`, `mesh.ply`,
+//! `mesh.obj`, `preview.png`, `trajectory.log`, `trajectory.tum`,
+//! `report.json`.
+
+pub mod evaluate;
+pub mod features;
+pub mod matching;
+pub mod optimise;
+
+use crate::config::pipeline::MatchingMode;
+use crate::config::{Scene, Source};
+use crate::datasets::Dataset;
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+use crate::io::trajectory::{read_log, write_log, write_tum, LogEntry, Stamped};
+use crate::report::Report;
+use crate::util::atomic::{write_bytes, write_file};
+use indicatif::ParallelProgressIterator;
+use matching::{FragmentInput, OverlapGrid, PairRecord};
+use nalgebra::{Isometry3, Point3, Vector3};
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Bumped when a stage's output format or algorithm changes.
+const VERSION: &str = "matchfuse-stages-1";
+
+/// FNV-1a over the parts, as hex.
+pub fn stage_key(parts: &[&str]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for p in parts.iter().chain(std::iter::once(&VERSION)) {
+        for b in p.bytes().chain(std::iter::once(0xff)) {
+            h ^= b as u64;
+            h = h.wrapping_mul(0x100_0000_01b3);
+        }
+    }
+    format!("{h:016x}")
+}
+
+fn json<T: Serialize>(v: &T) -> String {
+    serde_json::to_string(v).expect("config serialises")
+}
+
+/// Stage keys and their saved report sections under `<dir>/stages/`.
+struct StageCache {
+    dir: PathBuf,
+}
+
+impl StageCache {
+    fn fresh(&self, name: &str, key: &str, outputs: &[PathBuf]) -> Option<serde_json::Value> {
+        let k = std::fs::read_to_string(self.dir.join(format!("{name}.key"))).ok()?;
+        if k.trim() != key || !outputs.iter().all(|p| p.exists()) {
+            return None;
+        }
+        let s = std::fs::read_to_string(self.dir.join(format!("{name}.json"))).ok()?;
+        serde_json::from_str(&s).ok()
+    }
+
+    fn mark(&self, name: &str, key: &str, section: &serde_json::Value) -> Result<()> {
+        write_bytes(&self.dir.join(format!("{name}.json")), serde_json::to_string_pretty(section).expect("json").as_bytes())?;
+        write_bytes(&self.dir.join(format!("{name}.key")), key.as_bytes())
+    }
+}
+
+/// What a run produced.
+pub struct RunSummary {
+    pub report: Report,
+    pub line: String,
+    pub metrics: Metrics,
+}
+
+/// The figures `compare` tabulates.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Metrics {
+    pub ate_rmse_m: Option<f64>,
+    pub rpe_trans_m: Option<f64>,
+    pub mesh_accuracy_median_m: Option<f64>,
+    pub mesh_completeness: Option<f64>,
+    pub registered_pairs: usize,
+    pub candidate_pairs: usize,
+    pub registration_recall: Option<f64>,
+    pub seconds: f64,
+}
+
+/// Options of one run.
+pub struct RunOptions {
+    /// Where the matching and later stages write (default: the scene's output folder).
+    pub result_dir: Option<PathBuf>,
+    /// Override `matching.mode`.
+    pub mode: Option<MatchingMode>,
+    /// Kill switch for the resume test: stop with an error after this stage.
+    pub stop_after: Option<String>,
+}
+
+fn stop_check(opts: &RunOptions, stage: &str) -> Result<()> {
+    if opts.stop_after.as_deref() == Some(stage) {
+        return Err(Error::Usage(format!("stopped after stage `{stage}` (--stop-after)")));
+    }
+    Ok(())
+}
+
+fn timed<T>(report: &mut Report, name: &str, skipped: bool, t: Instant, v: T) -> T {
+    report.stage(name, t.elapsed().as_secs_f64());
+    if skipped {
+        eprintln!("{name}: up to date, skipped");
+    }
+    v
+}
+
+pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
+    let t_all = Instant::now();
+    let mut scene = scene.clone();
+    if let Some(m) = opts.mode {
+        scene.pipeline.matching.mode = m;
+    }
+    let scene = &scene;
+    let mode = scene.pipeline.matching.mode;
+    let result_dir = opts.result_dir.clone().unwrap_or_else(|| scene.output.clone());
+    let mut report = Report::new(&scene.name, &scene.file);
+    // synth
+    if let Source::Synthetic { spec, dir } = &scene.source {
+        let t = Instant::now();
+        if !crate::synth::is_synthesized(spec, dir) {
+            let s = crate::synth::synthesize(spec, dir)?;
+            eprintln!("synth: {} frames in {:.1} s ({:.1} frames/s) -> {}", s.frames, s.seconds, s.frames_per_second, dir.display());
+            report.section("synth", &s);
+        }
+        report.stage("synth", t.elapsed().as_secs_f64());
+    }
+    let ds = crate::stages::ingest::open_dataset(scene)?;
+    report.source = serde_json::json!({
+        "path": ds.root.display().to_string(),
+        "layout": ds.layout.name(),
+        "frames": ds.len(),
+        "intrinsics": ds.intrinsics.as_array(),
+        "intrinsics_source": ds.intrinsics_source,
+        "width": ds.intrinsics.width,
+        "height": ds.intrinsics.height,
+        "has_poses": ds.has_poses(),
+        "depth_encoding": ds.depth_encoding.name(),
+    });
+    let data_id = format!("{}|{}|{}|{:?}", ds.root.display(), ds.len(), ds.layout.name(), ds.intrinsics.as_array());
+    let cache = StageCache { dir: scene.output.join("stages") };
+    let rcache = StageCache { dir: result_dir.join("stages") };
+    let p = &scene.pipeline;
+
+    // ingest
+    let t = Instant::now();
+    let key_ingest = stage_key(&["ingest", &data_id, &json(&p.ingest)]);
+    let ingest = match cache.fresh("ingest", &key_ingest, &[]) {
+        Some(v) => timed(&mut report, "ingest", true, t, v),
+        None => {
+            let ing = crate::stages::ingest::run(scene, &ds)?;
+            let v = serde_json::json!({ "frames": ing.frames, "depth": ing.depth, "ingest": ing });
+            cache.mark("ingest", &key_ingest, &v)?;
+            timed(&mut report, "ingest", false, t, v)
+        }
+    };
+    for k in ["frames", "depth", "ingest"] {
+        report.section(k, &ingest[k]);
+    }
+    stop_check(opts, "ingest")?;
+
+    // fragments
+    let t = Instant::now();
+    let frag_dir = scene.output.join("fragments");
+    let key_frag =
+        stage_key(&["fragments", &key_ingest, &json(&p.fragment), &json(&p.tsdf), &json(&p.tracking), &format!("{:?}", scene.frames)]);
+    let frag_section = match cache.fresh("fragments", &key_frag, &[frag_dir.join("fragments.log")]) {
+        Some(v) => timed(&mut report, "fragments", true, t, v),
+        None => {
+            let fr = crate::stages::fragments::run(scene, &ds)?;
+            for l in crate::stages::fragments::summary_lines(&fr) {
+                eprintln!("{l}");
+            }
+            let v = serde_json::to_value(&fr).expect("json");
+            cache.mark("fragments", &key_frag, &v)?;
+            timed(&mut report, "fragments", false, t, v)
+        }
+    };
+    report.section("fragments", &frag_section);
+    stop_check(opts, "fragments")?;
+    let n_frag = frag_section["fragments"].as_array().map_or(0, |a| a.len());
+    let links_ok: Vec<bool> = frag_section["fragments"]
+        .as_array()
+        .map(|a| a.iter().map(|f| f["link_ok"].as_bool().unwrap_or(true)).collect())
+        .unwrap_or_default();
+
+    // features
+    let t = Instant::now();
+    let feat_dir = scene.output.join("features");
+    let key_geo = stage_key(&["features-geometry", &key_frag, &json(&p.features)]);
+    let key_col = stage_key(&["features-colour", &key_frag, &json(&p.colour)]);
+    let mut feat_section = serde_json::Map::new();
+    let mut skipped = true;
+    if mode.geometry() {
+        let outs: Vec<PathBuf> = (0..n_frag).map(|k| features::geometry_path(&feat_dir, k)).collect();
+        let v = match cache.fresh("features-geometry", &key_geo, &outs) {
+            Some(v) => v,
+            None => {
+                skipped = false;
+                let net = load_network(scene)?;
+                let pb = crate::synth::progress_bar(n_frag as u64, "geometry");
+                let secs: Vec<f64> = (0..n_frag)
+                    .map(|k| {
+                        let (f, s) = features::geometry(scene, &frag_dir, k, &net)?;
+                        features::write(&outs[k], &f)?;
+                        pb.inc(1);
+                        Ok(s)
+                    })
+                    .collect::<Result<_>>()?;
+                pb.finish_and_clear();
+                let v = serde_json::json!({
+                    "descriptor": p.features.descriptor, "keypoints": p.features.keypoints,
+                    "seconds_per_fragment": secs,
+                });
+                cache.mark("features-geometry", &key_geo, &v)?;
+                v
+            }
+        };
+        feat_section.insert("geometry".into(), v);
+    }
+    if mode.colour() {
+        let outs: Vec<PathBuf> = (0..n_frag).map(|k| features::colour_path(&feat_dir, k)).collect();
+        let v = match cache.fresh("features-colour", &key_col, &outs) {
+            Some(v) => v,
+            None => {
+                skipped = false;
+                let pb = crate::synth::progress_bar(n_frag as u64, "colour");
+                let res: Vec<(usize, f64)> = (0..n_frag)
+                    .into_par_iter()
+                    .progress_with(pb.clone())
+                    .map(|k| {
+                        let (f, s) = features::colour(scene, &ds, &frag_dir, k)?;
+                        features::write(&outs[k], &f)?;
+                        Ok((f.len(), s))
+                    })
+                    .collect::<Result<_>>()?;
+                pb.finish_and_clear();
+                let v = serde_json::json!({
+                    "features_per_fragment": res.iter().map(|r| r.0).collect::<Vec<_>>(),
+                    "seconds_per_fragment": res.iter().map(|r| r.1).collect::<Vec<_>>(),
+                });
+                cache.mark("features-colour", &key_col, &v)?;
+                v
+            }
+        };
+        feat_section.insert("colour".into(), v);
+    }
+    timed(&mut report, "features", skipped, t, ());
+    report.section("features", &feat_section);
+    stop_check(opts, "features")?;
+
+    // Per-fragment inputs of matching and BA.
+    let load = |k: usize| -> Result<(Option<features::FragmentFeatures>, Option<features::FragmentFeatures>)> {
+        let g = if mode.geometry() { Some(features::read(&features::geometry_path(&feat_dir, k))?) } else { None };
+        let c = if mode.colour() { Some(features::read(&features::colour_path(&feat_dir, k))?) } else { None };
+        Ok((g, c))
+    };
+
+    // matching
+    let t = Instant::now();
+    let pairs_path = result_dir.join("pairs.json");
+    let key_match = stage_key(&[
+        "matching",
+        if mode.geometry() { &key_geo } else { "" },
+        if mode.colour() { &key_col } else { "" },
+        &json(&p.matching),
+        &format!("{}", p.colour.ratio),
+    ]);
+    let (records, match_section): (Vec<PairRecord>, serde_json::Value) =
+        match rcache.fresh("matching", &key_match, std::slice::from_ref(&pairs_path)) {
+            Some(v) => {
+                let recs = read_pairs(&pairs_path)?;
+                timed(&mut report, "matching", true, t, (recs, v))
+            }
+            None => {
+                let inputs: Vec<FragmentInput> = (0..n_frag)
+                    .into_par_iter()
+                    .map(|k| {
+                        let (g, c) = load(k)?;
+                        let cloud = features::read_cloud(&frag_dir, k)?;
+                        Ok(FragmentInput { geometry: g, colour: c, grid: OverlapGrid::new(&cloud) })
+                    })
+                    .collect::<Result<_>>()?;
+                let t_ret = Instant::now();
+                let ratio = p.colour.ratio as f32;
+                let cands = matching::candidates(&inputs, &p.matching, ratio);
+                let retrieval_seconds = t_ret.elapsed().as_secs_f64();
+                let pb = crate::synth::progress_bar(cands.len() as u64, "pairs");
+                let recs: Vec<PairRecord> = cands
+                    .par_iter()
+                    .progress_with(pb.clone())
+                    .map(|&(a, b, s)| matching::register_pair(&inputs[a], &inputs[b], (a, b, s), mode, &p.matching, ratio))
+                    .collect();
+                pb.finish_and_clear();
+                write_bytes(&pairs_path, serde_json::to_string(&recs).expect("json").as_bytes())?;
+                let verified = recs.iter().filter(|r| r.verified).count();
+                let v = serde_json::json!({
+                    "mode": mode.name(),
+                    "fragments": n_frag,
+                    "all_pairs": n_frag * n_frag.saturating_sub(1) / 2,
+                    "candidate_pairs": recs.len(),
+                    "verified_pairs": verified,
+                    "verified_by": {
+                        "geometry": recs.iter().filter(|r| r.geometry.as_ref().is_some_and(|g| g.verified)).count(),
+                        "colour": recs.iter().filter(|r| r.colour.as_ref().is_some_and(|g| g.verified)).count(),
+                        "conflicts": recs.iter().filter(|r| r.kept.starts_with("conflict")).count(),
+                    },
+                    "correspondences": recs.iter().map(|r| r.correspondences.len()).sum::<usize>(),
+                    "retrieval_seconds": retrieval_seconds,
+                    "seconds_per_pair": recs.iter().map(|r| r.seconds).sum::<f64>() / recs.len().max(1) as f64,
+                });
+                rcache.mark("matching", &key_match, &v)?;
+                timed(&mut report, "matching", false, t, (recs, v))
+            }
+        };
+    report.section("matching", &match_section);
+    stop_check(opts, "matching")?;
+
+    // Odometry: the fragment stage's chained bases and links.
+    let bases: Vec<Pose> = read_log(&frag_dir.join("fragments.log"))?
+        .iter()
+        .map(|e| crate::geometry::pose::pose_from_matrix(&e.matrix).unwrap_or_else(|_| Pose::identity()))
+        .collect();
+    let links: Vec<optimise::Link> = (0..n_frag.saturating_sub(1))
+        .map(|k| optimise::Link { relative: bases[k].inverse() * bases[k + 1], ok: links_ok.get(k).copied().unwrap_or(true) })
+        .collect();
+
+    // bundle adjustment
+    let t = Instant::now();
+    let opt_path = result_dir.join("fragments_optimised.log");
+    let key_ba = stage_key(&["ba", &key_match, &json(&p.ba)]);
+    let (poses, ba_section): (Vec<Pose>, serde_json::Value) =
+        match rcache.fresh("ba", &key_ba, std::slice::from_ref(&opt_path)) {
+            Some(v) => {
+                let poses = read_log(&opt_path)?
+                    .iter()
+                    .map(|e| crate::geometry::pose::pose_from_matrix(&e.matrix).map_err(|err| Error::input(&opt_path, err.to_string())))
+                    .collect::<Result<_>>()?;
+                timed(&mut report, "ba", true, t, (poses, v))
+            }
+            None => {
+                let loaded: Vec<(Option<features::FragmentFeatures>, Option<features::FragmentFeatures>)> =
+                    (0..n_frag).map(load).collect::<Result<_>>()?;
+                let frags: Vec<optimise::FragmentObs> =
+                    loaded.iter().map(|(g, c)| optimise::FragmentObs { sources: [g.as_ref(), c.as_ref()] }).collect();
+                let (poses, rep) = optimise::optimise(&frags, &records, &bases, &links, &p.ba).map_err(Error::Internal)?;
+                // The problem itself, for tools/bench_ba.
+                let problem = optimise::final_problem(&frags, &records, &bases, &links, &p.ba, &rep.rejected).map_err(Error::Internal)?;
+                let params = crate::ba::BaParams { kernel: p.ba.kernel, kernel_scale: p.ba.kernel_scale, ..Default::default() };
+                let bp = result_dir.join("ba_problem.txt");
+                write_file(&bp, |w| crate::ba::write_text(&problem, &params, w).map_err(|e| Error::io(&bp, e)))?;
+                let mut v = serde_json::to_value(&rep).expect("json");
+                // BA from the other start, for comparison, when the truth can say which is better.
+                if let Some(truth) = fragment_truth(&ds, &frag_dir, n_frag)? {
+                    let mut other = p.ba.clone();
+                    other.init = match p.ba.init {
+                        crate::config::pipeline::BaInit::Global => crate::config::pipeline::BaInit::Odometry,
+                        crate::config::pipeline::BaInit::Odometry => crate::config::pipeline::BaInit::Global,
+                    };
+                    let (alt, alt_rep) = optimise::optimise(&frags, &records, &bases, &links, &other).map_err(Error::Internal)?;
+                    let err = |ps: &[Pose]| evaluate::trajectory_error(ps, &truth).map(|e| e.ate_rmse_m);
+                    v["init_comparison"] = serde_json::json!({
+                        "fragment_ate_rmse_m": { rep.init.clone(): err(&poses), alt_rep.init.clone(): err(&alt),
+                                                 "odometry_without_ba": err(&bases) },
+                        "rejected_edges": { rep.init.clone(): rep.rejected.len(), alt_rep.init.clone(): alt_rep.rejected.len() },
+                    });
+                }
+                let entries: Vec<LogEntry> =
+                    poses.iter().enumerate().map(|(k, p)| LogEntry { i: k, j: k, n: n_frag, matrix: p.to_homogeneous() }).collect();
+                write_file(&opt_path, |w| write_log(w, &entries).map_err(|e| Error::io(&opt_path, e)))?;
+                write_bytes(&result_dir.join("ba.json"), serde_json::to_string_pretty(&v).expect("json").as_bytes())?;
+                rcache.mark("ba", &key_ba, &v)?;
+                if let Some(r) = rep.rounds.last() {
+                    eprintln!(
+                        "ba: {} poses, {} landmarks, {} observations; cost {:.4e} -> {:.4e} in {} iterations ({}), {} edges rejected",
+                        r.poses, r.landmarks, r.observations, r.initial_cost, r.final_cost, r.iterations, r.termination, rep.rejected.len()
+                    );
+                }
+                timed(&mut report, "ba", false, t, (poses, v))
+            }
+        };
+    report.section("ba", &ba_section);
+    stop_check(opts, "ba")?;
+
+    // Per-frame poses: world_from_fragment · fragment_from_frame.
+    let mut frames: Vec<usize> = Vec::new();
+    let mut frame_poses: Vec<Pose> = Vec::new();
+    for (k, base) in poses.iter().enumerate() {
+        for e in read_log(&frag_dir.join(format!("fragment_{k}.log")))? {
+            let local = crate::geometry::pose::pose_from_matrix(&e.matrix)
+                .map_err(|err| Error::input(&frag_dir.join(format!("fragment_{k}.log")), err.to_string()))?;
+            if frames.last().is_some_and(|&f| f >= e.i) {
+                continue; // shared with the previous fragment
+            }
+            frames.push(e.i);
+            frame_poses.push(base * local);
+        }
+    }
+
+    // global TSDF and export
+    let t = Instant::now();
+    let mesh_path = result_dir.join("mesh.ply");
+    let key_fuse = stage_key(&["fuse", &key_ba, &json(&p.global), &json(&p.ingest)]);
+    let fuse_section = match rcache.fresh("fuse", &key_fuse, std::slice::from_ref(&mesh_path)) {
+        Some(v) => timed(&mut report, "fuse", true, t, v),
+        None => {
+            let v = fuse_and_export(scene, &ds, &frames, &frame_poses, &result_dir)?;
+            rcache.mark("fuse", &key_fuse, &v)?;
+            timed(&mut report, "fuse", false, t, v)
+        }
+    };
+    report.section("fuse", &fuse_section);
+
+    // evaluation (always recomputed: cheap, and reads only outputs)
+    let t = Instant::now();
+    let mut metrics = Metrics {
+        registered_pairs: records.iter().filter(|r| r.verified).count(),
+        candidate_pairs: records.len(),
+        ..Default::default()
+    };
+    let truth: Option<Vec<Pose>> =
+        if ds.has_poses() { Some(frames.iter().map(|&i| ds.read_frame(i).map(|f| f.world_from_camera.unwrap())).collect::<Result<_>>()?) } else { None };
+    let traj = truth.as_ref().and_then(|t| evaluate::trajectory_error(&frame_poses, t));
+    metrics.ate_rmse_m = traj.as_ref().map(|t| t.ate_rmse_m);
+    metrics.rpe_trans_m = traj.as_ref().map(|t| t.rpe_trans_m);
+    report.section("trajectory", serde_json::json!({
+        "frames": frames.len(),
+        "ate_rmse_m": metrics.ate_rmse_m,
+        "rpe_trans_m": metrics.rpe_trans_m,
+        "detail": traj,
+    }));
+    let gt_mesh_path = ds.root.join("gt_mesh.ply");
+    let mesh_err = if gt_mesh_path.exists() {
+        let truth_mesh = read_mesh_file(&gt_mesh_path)?;
+        let est = read_mesh_file(&mesh_path)?;
+        let seen = SeenTest::new(&ds, &frames, 10)?;
+        evaluate::mesh_error(&est, &truth_mesh, 0.02, |p| seen.seen(p))
+    } else {
+        None
+    };
+    metrics.mesh_accuracy_median_m = mesh_err.as_ref().map(|m| m.accuracy_median_m);
+    metrics.mesh_completeness = mesh_err.as_ref().map(|m| m.completeness);
+    report.section("mesh", serde_json::json!({
+        "path": mesh_path.display().to_string(),
+        "accuracy_median_m": metrics.mesh_accuracy_median_m,
+        "completeness": metrics.mesh_completeness,
+        "detail": mesh_err,
+    }));
+    let recall = registration_recall(&ds, &frag_dir, n_frag, &records)?;
+    metrics.registration_recall = recall.as_ref().map(|r| r.recall);
+    report.section("registration", serde_json::json!({
+        "recall": metrics.registration_recall,
+        "candidate_pairs": metrics.candidate_pairs,
+        "registered_pairs": metrics.registered_pairs,
+        "detail": recall,
+    }));
+    report.stage("evaluate", t.elapsed().as_secs_f64());
+    metrics.seconds = t_all.elapsed().as_secs_f64();
+    report.section("total_seconds", metrics.seconds);
+    std::fs::create_dir_all(&result_dir).map_err(|e| Error::io(&result_dir, e))?;
+    let report_path = result_dir.join("report.json");
+    report.write(&report_path)?;
+    let fmt_cm = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{:.2} cm", 100.0 * x));
+    let mut line = format!(
+        "{} [{}]: {} frames, {} fragments, {}/{} pairs registered; ATE {}, RPE {}, mesh accuracy (median) {}, completeness {}; {:.1} s; {}",
+        scene.name,
+        mode.name(),
+        frames.len(),
+        n_frag,
+        metrics.registered_pairs,
+        metrics.candidate_pairs,
+        fmt_cm(metrics.ate_rmse_m),
+        fmt_cm(metrics.rpe_trans_m),
+        fmt_cm(metrics.mesh_accuracy_median_m),
+        metrics.mesh_completeness.map_or("n/a".to_string(), |c| format!("{:.0}%", 100.0 * c)),
+        metrics.seconds,
+        report_path.display()
+    );
+    if let (Some(a), Some(m)) = (metrics.ate_rmse_m, metrics.mesh_accuracy_median_m) {
+        let ok = a <= 0.02 && m <= 0.01;
+        line.push_str(if ok { " — ATE ≤ 2 cm and accuracy ≤ 1 cm: met" } else { " — ATE ≤ 2 cm and accuracy ≤ 1 cm: NOT met" });
+    }
+    Ok(RunSummary { report, line, metrics })
+}
+
+fn load_network(scene: &Scene) -> Result<crate::nn::Network> {
+    let w = &scene.pipeline.features.weights;
+    if w.is_empty() {
+        crate::nn::shipped()
+    } else {
+        let base = scene.pipeline_file.parent().map(Path::to_path_buf).unwrap_or_default();
+        crate::nn::weights::load(&base.join(w))
+    }
+}
+
+fn read_pairs(path: &Path) -> Result<Vec<PairRecord>> {
+    let s = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&s).map_err(|e| Error::input(path, format!("pairs: {e}")))
+}
+
+fn read_mesh_file(path: &Path) -> Result<crate::io::ply::Mesh> {
+    let b = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    crate::io::ply::read_mesh(&b).map_err(|e| Error::input(path, e))
+}
+
+/// True world_from_fragment of each fragment (its first frame's given pose).
+fn fragment_truth(ds: &Dataset, frag_dir: &Path, n: usize) -> Result<Option<Vec<Pose>>> {
+    if !ds.has_poses() {
+        return Ok(None);
+    }
+    let mut out = Vec::with_capacity(n);
+    for k in 0..n {
+        let log = read_log(&frag_dir.join(format!("fragment_{k}.log")))?;
+        let first = log.first().ok_or_else(|| Error::input(&frag_dir.join(format!("fragment_{k}.log")), "empty"))?;
+        out.push(ds.read_frame(first.i)?.world_from_camera.expect("has poses"));
+    }
+    Ok(Some(out))
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RecallReport {
+    /// Non-consecutive pairs whose true overlap is ≥ 30 %.
+    pub true_pairs: usize,
+    pub registered: usize,
+    pub recall: f64,
+    /// Verified pairs whose transform is > 0.2 m RMS from the truth.
+    pub wrong: usize,
+}
+
+/// Registration recall of the verified pairs against the true fragment poses
+/// (Choi et al.'s rule: RMS error over the fragment's points ≤ 0.2 m; pairs
+/// with j − i > 1 and true overlap ≥ 30 %).
+fn registration_recall(ds: &Dataset, frag_dir: &Path, n: usize, records: &[PairRecord]) -> Result<Option<RecallReport>> {
+    let Some(truth) = fragment_truth(ds, frag_dir, n)? else { return Ok(None) };
+    let grids: Vec<(OverlapGrid, Vec<Vector3<f64>>)> = (0..n)
+        .into_par_iter()
+        .map(|k| {
+            let c = features::read_cloud(frag_dir, k)?;
+            let sample: Vec<Vector3<f64>> =
+                c.iter().step_by((c.len() / 2000).max(1)).map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+            Ok((OverlapGrid::new(&c), sample))
+        })
+        .collect::<Result<_>>()?;
+    let (mut true_pairs, mut registered, mut wrong) = (0, 0, 0);
+    for a in 0..n {
+        for b in a + 2..n {
+            let t = truth[a].inverse() * truth[b];
+            if grids[a].0.overlap(&grids[b].0, &t) < 0.3 {
+                continue;
+            }
+            true_pairs += 1;
+            if let Some(r) = records.iter().find(|r| r.a == a && r.b == b && r.verified) {
+                if rms(&matching::from_array(&r.transform), &t, &grids[b].1) <= 0.2 {
+                    registered += 1;
+                }
+            }
+        }
+    }
+    for r in records.iter().filter(|r| r.verified) {
+        let t = truth[r.a].inverse() * truth[r.b];
+        if rms(&matching::from_array(&r.transform), &t, &grids[r.b].1) > 0.2 {
+            wrong += 1;
+        }
+    }
+    Ok(Some(RecallReport { true_pairs, registered, recall: registered as f64 / true_pairs.max(1) as f64, wrong }))
+}
+
+fn rms(a: &Isometry3<f64>, b: &Isometry3<f64>, pts: &[Vector3<f64>]) -> f64 {
+    if pts.is_empty() {
+        return 0.0;
+    }
+    (pts.iter().map(|p| ((a * Point3::from(*p)) - (b * Point3::from(*p))).norm_squared()).sum::<f64>() / pts.len() as f64).sqrt()
+}
+
+/// Whether a true-surface point was seen: it projects into one of a subset
+/// of frames (given poses) where that frame's depth agrees within 3 cm.
+struct SeenTest {
+    views: Vec<(Pose, Vec<f32>)>,
+    k: crate::geometry::Intrinsics,
+}
+
+impl SeenTest {
+    fn new(ds: &Dataset, frames: &[usize], every: usize) -> Result<Self> {
+        let mut views = Vec::new();
+        for &i in frames.iter().step_by(every.max(1)) {
+            let f = ds.read_frame(i)?;
+            if let Some(p) = f.world_from_camera {
+                views.push((p.inverse(), f.depth_m));
+            }
+        }
+        Ok(SeenTest { views, k: ds.intrinsics })
+    }
+
+    fn seen(&self, p: &Vector3<f64>) -> bool {
+        self.views.iter().any(|(cam_from_world, depth)| {
+            let q = (cam_from_world * Point3::from(*p)).coords;
+            if q.z <= 0.1 {
+                return false;
+            }
+            let Some((u, v)) = self.k.project(&q) else { return false };
+            let Some(idx) = self.k.pixel_index(u, v) else { return false };
+            let d = depth[idx] as f64;
+            d > 0.0 && (d - q.z).abs() < 0.03
+        })
+    }
+}
+
+/// Integrate every frame with its final pose into one TSDF; write the mesh
+/// (binary PLY with colours, and OBJ), a PNG preview, and the trajectory
+/// as `.log` and TUM text.
+fn fuse_and_export(scene: &Scene, ds: &Dataset, frames: &[usize], poses: &[Pose], dir: &Path) -> Result<serde_json::Value> {
+    let g = &scene.pipeline.global;
+    let mut tsdf_cfg = scene.pipeline.tsdf.clone();
+    tsdf_cfg.voxel_size_m = g.voxel_size_m;
+    tsdf_cfg.truncation_m = g.truncation_m;
+    let params = crate::tsdf::TsdfParams::from_config(&tsdf_cfg, &scene.pipeline.ingest);
+    let sel: Vec<usize> = (0..frames.len()).step_by(g.frame_step).collect();
+    let f_sel: Vec<usize> = sel.iter().map(|&i| frames[i]).collect();
+    let p_sel: Vec<Pose> = sel.iter().map(|&i| poses[i]).collect();
+    let pb = crate::synth::progress_bar(f_sel.len() as u64, "fuse");
+    let (vol, stats) = crate::stages::fuse::fuse_frames(ds, &f_sel, &p_sel, params, Some(&pb))?;
+    pb.finish_and_clear();
+    let t = Instant::now();
+    let mesh = crate::tsdf::marching_cubes::extract(&vol);
+    let mc_seconds = t.elapsed().as_secs_f64();
+    crate::stages::fuse::write_mesh_file(&dir.join("mesh.ply"), &mesh)?;
+    crate::stages::fuse::write_mesh_file(&dir.join("mesh.obj"), &mesh)?;
+    let up = crate::stages::fuse::up_from_poses(poses);
+    crate::stages::fuse::write_preview(&dir.join("preview.png"), &vol, &mesh, up)?;
+    let entries: Vec<LogEntry> =
+        frames.iter().zip(poses).map(|(&i, p)| LogEntry { i, j: i, n: ds.len(), matrix: p.to_homogeneous() }).collect();
+    let lp = dir.join("trajectory.log");
+    write_file(&lp, |w| write_log(w, &entries).map_err(|e| Error::io(&lp, e)))?;
+    let stamped: Vec<Stamped> = frames
+        .iter()
+        .zip(poses)
+        .map(|(&i, p)| Stamped { timestamp: ds.frames[i].timestamp.unwrap_or(i as f64 / 30.0), pose: *p })
+        .collect();
+    let tp = dir.join("trajectory.tum");
+    write_file(&tp, |w| write_tum(w, &stamped).map_err(|e| Error::io(&tp, e)))?;
+    Ok(serde_json::json!({
+        "frames": f_sel.len(),
+        "voxel_size_m": g.voxel_size_m,
+        "truncation_m": g.truncation_m,
+        "mesh_vertices": mesh.vertices.len(),
+        "mesh_triangles": mesh.triangles.len(),
+        "marching_cubes_seconds": mc_seconds,
+        "integrate": stats,
+        "outputs": ["mesh.ply", "mesh.obj", "preview.png", "trajectory.log", "trajectory.tum"],
+    }))
+}

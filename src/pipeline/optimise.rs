@@ -1,0 +1,376 @@
+//! The optimisation stage: correspondences of the verified pairs merged
+//! into landmark tracks (union-find over features), a global start from
+//! rotation synchronisation and translation averaging (or the odometry
+//! chain), bundle adjustment, and rejection of pair edges that the adjusted
+//! map does not support (worst first, re-solving after each), so a wrong
+//! loop closure cannot bend the map.
+//!
+//! Cost: union-find O(correspondences · α); init two LPs over the pose
+//! graph; BA per round as in [`crate::ba`]; at most `max_rejections` rounds.
+
+use super::features::FragmentFeatures;
+use super::matching::{from_array, PairRecord};
+use crate::ba::init::{global_poses, InitSummary, RelativeEdge};
+use crate::ba::{solve, BaParams, Observation, Problem, Summary};
+use crate::config::pipeline::{BaConfig, BaInit};
+use nalgebra::{Isometry3, Point3, Vector3};
+use serde::Serialize;
+use std::collections::HashMap;
+
+/// Per fragment: its features by source (0 geometry, 1 colour).
+pub struct FragmentObs<'a> {
+    pub sources: [Option<&'a FragmentFeatures>; 2],
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RejectedEdge {
+    pub a: usize,
+    pub b: usize,
+    pub kept: String,
+    pub median_residual_m: f64,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct OptimiseReport {
+    pub init: String,
+    pub init_summary: Option<InitSummary>,
+    pub rounds: Vec<Summary>,
+    pub rejected: Vec<RejectedEdge>,
+    pub edges: usize,
+    pub odometry_edges: usize,
+    pub landmarks: usize,
+    pub observations: usize,
+    pub observations_geometry: usize,
+    pub observations_colour: usize,
+    pub observations_odometry: usize,
+    /// Tracks dropped because one fragment saw them at places too far apart.
+    pub inconsistent_tracks: usize,
+    /// Fragments not connected to the first by any edge (placed by odometry).
+    pub unconnected: Vec<usize>,
+    pub seconds: f64,
+}
+
+struct UnionFind {
+    parent: Vec<u32>,
+}
+
+impl UnionFind {
+    fn new(n: usize) -> Self {
+        UnionFind { parent: (0..n as u32).collect() }
+    }
+    fn find(&mut self, x: u32) -> u32 {
+        let mut r = x;
+        while self.parent[r as usize] != r {
+            r = self.parent[r as usize];
+        }
+        let mut y = x;
+        while self.parent[y as usize] != r {
+            let next = self.parent[y as usize];
+            self.parent[y as usize] = r;
+            y = next;
+        }
+        r
+    }
+    fn union(&mut self, a: u32, b: u32) {
+        let (ra, rb) = (self.find(a), self.find(b));
+        if ra != rb {
+            self.parent[ra.max(rb) as usize] = ra.min(rb);
+        }
+    }
+}
+
+/// The link between consecutive fragments k → k+1 (maps k+1 into k) and whether tracking produced it.
+pub struct Link {
+    pub relative: Isometry3<f64>,
+    pub ok: bool,
+}
+
+/// Tracks → a BA problem at the given starting poses. Returns the problem
+/// and, per observation, the source (0 geometry, 1 colour, 2 odometry).
+fn build_problem(
+    frags: &[FragmentObs],
+    pairs: &[&PairRecord],
+    links: &[Link],
+    start: &[Isometry3<f64>],
+    cfg: &BaConfig,
+) -> (Problem, Vec<u8>, usize) {
+    let n = frags.len();
+    // Global node ids: fragment-major, geometry then colour.
+    let mut offset = vec![[0u32; 2]; n];
+    let mut total = 0u32;
+    for (k, f) in frags.iter().enumerate() {
+        for s in 0..2 {
+            offset[k][s] = total;
+            total += f.sources[s].map_or(0, |x| x.len() as u32);
+        }
+    }
+    let mut uf = UnionFind::new(total as usize);
+    for p in pairs {
+        for c in &p.correspondences {
+            let s = c.source as usize;
+            uf.union(offset[p.a][s] + c.a, offset[p.b][s] + c.b);
+        }
+    }
+    // Members of each track, as (fragment, source, index).
+    let mut used: Vec<bool> = vec![false; total as usize];
+    for p in pairs {
+        for c in &p.correspondences {
+            let s = c.source as usize;
+            used[(offset[p.a][s] + c.a) as usize] = true;
+            used[(offset[p.b][s] + c.b) as usize] = true;
+        }
+    }
+    let mut tracks: HashMap<u32, Vec<(usize, usize, usize)>> = HashMap::new();
+    for k in 0..n {
+        for s in 0..2 {
+            let len = frags[k].sources[s].map_or(0, |x| x.len());
+            for i in 0..len {
+                let id = offset[k][s] + i as u32;
+                if used[id as usize] {
+                    tracks.entry(uf.find(id)).or_default().push((k, s, i));
+                }
+            }
+        }
+    }
+    let mut roots: Vec<u32> = tracks.keys().copied().collect();
+    roots.sort_unstable();
+    let mut problem = Problem { poses: start.to_vec(), fixed: (0..n).map(|k| k == 0).collect(), ..Default::default() };
+    let mut sources = Vec::new();
+    let mut inconsistent = 0;
+    for r in roots {
+        let members = &tracks[&r];
+        // One observation per fragment: the mean of its members, if they agree.
+        let mut per: Vec<(usize, Vector3<f64>, f64, usize, u8)> = Vec::new();
+        let mut ok = true;
+        let mut k_prev = usize::MAX;
+        let mut group: Vec<(Vector3<f64>, f64, u8)> = Vec::new();
+        let flush = |k: usize, group: &mut Vec<(Vector3<f64>, f64, u8)>, per: &mut Vec<(usize, Vector3<f64>, f64, usize, u8)>, ok: &mut bool| {
+            if group.is_empty() {
+                return;
+            }
+            let mean = group.iter().map(|g| g.0).sum::<Vector3<f64>>() / group.len() as f64;
+            let smax = group.iter().map(|g| g.1).fold(0.0, f64::max);
+            if group.iter().any(|g| (g.0 - mean).norm() > (3.0 * smax).max(0.02)) {
+                *ok = false;
+            }
+            let smin = group.iter().map(|g| g.1).fold(f64::INFINITY, f64::min);
+            per.push((k, mean, smin, group.len(), group[0].2));
+            group.clear();
+        };
+        for &(k, s, i) in members {
+            if k != k_prev {
+                flush(k_prev, &mut group, &mut per, &mut ok);
+                k_prev = k;
+            }
+            let f = frags[k].sources[s].unwrap();
+            group.push((f.point(i), f.sigma[i] as f64, s as u8));
+        }
+        flush(k_prev, &mut group, &mut per, &mut ok);
+        if !ok {
+            inconsistent += 1;
+            continue;
+        }
+        if per.len() < 2 {
+            continue;
+        }
+        let l = problem.landmarks.len();
+        let x = per.iter().map(|(k, p, ..)| (start[*k] * Point3::from(*p)).coords).sum::<Vector3<f64>>() / per.len() as f64;
+        problem.landmarks.push(x);
+        for (k, p, sigma, _, s) in per {
+            problem.observations.push(Observation { pose: k, landmark: l, point: p, sigma });
+            sources.push(s);
+        }
+    }
+    // Odometry links as virtual correspondences.
+    if cfg.odometry {
+        for (k, link) in links.iter().enumerate() {
+            if !link.ok || k + 1 >= n {
+                continue;
+            }
+            let f = frags[k + 1].sources[0].or(frags[k + 1].sources[1]);
+            let Some(f) = f.filter(|f| !f.is_empty()) else { continue };
+            let step = (f.len() / cfg.odometry_points).max(1);
+            for i in (0..f.len()).step_by(step).take(cfg.odometry_points) {
+                let p = f.point(i);
+                let q = (link.relative * Point3::from(p)).coords;
+                let l = problem.landmarks.len();
+                problem.landmarks.push((start[k + 1] * Point3::from(p)).coords);
+                problem.observations.push(Observation { pose: k + 1, landmark: l, point: p, sigma: cfg.odometry_sigma_m });
+                problem.observations.push(Observation { pose: k, landmark: l, point: q, sigma: cfg.odometry_sigma_m });
+                sources.push(2);
+                sources.push(2);
+            }
+        }
+    }
+    (problem, sources, inconsistent)
+}
+
+/// Starting poses: the odometry chain, or global averaging over the pair
+/// edges and links (fragments it cannot reach are chained from the previous one).
+fn start_poses(
+    n: usize,
+    odometry: &[Isometry3<f64>],
+    pairs: &[&PairRecord],
+    links: &[Link],
+    cfg: &BaConfig,
+) -> Result<(Vec<Isometry3<f64>>, Option<InitSummary>, Vec<usize>), String> {
+    let mut edges: Vec<RelativeEdge> =
+        pairs.iter().map(|p| RelativeEdge { i: p.a, j: p.b, relative: from_array(&p.transform), weight: 1.0 }).collect();
+    if cfg.odometry {
+        for (k, l) in links.iter().enumerate() {
+            if l.ok && k + 1 < n {
+                edges.push(RelativeEdge { i: k, j: k + 1, relative: l.relative, weight: 1.0 });
+            }
+        }
+    }
+    let (global, summary) = match cfg.init {
+        BaInit::Odometry => (odometry.iter().map(|p| Some(*p)).collect::<Vec<_>>(), None),
+        BaInit::Global => {
+            let (g, s) = global_poses(n, &edges, 0, odometry[0])?;
+            (g, Some(s))
+        }
+    };
+    // Connectivity over the edges BA will see (for the report and the fallback).
+    let (reach, _) = global_poses_reach(n, &edges);
+    let mut poses = Vec::with_capacity(n);
+    let mut unconnected = Vec::new();
+    for k in 0..n {
+        if !reach[k] {
+            unconnected.push(k);
+        }
+        let p = match global[k] {
+            Some(p) if reach[k] || cfg.init == BaInit::Odometry => p,
+            _ => {
+                let prev: Isometry3<f64> = if k == 0 { odometry[0] } else { poses[k - 1] };
+                prev * links.get(k.wrapping_sub(1)).map_or(Isometry3::identity(), |l| l.relative)
+            }
+        };
+        poses.push(p);
+    }
+    Ok((poses, summary, unconnected))
+}
+
+fn global_poses_reach(n: usize, edges: &[RelativeEdge]) -> (Vec<bool>, usize) {
+    let mut adj = vec![Vec::new(); n];
+    for e in edges {
+        adj[e.i].push(e.j);
+        adj[e.j].push(e.i);
+    }
+    let mut seen = vec![false; n];
+    if n == 0 {
+        return (seen, 0);
+    }
+    seen[0] = true;
+    let mut stack = vec![0];
+    while let Some(v) = stack.pop() {
+        for &w in &adj[v] {
+            if !seen[w] {
+                seen[w] = true;
+                stack.push(w);
+            }
+        }
+    }
+    let c = seen.iter().filter(|&&b| b).count();
+    (seen, c)
+}
+
+/// Median residual ‖T_a p_a − T_b p_b‖ over a pair's correspondences.
+fn edge_residual(p: &PairRecord, frags: &[FragmentObs], poses: &[Isometry3<f64>]) -> f64 {
+    let mut r: Vec<f64> = p
+        .correspondences
+        .iter()
+        .map(|c| {
+            let s = c.source as usize;
+            let pa = frags[p.a].sources[s].unwrap().point(c.a as usize);
+            let pb = frags[p.b].sources[s].unwrap().point(c.b as usize);
+            ((poses[p.a] * Point3::from(pa)) - (poses[p.b] * Point3::from(pb))).norm()
+        })
+        .collect();
+    if r.is_empty() {
+        return 0.0;
+    }
+    r.sort_by(|a, b| a.total_cmp(b));
+    r[r.len() / 2]
+}
+
+/// Optimise the fragment poses (world_from_fragment).
+pub fn optimise(
+    frags: &[FragmentObs],
+    records: &[PairRecord],
+    odometry: &[Isometry3<f64>],
+    links: &[Link],
+    cfg: &BaConfig,
+) -> Result<(Vec<Isometry3<f64>>, OptimiseReport), String> {
+    let t0 = std::time::Instant::now();
+    let n = frags.len();
+    let params = BaParams {
+        kernel: cfg.kernel,
+        kernel_scale: cfg.kernel_scale,
+        max_iterations: cfg.max_iterations,
+        ..Default::default()
+    };
+    let mut active: Vec<&PairRecord> = records.iter().filter(|p| p.verified && !p.correspondences.is_empty()).collect();
+    let mut rejected = Vec::new();
+    let mut rounds = Vec::new();
+    loop {
+        let (start, init_summary, unconnected) = start_poses(n, odometry, &active, links, cfg)?;
+        let (mut problem, sources, inconsistent) = build_problem(frags, &active, links, &start, cfg);
+        let s = solve(&mut problem, &params)?;
+        rounds.push(s);
+        let poses = problem.poses.clone();
+        // The worst edge beyond the threshold, if any.
+        let worst = active
+            .iter()
+            .enumerate()
+            .map(|(i, p)| (i, edge_residual(p, frags, &poses)))
+            .filter(|(_, r)| *r > cfg.reject_edge_m)
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        match worst {
+            Some((i, r)) if rejected.len() < cfg.max_rejections => {
+                let p = active.remove(i);
+                rejected.push(RejectedEdge { a: p.a, b: p.b, kept: p.kept.clone(), median_residual_m: r });
+            }
+            _ => {
+                let count = |x: u8| sources.iter().filter(|&&s| s == x).count();
+                let report = OptimiseReport {
+                    init: match cfg.init {
+                        BaInit::Global => "global".into(),
+                        BaInit::Odometry => "odometry".into(),
+                    },
+                    init_summary,
+                    edges: active.len(),
+                    odometry_edges: if cfg.odometry { links.iter().filter(|l| l.ok).count() } else { 0 },
+                    landmarks: problem.landmarks.len(),
+                    observations: problem.observations.len(),
+                    observations_geometry: count(0),
+                    observations_colour: count(1),
+                    observations_odometry: count(2),
+                    inconsistent_tracks: inconsistent,
+                    unconnected,
+                    rounds,
+                    rejected,
+                    seconds: t0.elapsed().as_secs_f64(),
+                };
+                return Ok((poses, report));
+            }
+        }
+    }
+}
+
+/// The BA problem of the final round, for export (`tools/bench_ba`).
+pub fn final_problem(
+    frags: &[FragmentObs],
+    records: &[PairRecord],
+    odometry: &[Isometry3<f64>],
+    links: &[Link],
+    cfg: &BaConfig,
+    rejected: &[RejectedEdge],
+) -> Result<Problem, String> {
+    let active: Vec<&PairRecord> = records
+        .iter()
+        .filter(|p| p.verified && !p.correspondences.is_empty())
+        .filter(|p| !rejected.iter().any(|r| r.a == p.a && r.b == p.b))
+        .collect();
+    let (start, _, _) = start_poses(frags.len(), odometry, &active, links, cfg)?;
+    Ok(build_problem(frags, &active, links, &start, cfg).0)
+}
