@@ -24,9 +24,10 @@ tracking:                 # frame-to-model point-to-plane ICP inside fragments
   photometric_from_level: 2  # coarsest level (0 = finest) with the intensity term
 features:                 # geometric keypoints and descriptors on each fragment
   descriptor: 3dmatch     # 3dmatch | fpfh | spin
-  keypoints: 2500         # per fragment (paper: 5000)
+  keypoints: 5000         # per fragment (the paper)
   weights: ""             # a .mfnet file; empty = the shipped model
   seed: 1
+  common_orientation: true  # patches of all fragments in the first fragment's camera axes (via odometry)
 colour:                   # SIFT-style features on keyframes
   keyframe_every: 10      # every k-th frame of a fragment
   max_features: 1500      # per keyframe, strongest first

@@ -29,17 +29,19 @@ pub struct PipelineConfig {
 pub struct FeaturesConfig {
     /// `3dmatch`, `fpfh` or `spin`. Default `3dmatch`.
     pub descriptor: String,
-    /// Keypoints per fragment (paper: 5000). Default 2500 (≈ 5 s per fragment with the shipped model on 2 cores).
+    /// Keypoints per fragment (the paper: 5000). Default 5000 (≈ 10 s per fragment with the shipped model on 2 cores).
     pub keypoints: usize,
     /// A `.mfnet` weights file (relative to the pipeline file's folder); empty = the shipped model. Default empty.
     pub weights: String,
     /// Seed of the keypoint sampling. Default 1.
     pub seed: u64,
+    /// Crop every fragment's patches in one orientation (the first fragment's camera axes, through the odometry) instead of each fragment's own camera axes. Default true.
+    pub common_orientation: bool,
 }
 
 impl Default for FeaturesConfig {
     fn default() -> Self {
-        FeaturesConfig { descriptor: "3dmatch".into(), keypoints: 2500, weights: String::new(), seed: 1 }
+        FeaturesConfig { descriptor: "3dmatch".into(), keypoints: 5000, weights: String::new(), seed: 1, common_orientation: true }
     }
 }
 

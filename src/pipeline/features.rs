@@ -146,14 +146,28 @@ pub fn spacing(points: &[Vector3<f64>]) -> f64 {
 /// configured descriptor; σ combines the depth noise at the keypoint's
 /// distance from the fragment's first camera and half the keypoint spacing
 /// (two matched keypoints are independent samples of nearby surface).
-pub fn geometry(scene: &Scene, fragments: &Path, k: usize, net: &Network) -> Result<(FragmentFeatures, f64)> {
+pub fn geometry(
+    scene: &Scene,
+    fragments: &Path,
+    k: usize,
+    net: &Network,
+    orientation: &nalgebra::UnitQuaternion<f64>,
+) -> Result<(FragmentFeatures, f64)> {
     let t0 = Instant::now();
     let f = &scene.pipeline.features;
     let cloud = read_cloud(fragments, k)?;
     let method = Method::parse(&f.descriptor).expect("validated");
     let kps = sample_keypoints(&cloud, f.keypoints, f.seed ^ (k as u64).wrapping_mul(0x9e37_79b9));
     let half_spacing = 0.5 * spacing(&kps);
-    let feats = describe(&cloud, kps, method, net);
+    // Describe in the common orientation (the first fragment's camera axes
+    // through the odometry), so patches of different fragments are aligned
+    // up to drift, not up to the camera's heading.
+    let r = orientation.to_rotation_matrix();
+    let rf = r.cast::<f32>();
+    let rotated: Vec<[f32; 3]> = cloud.iter().map(|p| (rf * Vector3::from(*p)).into()).collect();
+    let rk: Vec<Vector3<f64>> = kps.iter().map(|p| r * p).collect();
+    let mut feats = describe(&rotated, rk, method, net);
+    feats.keypoints = kps;
     let out = FragmentFeatures {
         sigma: feats
             .keypoints

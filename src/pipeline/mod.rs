@@ -211,10 +211,16 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             None => {
                 skipped = false;
                 let net = load_network(scene)?;
+                let bases = read_bases(&frag_dir)?;
                 let pb = crate::synth::progress_bar(n_frag as u64, "geometry");
                 let secs: Vec<f64> = (0..n_frag)
                     .map(|k| {
-                        let (f, s) = features::geometry(scene, &frag_dir, k, &net)?;
+                        let orientation = if p.features.common_orientation {
+                            (bases[0].inverse() * bases[k]).rotation
+                        } else {
+                            nalgebra::UnitQuaternion::identity()
+                        };
+                        let (f, s) = features::geometry(scene, &frag_dir, k, &net, &orientation)?;
                         features::write(&outs[k], &f)?;
                         pb.inc(1);
                         Ok(s)
@@ -330,10 +336,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     stop_check(opts, "matching")?;
 
     // Odometry: the fragment stage's chained bases and links.
-    let bases: Vec<Pose> = read_log(&frag_dir.join("fragments.log"))?
-        .iter()
-        .map(|e| crate::geometry::pose::pose_from_matrix(&e.matrix).unwrap_or_else(|_| Pose::identity()))
-        .collect();
+    let bases = read_bases(&frag_dir)?;
     let links: Vec<optimise::Link> = (0..n_frag.saturating_sub(1))
         .map(|k| optimise::Link { relative: bases[k].inverse() * bases[k + 1], ok: links_ok.get(k).copied().unwrap_or(true) })
         .collect();
@@ -504,6 +507,14 @@ fn load_network(scene: &Scene) -> Result<crate::nn::Network> {
         let base = scene.pipeline_file.parent().map(Path::to_path_buf).unwrap_or_default();
         crate::nn::weights::load(&base.join(w))
     }
+}
+
+fn read_bases(frag_dir: &Path) -> Result<Vec<Pose>> {
+    let path = frag_dir.join("fragments.log");
+    read_log(&path)?
+        .iter()
+        .map(|e| crate::geometry::pose::pose_from_matrix(&e.matrix).map_err(|err| Error::input(&path, err.to_string())))
+        .collect()
 }
 
 fn read_pairs(path: &Path) -> Result<Vec<PairRecord>> {
