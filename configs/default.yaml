@@ -58,6 +58,7 @@ ba:                       # bundle adjustment of fragment poses and landmarks
   odometry: true          # tracking links between consecutive fragments as constraints
   odometry_sigma_m: 0.02
   odometry_points: 20
+  odometry_init_weight: 2  # an odometry link against a pair edge (1) in the global initialisation
 global:                   # the final TSDF
   voxel_size_m: 0.01
   truncation_m: 0.04

@@ -37,6 +37,20 @@ enum Command {
         #[arg(long, default_value = "geometry,colour,both")]
         modes: String,
     },
+    /// Solve a bundle-adjustment problem file (as `run` writes to ba_problem.txt), or write a synthetic one
+    Ba {
+        /// Problem file (text; see src/ba/mod.rs `write_text`)
+        problem: PathBuf,
+        /// Write a synthetic problem of POSES,LANDMARKS,OBSERVATIONS_PER_LANDMARK to PROBLEM instead
+        #[arg(long)]
+        generate: Option<String>,
+        /// Levenberg–Marquardt iterations at most
+        #[arg(long, default_value_t = 50)]
+        iterations: usize,
+        /// Write the solved poses (TUM-like text: index tx ty tz qx qy qz qw)
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
     /// Build the scene's fragments (tracked or given poses) into <output>/fragments
     Fragments {
         /// Scene file (YAML)
@@ -168,6 +182,35 @@ enum Command {
 
 #[derive(Subcommand)]
 enum BenchCommand {
+    /// Colour features on frame pairs with known geometry: match precision and recall, ms per image (ours, or an external detector's output with --external)
+    Sift {
+        /// A scene with depth, colour and poses (e.g. a synthetic one)
+        scene: PathBuf,
+        /// Frame pairs
+        #[arg(long, default_value_t = 20)]
+        pairs: usize,
+        /// Frames between the two images of a pair
+        #[arg(long, default_value_t = 10)]
+        gap: usize,
+        /// Keypoints per image (strongest)
+        #[arg(long, default_value_t = 1000)]
+        features: usize,
+        /// Ratio test
+        #[arg(long, default_value_t = 0.8)]
+        ratio: f32,
+        /// A match is correct within this many pixels of the true projection
+        #[arg(long, default_value_t = 3.0)]
+        tolerance: f64,
+        /// Write the image pair list here (for tools/bench_sift)
+        #[arg(long)]
+        list: Option<PathBuf>,
+        /// Score an external detector's pair_K.txt and times.txt in this folder instead
+        #[arg(long)]
+        external: Option<PathBuf>,
+        /// Name printed for the scored method
+        #[arg(long, default_value = "matchfuse")]
+        name: String,
+    },
     /// Geometric registration (Choi et al. protocol): with --eval, score NAME.log in each scene folder;
     /// otherwise build each scene's fragments, register all pairs per descriptor and score them
     Registration {
@@ -277,7 +320,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run { scene, mode, stop_after } => {
             let scene = config::load_scene(&scene)?;
             let mode = mode.as_deref().map(parse_mode).transpose()?;
-            let s = matchfuse::pipeline::run(&scene, &matchfuse::pipeline::RunOptions { result_dir: None, mode, stop_after })?;
+            let s = matchfuse::pipeline::run(
+                &scene,
+                &matchfuse::pipeline::RunOptions { result_dir: None, mode, stop_after },
+            )?;
             println!("{}", s.line);
         }
         Command::Compare { scene, modes } => {
@@ -315,6 +361,51 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 rows.iter().map(|(m, x)| serde_json::json!({ "matching": m.name(), "metrics": x })).collect();
             let path = scene.output.join("compare").join("compare.json");
             matchfuse::util::atomic::write_bytes(&path, serde_json::to_string_pretty(&j)?.as_bytes())?;
+        }
+        Command::Ba { problem, generate, iterations, out } => {
+            use matchfuse::ba;
+            if let Some(g) = generate {
+                let v: Vec<usize> =
+                    g.split(',').map(|x| x.trim().parse::<usize>()).collect::<Result<_, _>>().map_err(|_| {
+                        Error::Usage(format!("--generate {g}: expected POSES,LANDMARKS,OBSERVATIONS_PER_LANDMARK"))
+                    })?;
+                if v.len() != 3 || v[0] < 2 || v[2] < 2 {
+                    return Err(Error::Usage(format!("--generate {g}: expected POSES,LANDMARKS,OBSERVATIONS_PER_LANDMARK (≥ 2 poses, ≥ 2 per landmark)")).into());
+                }
+                let p = ba::synthetic_problem(v[0], v[1], v[2], 1);
+                let params = ba::BaParams::default();
+                matchfuse::util::atomic::write_file(&problem, |w| {
+                    ba::write_text(&p, &params, w).map_err(|e| Error::io(&problem, e))
+                })?;
+                println!(
+                    "wrote {} poses, {} landmarks, {} observations to {}",
+                    p.poses.len(),
+                    p.landmarks.len(),
+                    p.observations.len(),
+                    problem.display()
+                );
+                return Ok(());
+            }
+            let text = matchfuse::io::text::read_text(&problem)?;
+            let (mut p, kernel, kernel_scale) = ba::read_text(&text).map_err(|e| Error::input(&problem, e))?;
+            let params = ba::BaParams { kernel, kernel_scale, max_iterations: iterations, ..Default::default() };
+            let s = ba::solve(&mut p, &params).map_err(Error::Internal)?;
+            if let Some(out) = out {
+                matchfuse::util::atomic::write_file(&out, |w| {
+                    for (i, pose) in p.poses.iter().enumerate() {
+                        let t = pose.translation.vector;
+                        let q = pose.rotation.quaternion();
+                        writeln!(
+                            w,
+                            "{i} {:.12} {:.12} {:.12} {:.12} {:.12} {:.12} {:.12}",
+                            t.x, t.y, t.z, q.i, q.j, q.k, q.w
+                        )
+                        .map_err(|e| Error::io(&out, e))?;
+                    }
+                    Ok(())
+                })?;
+            }
+            println!("{}", serde_json::to_string(&s)?);
         }
         Command::Fragments { scene } => {
             let scene = config::load_scene(&scene)?;
@@ -691,6 +782,28 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         b.out.display()
                     );
                 }
+            }
+            BenchCommand::Sift { scene, pairs, gap, features, ratio, tolerance, list, external, name } => {
+                use matchfuse::bench::sift as bs;
+                let scene = config::load_scene(&scene)?;
+                if let Source::Synthetic { spec, dir } = &scene.source {
+                    if !matchfuse::synth::is_synthesized(spec, dir) {
+                        matchfuse::synth::synthesize(spec, dir)?;
+                    }
+                }
+                let ds = matchfuse::stages::ingest::open_dataset(&scene)?;
+                let b = bs::SiftBench { pairs, gap, features, ratio, tolerance_px: tolerance };
+                if let Some(l) = list {
+                    bs::write_pair_list(&ds, &b, &l)?;
+                }
+                let s = match external {
+                    Some(d) => bs::run_external(&ds, &b, &d)?,
+                    None => bs::run_ours(&ds, &b)?,
+                };
+                println!(
+                    "{name}: {} pairs (gap {gap}), {:.0} keypoints/image, {} matches, precision {:.1}%, recall {:.1}% ({} correct of {} repeatable), {:.1} ms/image",
+                    s.pairs, s.keypoints_per_image, s.matches, 100.0 * s.precision, 100.0 * s.recall, s.correct, s.repeatable, s.ms_per_image
+                );
             }
             BenchCommand::Convnet { width, batch, patches, runs, weights, save_weights, input, output, json } => {
                 let b = matchfuse::bench::convnet::ConvnetBench {

@@ -89,7 +89,8 @@ fn l1_lp(n_vars: usize, rows: &[(Vec<(usize, f64)>, f64, f64)]) -> Result<Vec<f6
     for (r, (_, _, w)) in rows.iter().enumerate() {
         q[n_vars + r] = *w;
     }
-    let settings = DefaultSettingsBuilder::default().verbose(false).max_iter(200).build().map_err(|e| format!("{e:?}"))?;
+    let settings =
+        DefaultSettingsBuilder::default().verbose(false).max_iter(200).build().map_err(|e| format!("{e:?}"))?;
     let cones = [NonnegativeConeT(2 * m)];
     let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).map_err(|e| format!("clarabel: {e:?}"))?;
     solver.solve();
@@ -266,7 +267,10 @@ mod tests {
         edges.push(RelativeEdge {
             i: 0,
             j: 6,
-            relative: Isometry3::from_parts(Translation3::new(1.5, 0.0, 0.0), UnitQuaternion::from_scaled_axis(Vector3::z() * 1.5)),
+            relative: Isometry3::from_parts(
+                Translation3::new(1.5, 0.0, 0.0),
+                UnitQuaternion::from_scaled_axis(Vector3::z() * 1.5),
+            ),
             weight: 1.0,
         });
         let (poses, s) = global_poses(n + 1, &edges, 0, truth[0]).unwrap();

@@ -19,7 +19,9 @@ pub mod init;
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
-use faer::sparse::linalg::cholesky::{factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering};
+use faer::sparse::linalg::cholesky::{
+    factorize_symbolic_cholesky, CholeskySymbolicParams, SymbolicCholesky, SymmetricOrdering,
+};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
 use faer::{Conj, MatMut, Par, Side, Spec};
 use nalgebra::{Isometry3, Matrix3, Matrix6, Matrix6x3, Translation3, UnitQuaternion, Vector3, Vector6};
@@ -161,7 +163,10 @@ impl Problem {
         }
         for (i, o) in self.observations.iter().enumerate() {
             if o.pose >= self.poses.len() || o.landmark >= self.landmarks.len() {
-                return Err(format!("observation {i} refers to pose {} / landmark {} out of range", o.pose, o.landmark));
+                return Err(format!(
+                    "observation {i} refers to pose {} / landmark {} out of range",
+                    o.pose, o.landmark
+                ));
             }
             if !(o.sigma > 0.0 && o.sigma.is_finite()) || !o.point.iter().all(|v| v.is_finite()) {
                 return Err(format!("observation {i} has sigma {} or a non-finite point", o.sigma));
@@ -495,19 +500,135 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
 /// `pose landmark px py pz sigma`.
 pub fn write_text(p: &Problem, params: &BaParams, w: &mut dyn std::io::Write) -> std::io::Result<()> {
     let kname = serde_json::to_value(params.kernel).expect("kernel").as_str().unwrap_or("squared").to_string();
-    writeln!(w, "{} {} {} {} {:.17e}", p.poses.len(), p.landmarks.len(), p.observations.len(), kname, params.kernel_scale)?;
+    writeln!(
+        w,
+        "{} {} {} {} {:.17e}",
+        p.poses.len(),
+        p.landmarks.len(),
+        p.observations.len(),
+        kname,
+        params.kernel_scale
+    )?;
     for (pose, f) in p.poses.iter().zip(&p.fixed) {
         let q = pose.rotation.quaternion();
         let t = pose.translation.vector;
-        writeln!(w, "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}", *f as u8, q.w, q.i, q.j, q.k, t.x, t.y, t.z)?;
+        writeln!(
+            w,
+            "{} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e} {:.17e}",
+            *f as u8, q.w, q.i, q.j, q.k, t.x, t.y, t.z
+        )?;
     }
     for x in &p.landmarks {
         writeln!(w, "{:.17e} {:.17e} {:.17e}", x.x, x.y, x.z)?;
     }
     for o in &p.observations {
-        writeln!(w, "{} {} {:.17e} {:.17e} {:.17e} {:.17e}", o.pose, o.landmark, o.point.x, o.point.y, o.point.z, o.sigma)?;
+        writeln!(
+            w,
+            "{} {} {:.17e} {:.17e} {:.17e} {:.17e}",
+            o.pose, o.landmark, o.point.x, o.point.y, o.point.z, o.sigma
+        )?;
     }
     Ok(())
+}
+
+/// Read the text written by [`write_text`]: the problem and its kernel settings.
+pub fn read_text(text: &str) -> Result<(Problem, Kernel, f64), String> {
+    let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+    let mut next = |what: &str| -> Result<(usize, Vec<&str>), String> {
+        let (n, l) = lines.next().ok_or_else(|| format!("unexpected end of file: expected {what}"))?;
+        Ok((n + 1, l.split_whitespace().collect()))
+    };
+    let num = |line: usize, v: &str| -> Result<f64, String> {
+        v.parse::<f64>().map_err(|_| format!("line {line}: `{v}` is not a number"))
+    };
+    let (ln, h) = next("the header `poses landmarks observations kernel scale`")?;
+    if h.len() != 5 {
+        return Err(format!("line {ln}: expected `poses landmarks observations kernel scale`"));
+    }
+    let count = |v: &str| v.parse::<usize>().map_err(|_| format!("line {ln}: `{v}` is not a count"));
+    let (np, nl, no) = (count(h[0])?, count(h[1])?, count(h[2])?);
+    let kernel: Kernel = serde_json::from_value(serde_json::Value::String(h[3].to_string()))
+        .map_err(|_| format!("line {ln}: kernel `{}`: expected squared, huber, cauchy or geman_mcclure", h[3]))?;
+    let scale = num(ln, h[4])?;
+    let mut p = Problem::default();
+    for _ in 0..np {
+        let (ln, v) = next("a pose line `fixed qw qx qy qz tx ty tz`")?;
+        if v.len() != 8 {
+            return Err(format!("line {ln}: expected `fixed qw qx qy qz tx ty tz`"));
+        }
+        let x: Vec<f64> = v.iter().map(|s| num(ln, s)).collect::<Result<_, _>>()?;
+        let q = nalgebra::Quaternion::new(x[1], x[2], x[3], x[4]);
+        if q.norm() < 1e-9 {
+            return Err(format!("line {ln}: zero quaternion"));
+        }
+        p.fixed.push(x[0] != 0.0);
+        p.poses.push(Isometry3::from_parts(Translation3::new(x[5], x[6], x[7]), UnitQuaternion::from_quaternion(q)));
+    }
+    for _ in 0..nl {
+        let (ln, v) = next("a landmark line `x y z`")?;
+        if v.len() != 3 {
+            return Err(format!("line {ln}: expected `x y z`"));
+        }
+        p.landmarks.push(Vector3::new(num(ln, v[0])?, num(ln, v[1])?, num(ln, v[2])?));
+    }
+    for _ in 0..no {
+        let (ln, v) = next("an observation line `pose landmark px py pz sigma`")?;
+        if v.len() != 6 {
+            return Err(format!("line {ln}: expected `pose landmark px py pz sigma`"));
+        }
+        let idx = |s: &str| s.parse::<usize>().map_err(|_| format!("line {ln}: `{s}` is not an index"));
+        p.observations.push(Observation {
+            pose: idx(v[0])?,
+            landmark: idx(v[1])?,
+            point: Vector3::new(num(ln, v[2])?, num(ln, v[3])?, num(ln, v[4])?),
+            sigma: num(ln, v[5])?,
+        });
+    }
+    p.validate()?;
+    Ok((p, kernel, scale))
+}
+
+/// A synthetic problem for benchmarks: `poses` on a loop, `landmarks` each
+/// seen by `per_landmark` nearby poses (and every 5th also from across the
+/// loop), measurement noise of σ, and a start perturbed by ~3 cm / 2°.
+pub fn synthetic_problem(poses: usize, landmarks: usize, per_landmark: usize, seed: u64) -> Problem {
+    let mut rng = crate::util::rng::Rng::new(seed);
+    let truth: Vec<Isometry3<f64>> = (0..poses)
+        .map(|i| {
+            let a = i as f64 / poses as f64 * std::f64::consts::TAU;
+            let r = 2.0 + poses as f64 * 0.01;
+            Isometry3::from_parts(
+                Translation3::new(r * a.cos(), r * a.sin(), 0.1 * rng.normal()),
+                UnitQuaternion::from_scaled_axis(Vector3::new(0.05 * rng.normal(), 0.05 * rng.normal(), a)),
+            )
+        })
+        .collect();
+    let mut p = Problem { poses: truth.clone(), fixed: (0..poses).map(|i| i == 0).collect(), ..Default::default() };
+    for l in 0..landmarks {
+        let k0 = l % poses;
+        let x = truth[k0] * nalgebra::Point3::new(rng.normal(), rng.normal(), 2.0 + rng.uniform());
+        p.landmarks.push(x.coords + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.05);
+        let mut seen: Vec<usize> = (0..per_landmark.max(2)).map(|d| (k0 + d) % poses).collect();
+        if l % 5 == 0 {
+            seen.push((k0 + poses / 2) % poses);
+        }
+        seen.sort_unstable();
+        seen.dedup();
+        for k in seen {
+            let sigma = 0.005 + 0.002 * rng.uniform();
+            let local = truth[k].inverse() * x;
+            let point = local.coords + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * sigma;
+            p.observations.push(Observation { pose: k, landmark: l, point, sigma });
+        }
+    }
+    for (i, pose) in p.poses.iter_mut().enumerate() {
+        if i > 0 {
+            let d = Vector6::new(rng.normal(), rng.normal(), rng.normal(), rng.normal(), rng.normal(), rng.normal());
+            let d = Vector6::new(d[0] * 0.03, d[1] * 0.03, d[2] * 0.03, d[3] * 0.03, d[4] * 0.03, d[5] * 0.03);
+            *pose = apply_increment(pose, &d);
+        }
+    }
+    p
 }
 
 /// Depth-noise model of a structured-light sensor (Nguyen et al. 2012):
@@ -588,7 +709,11 @@ mod tests {
                 d[c] = -h;
                 let minus = residual(&apply_increment(&pose, &d), &x, &o);
                 let fd = (plus - minus) / (2.0 * h);
-                assert!((fd - jp.column(c)).norm() < 1e-5 * (1.0 + fd.norm()), "pose column {c}: {fd} vs {}", jp.column(c));
+                assert!(
+                    (fd - jp.column(c)).norm() < 1e-5 * (1.0 + fd.norm()),
+                    "pose column {c}: {fd} vs {}",
+                    jp.column(c)
+                );
             }
             for c in 0..3 {
                 let mut dx = Vector3::zeros();
@@ -597,6 +722,23 @@ mod tests {
                 assert!((fd - jl.column(c)).norm() < 1e-5 * (1.0 + fd.norm()));
             }
         }
+    }
+
+    #[test]
+    fn text_format_round_trips_and_names_bad_lines() {
+        let p = synthetic_problem(5, 30, 3, 2);
+        let params = BaParams { kernel: Kernel::GemanMcclure, kernel_scale: 2.5, ..Default::default() };
+        let mut buf = Vec::new();
+        write_text(&p, &params, &mut buf).unwrap();
+        let text = String::from_utf8(buf).unwrap();
+        let (q, k, s) = read_text(&text).unwrap();
+        assert_eq!((k, s), (Kernel::GemanMcclure, 2.5));
+        assert_eq!(q.observations.len(), p.observations.len());
+        assert!((q.cost(k, s) - p.cost(k, s)).abs() < 1e-9 * p.cost(k, s));
+        let bad = text.replacen(" cauchy ", " x ", 1).replacen("geman_mcclure", "tukey", 1);
+        assert!(read_text(&bad).unwrap_err().contains("line 1"));
+        let truncated: String = text.lines().take(10).collect::<Vec<_>>().join("\n");
+        assert!(read_text(&truncated).unwrap_err().contains("unexpected end"));
     }
 
     #[test]
@@ -632,7 +774,12 @@ mod tests {
         let params = BaParams { kernel: Kernel::Squared, ..Default::default() };
         let s = solve(&mut p, &params).unwrap();
         assert!(s.final_cost < s.initial_cost);
-        let err: f64 = p.poses.iter().zip(&truth.poses).map(|(a, b)| (a.inverse() * b).translation.vector.norm()).fold(0.0, f64::max);
+        let err: f64 = p
+            .poses
+            .iter()
+            .zip(&truth.poses)
+            .map(|(a, b)| (a.inverse() * b).translation.vector.norm())
+            .fold(0.0, f64::max);
         assert!(err < 0.01, "max pose error {err}");
         // The same minimum as when starting from the truth.
         let mut from_truth = truth.clone();
@@ -653,7 +800,11 @@ mod tests {
             o.point += Vector3::new(0.3, -0.2, 0.1);
         }
         let err = |p: &Problem| -> f64 {
-            p.poses.iter().zip(&truth.poses).map(|(a, b)| (a.inverse() * b).translation.vector.norm()).fold(0.0, f64::max)
+            p.poses
+                .iter()
+                .zip(&truth.poses)
+                .map(|(a, b)| (a.inverse() * b).translation.vector.norm())
+                .fold(0.0, f64::max)
         };
         let mut sq = p.clone();
         solve(&mut sq, &BaParams { kernel: Kernel::Squared, ..Default::default() }).unwrap();

@@ -3,3 +3,4 @@
 pub mod convnet;
 pub mod keypoints;
 pub mod registration;
+pub mod sift;

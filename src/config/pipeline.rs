@@ -41,7 +41,13 @@ pub struct FeaturesConfig {
 
 impl Default for FeaturesConfig {
     fn default() -> Self {
-        FeaturesConfig { descriptor: "3dmatch".into(), keypoints: 5000, weights: String::new(), seed: 1, common_orientation: true }
+        FeaturesConfig {
+            descriptor: "3dmatch".into(),
+            keypoints: 5000,
+            weights: String::new(),
+            seed: 1,
+            common_orientation: true,
+        }
     }
 }
 
@@ -197,6 +203,8 @@ pub struct BaConfig {
     pub odometry_sigma_m: f64,
     /// Virtual correspondences per odometry link. Default 20.
     pub odometry_points: usize,
+    /// Weight of an odometry link against a pair edge (weight 1) in the global initialisation's L1 averaging. Default 2.
+    pub odometry_init_weight: f64,
 }
 
 impl Default for BaConfig {
@@ -211,6 +219,7 @@ impl Default for BaConfig {
             odometry: true,
             odometry_sigma_m: 0.02,
             odometry_points: 20,
+            odometry_init_weight: 2.0,
         }
     }
 }
@@ -405,6 +414,7 @@ impl PipelineConfig {
             c.positive("reject_edge_m", b.reject_edge_m);
             c.positive("odometry_sigma_m", b.odometry_sigma_m);
             c.at_least("odometry_points", b.odometry_points, 3);
+            c.positive("odometry_init_weight", b.odometry_init_weight);
         });
         c.section("global", |c| {
             let g = &self.global;

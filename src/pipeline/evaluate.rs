@@ -31,7 +31,8 @@ pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError>
     let a: Vec<Vector3<f64>> = est.iter().map(|p| p.translation.vector).collect();
     let b: Vec<Vector3<f64>> = truth.iter().map(|p| p.translation.vector).collect();
     let align = kabsch(&a, &b)?;
-    let errs: Vec<f64> = a.iter().zip(&b).map(|(x, y)| (align * nalgebra::Point3::from(*x)).coords - y).map(|d| d.norm()).collect();
+    let errs: Vec<f64> =
+        a.iter().zip(&b).map(|(x, y)| (align * nalgebra::Point3::from(*x)).coords - y).map(|d| d.norm()).collect();
     let ate = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
     let (mut t2, mut r2) = (0.0, 0.0);
     for i in 1..est.len() {
@@ -80,7 +81,8 @@ pub fn sample_surface(m: &Mesh, area_per_sample: f64, max: usize, seed: u64) -> 
         let p = m.vertices[i as usize];
         Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
     };
-    let areas: Vec<f64> = m.triangles.iter().map(|t| 0.5 * (v(t[1]) - v(t[0])).cross(&(v(t[2]) - v(t[0]))).norm()).collect();
+    let areas: Vec<f64> =
+        m.triangles.iter().map(|t| 0.5 * (v(t[1]) - v(t[0])).cross(&(v(t[2]) - v(t[0]))).norm()).collect();
     let total: f64 = areas.iter().sum();
     let count = ((total / area_per_sample) as usize).min(max).max(1);
     let mut cdf = Vec::with_capacity(areas.len());
@@ -108,7 +110,12 @@ pub fn sample_surface(m: &Mesh, area_per_sample: f64, max: usize, seed: u64) -> 
 /// Score a reconstructed mesh against the true surface. Completeness counts
 /// only true surface seen from some camera (`seen` decides), so walls behind
 /// furniture or outside every view do not count against a reconstruction.
-pub fn mesh_error(est: &Mesh, truth: &Mesh, threshold: f64, seen: impl Fn(&Vector3<f64>) -> bool + Sync) -> Option<MeshError> {
+pub fn mesh_error(
+    est: &Mesh,
+    truth: &Mesh,
+    threshold: f64,
+    seen: impl Fn(&Vector3<f64>) -> bool + Sync,
+) -> Option<MeshError> {
     if est.vertices.is_empty() || truth.triangles.is_empty() {
         return None;
     }
@@ -124,11 +131,8 @@ pub fn mesh_error(est: &Mesh, truth: &Mesh, threshold: f64, seen: impl Fn(&Vecto
     let vertices = acc.len();
     let samples: Vec<Vector3<f64>> =
         sample_surface(truth, 1e-4, 300_000, 7).into_par_iter().filter(|p| seen(p)).collect();
-    let recon = if est.triangles.is_empty() {
-        None
-    } else {
-        Some(MeshDistance::new(&est.vertices, &est.triangles, 0.1))
-    };
+    let recon =
+        if est.triangles.is_empty() { None } else { Some(MeshDistance::new(&est.vertices, &est.triangles, 0.1)) };
     let mut comp: Vec<f64> = match &recon {
         Some(r) => samples.par_iter().map(|p| r.distance(p, cap)).collect(),
         None => Vec::new(),
@@ -157,17 +161,30 @@ mod tests {
         let truth: Vec<Pose> = (0..50)
             .map(|i| {
                 let a = i as f64 * 0.1;
-                Pose::from_parts(Translation3::new(a.cos(), a.sin(), 0.1 * a), UnitQuaternion::from_scaled_axis(Vector3::z() * a))
+                Pose::from_parts(
+                    Translation3::new(a.cos(), a.sin(), 0.1 * a),
+                    UnitQuaternion::from_scaled_axis(Vector3::z() * a),
+                )
             })
             .collect();
-        let g = Pose::from_parts(Translation3::new(1.0, -2.0, 0.5), UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.2, 0.3)));
+        let g = Pose::from_parts(
+            Translation3::new(1.0, -2.0, 0.5),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.2, 0.3)),
+        );
         let moved: Vec<Pose> = truth.iter().map(|p| g * p).collect();
         let e = trajectory_error(&moved, &truth).unwrap();
         assert!(e.ate_rmse_m < 1e-9 && e.rpe_trans_m < 1e-9, "{e:?}");
         let mut rng = Rng::new(1);
         let noisy: Vec<Pose> = truth
             .iter()
-            .map(|p| Pose::from_parts(Translation3::from(p.translation.vector + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.01), p.rotation))
+            .map(|p| {
+                Pose::from_parts(
+                    Translation3::from(
+                        p.translation.vector + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.01,
+                    ),
+                    p.rotation,
+                )
+            })
             .collect();
         let e = trajectory_error(&noisy, &truth).unwrap();
         assert!(e.ate_rmse_m > 0.012 && e.ate_rmse_m < 0.022, "{e:?}");

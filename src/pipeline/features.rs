@@ -12,10 +12,10 @@
 use crate::ba::depth_sigma;
 use crate::config::Scene;
 use crate::datasets::Dataset;
+use crate::descriptor::Method;
 use crate::error::{Error, Result};
 use crate::io::trajectory::read_log;
 use crate::nn::Network;
-use crate::descriptor::Method;
 use crate::registration::pair::{describe, sample_keypoints};
 use crate::sift::{detect_and_describe, lift, Plane, SiftParams};
 use crate::util::atomic::write_bytes;
@@ -134,7 +134,10 @@ pub fn spacing(points: &[Vector3<f64>]) -> f64 {
         .iter()
         .step_by(step)
         .map(|q| {
-            let nn = tree.query(q).nearest_n::<kiddo::SquaredEuclidean<f32>>(std::num::NonZeroUsize::new(2).unwrap()).execute();
+            let nn = tree
+                .query(q)
+                .nearest_n::<kiddo::SquaredEuclidean<f32>>(std::num::NonZeroUsize::new(2).unwrap())
+                .execute();
             nn.get(1).map(|h| h.distance.sqrt()).unwrap_or(0.0)
         })
         .collect();
@@ -211,8 +214,9 @@ pub fn colour(scene: &Scene, ds: &Dataset, fragments: &Path, k: usize) -> Result
         if frame.color.is_empty() {
             continue;
         }
-        let pose = crate::geometry::pose::pose_from_matrix(&e.matrix)
-            .map_err(|err| Error::input(&fragments.join(format!("fragment_{k}.log")), format!("frame {}: {err}", e.i)))?;
+        let pose = crate::geometry::pose::pose_from_matrix(&e.matrix).map_err(|err| {
+            Error::input(&fragments.join(format!("fragment_{k}.log")), format!("frame {}: {err}", e.i))
+        })?;
         let img = Plane::from_rgb(frame.width as usize, frame.height as usize, &frame.color);
         let f = detect_and_describe(&img, &params);
         let lifted = lift(&f.keypoints, &frame.depth_m, &ds.intrinsics, range, c.depth_edge_fraction as f32);

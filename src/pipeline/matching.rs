@@ -213,6 +213,22 @@ fn verify(
     ModalityResult { matches: pa.len(), inliers, trials: r.trials, overlap, verified, transform: to_array(&model) }
 }
 
+/// Matches `(i, j)` with `‖a_i − T b_j‖ ≤ threshold`.
+fn count_inliers(
+    fa: &FragmentFeatures,
+    fb: &FragmentFeatures,
+    m: &[(u32, u32)],
+    t: &Isometry3<f64>,
+    threshold: f64,
+) -> usize {
+    let thr2 = threshold * threshold;
+    m.iter()
+        .filter(|&&(i, j)| {
+            (fa.point(i as usize) - (t * Point3::from(fb.point(j as usize))).coords).norm_squared() <= thr2
+        })
+        .count()
+}
+
 fn agree(x: &Isometry3<f64>, y: &Isometry3<f64>, cfg: &MatchingConfig) -> bool {
     let d = x.inverse() * y;
     d.rotation.angle().to_degrees() <= cfg.agree_deg && d.translation.vector.norm() <= cfg.agree_m
@@ -262,7 +278,8 @@ pub fn register_pair(
             let mut pairs: Vec<(u32, u32)> = Vec::new();
             for &(a0, a1) in &ka {
                 for &(b0, b1) in &kb {
-                    let m = ratio_mutual(&ca.descriptors[a0 * d..a1 * d], &cb.descriptors[b0 * d..b1 * d], d, Some(ratio));
+                    let m =
+                        ratio_mutual(&ca.descriptors[a0 * d..a1 * d], &cb.descriptors[b0 * d..b1 * d], d, Some(ratio));
                     pairs.extend(m.into_iter().map(|(i, j)| ((a0 + i) as u32, (b0 + j) as u32)));
                 }
             }
@@ -284,10 +301,23 @@ pub fn register_pair(
             if agree(&tg, &tc, cfg) {
                 // Colour inliers are the more precise (pixel-accurate keypoints); keep its model as the pair's.
                 ("both".to_string(), tc)
-            } else if g.inliers > c.inliers {
-                ("conflict:geometry".to_string(), tg)
             } else {
-                ("conflict:colour".to_string(), tc)
+                // The models disagree: keep the one the other modality's matches support more, each
+                // modality's support counted relative to its own best model (a wrong model explains
+                // its own matches but few of the other modality's).
+                let (gm, cm) = (&geo.as_ref().unwrap().1, &col.as_ref().unwrap().1);
+                let (ga, gb) = (fa.geometry.as_ref().unwrap(), fb.geometry.as_ref().unwrap());
+                let (ca, cb) = (fa.colour.as_ref().unwrap(), fb.colour.as_ref().unwrap());
+                let support = |t: &Isometry3<f64>| {
+                    let g = count_inliers(ga, gb, gm, t, cfg.geometry_threshold_m) as f64 / g.inliers.max(1) as f64;
+                    let c = count_inliers(ca, cb, cm, t, cfg.colour_threshold_m) as f64 / c.inliers.max(1) as f64;
+                    g.min(1.0) + c.min(1.0)
+                };
+                if support(&tg) > support(&tc) {
+                    ("conflict:geometry".to_string(), tg)
+                } else {
+                    ("conflict:colour".to_string(), tc)
+                }
             }
         }
     };

@@ -68,7 +68,10 @@ impl StageCache {
     }
 
     fn mark(&self, name: &str, key: &str, section: &serde_json::Value) -> Result<()> {
-        write_bytes(&self.dir.join(format!("{name}.json")), serde_json::to_string_pretty(section).expect("json").as_bytes())?;
+        write_bytes(
+            &self.dir.join(format!("{name}.json")),
+            serde_json::to_string_pretty(section).expect("json").as_bytes(),
+        )?;
         write_bytes(&self.dir.join(format!("{name}.key")), key.as_bytes())
     }
 }
@@ -133,7 +136,13 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         let t = Instant::now();
         if !crate::synth::is_synthesized(spec, dir) {
             let s = crate::synth::synthesize(spec, dir)?;
-            eprintln!("synth: {} frames in {:.1} s ({:.1} frames/s) -> {}", s.frames, s.seconds, s.frames_per_second, dir.display());
+            eprintln!(
+                "synth: {} frames in {:.1} s ({:.1} frames/s) -> {}",
+                s.frames,
+                s.seconds,
+                s.frames_per_second,
+                dir.display()
+            );
             report.section("synth", &s);
         }
         report.stage("synth", t.elapsed().as_secs_f64());
@@ -175,8 +184,14 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     // fragments
     let t = Instant::now();
     let frag_dir = scene.output.join("fragments");
-    let key_frag =
-        stage_key(&["fragments", &key_ingest, &json(&p.fragment), &json(&p.tsdf), &json(&p.tracking), &format!("{:?}", scene.frames)]);
+    let key_frag = stage_key(&[
+        "fragments",
+        &key_ingest,
+        &json(&p.fragment),
+        &json(&p.tsdf),
+        &json(&p.tracking),
+        &format!("{:?}", scene.frames),
+    ]);
     let frag_section = match cache.fresh("fragments", &key_frag, &[frag_dir.join("fragments.log")]) {
         Some(v) => timed(&mut report, "fragments", true, t, v),
         None => {
@@ -308,7 +323,9 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                 let recs: Vec<PairRecord> = cands
                     .par_iter()
                     .progress_with(pb.clone())
-                    .map(|&(a, b, s)| matching::register_pair(&inputs[a], &inputs[b], (a, b, s), mode, &p.matching, ratio))
+                    .map(|&(a, b, s)| {
+                        matching::register_pair(&inputs[a], &inputs[b], (a, b, s), mode, &p.matching, ratio)
+                    })
                     .collect();
                 pb.finish_and_clear();
                 write_bytes(&pairs_path, serde_json::to_string(&recs).expect("json").as_bytes())?;
@@ -338,63 +355,78 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     // Odometry: the fragment stage's chained bases and links.
     let bases = read_bases(&frag_dir)?;
     let links: Vec<optimise::Link> = (0..n_frag.saturating_sub(1))
-        .map(|k| optimise::Link { relative: bases[k].inverse() * bases[k + 1], ok: links_ok.get(k).copied().unwrap_or(true) })
+        .map(|k| optimise::Link {
+            relative: bases[k].inverse() * bases[k + 1],
+            ok: links_ok.get(k).copied().unwrap_or(true),
+        })
         .collect();
 
     // bundle adjustment
     let t = Instant::now();
     let opt_path = result_dir.join("fragments_optimised.log");
     let key_ba = stage_key(&["ba", &key_match, &json(&p.ba)]);
-    let (poses, ba_section): (Vec<Pose>, serde_json::Value) =
-        match rcache.fresh("ba", &key_ba, std::slice::from_ref(&opt_path)) {
-            Some(v) => {
-                let poses = read_log(&opt_path)?
-                    .iter()
-                    .map(|e| crate::geometry::pose::pose_from_matrix(&e.matrix).map_err(|err| Error::input(&opt_path, err.to_string())))
-                    .collect::<Result<_>>()?;
-                timed(&mut report, "ba", true, t, (poses, v))
+    let (poses, ba_section): (Vec<Pose>, serde_json::Value) = match rcache.fresh(
+        "ba",
+        &key_ba,
+        std::slice::from_ref(&opt_path),
+    ) {
+        Some(v) => {
+            let poses = read_log(&opt_path)?
+                .iter()
+                .map(|e| {
+                    crate::geometry::pose::pose_from_matrix(&e.matrix)
+                        .map_err(|err| Error::input(&opt_path, err.to_string()))
+                })
+                .collect::<Result<_>>()?;
+            timed(&mut report, "ba", true, t, (poses, v))
+        }
+        None => {
+            let loaded: Vec<(Option<features::FragmentFeatures>, Option<features::FragmentFeatures>)> =
+                (0..n_frag).map(load).collect::<Result<_>>()?;
+            let frags: Vec<optimise::FragmentObs> =
+                loaded.iter().map(|(g, c)| optimise::FragmentObs { sources: [g.as_ref(), c.as_ref()] }).collect();
+            let (poses, rep) = optimise::optimise(&frags, &records, &bases, &links, &p.ba).map_err(Error::Internal)?;
+            // The problem itself, for tools/bench_ba.
+            let problem = optimise::final_problem(&frags, &records, &bases, &links, &p.ba, &rep.rejected)
+                .map_err(Error::Internal)?;
+            let params =
+                crate::ba::BaParams { kernel: p.ba.kernel, kernel_scale: p.ba.kernel_scale, ..Default::default() };
+            let bp = result_dir.join("ba_problem.txt");
+            write_file(&bp, |w| crate::ba::write_text(&problem, &params, w).map_err(|e| Error::io(&bp, e)))?;
+            let mut v = serde_json::to_value(&rep).expect("json");
+            // BA from the other start, for comparison, when the truth can say which is better.
+            if let Some(truth) = fragment_truth(&ds, &frag_dir, n_frag)? {
+                let mut other = p.ba.clone();
+                other.init = match p.ba.init {
+                    crate::config::pipeline::BaInit::Global => crate::config::pipeline::BaInit::Odometry,
+                    crate::config::pipeline::BaInit::Odometry => crate::config::pipeline::BaInit::Global,
+                };
+                let (alt, alt_rep) =
+                    optimise::optimise(&frags, &records, &bases, &links, &other).map_err(Error::Internal)?;
+                let err = |ps: &[Pose]| evaluate::trajectory_error(ps, &truth).map(|e| e.ate_rmse_m);
+                v["init_comparison"] = serde_json::json!({
+                    "fragment_ate_rmse_m": { rep.init.clone(): err(&poses), alt_rep.init.clone(): err(&alt),
+                                             "odometry_without_ba": err(&bases) },
+                    "rejected_edges": { rep.init.clone(): rep.rejected.len(), alt_rep.init.clone(): alt_rep.rejected.len() },
+                });
             }
-            None => {
-                let loaded: Vec<(Option<features::FragmentFeatures>, Option<features::FragmentFeatures>)> =
-                    (0..n_frag).map(load).collect::<Result<_>>()?;
-                let frags: Vec<optimise::FragmentObs> =
-                    loaded.iter().map(|(g, c)| optimise::FragmentObs { sources: [g.as_ref(), c.as_ref()] }).collect();
-                let (poses, rep) = optimise::optimise(&frags, &records, &bases, &links, &p.ba).map_err(Error::Internal)?;
-                // The problem itself, for tools/bench_ba.
-                let problem = optimise::final_problem(&frags, &records, &bases, &links, &p.ba, &rep.rejected).map_err(Error::Internal)?;
-                let params = crate::ba::BaParams { kernel: p.ba.kernel, kernel_scale: p.ba.kernel_scale, ..Default::default() };
-                let bp = result_dir.join("ba_problem.txt");
-                write_file(&bp, |w| crate::ba::write_text(&problem, &params, w).map_err(|e| Error::io(&bp, e)))?;
-                let mut v = serde_json::to_value(&rep).expect("json");
-                // BA from the other start, for comparison, when the truth can say which is better.
-                if let Some(truth) = fragment_truth(&ds, &frag_dir, n_frag)? {
-                    let mut other = p.ba.clone();
-                    other.init = match p.ba.init {
-                        crate::config::pipeline::BaInit::Global => crate::config::pipeline::BaInit::Odometry,
-                        crate::config::pipeline::BaInit::Odometry => crate::config::pipeline::BaInit::Global,
-                    };
-                    let (alt, alt_rep) = optimise::optimise(&frags, &records, &bases, &links, &other).map_err(Error::Internal)?;
-                    let err = |ps: &[Pose]| evaluate::trajectory_error(ps, &truth).map(|e| e.ate_rmse_m);
-                    v["init_comparison"] = serde_json::json!({
-                        "fragment_ate_rmse_m": { rep.init.clone(): err(&poses), alt_rep.init.clone(): err(&alt),
-                                                 "odometry_without_ba": err(&bases) },
-                        "rejected_edges": { rep.init.clone(): rep.rejected.len(), alt_rep.init.clone(): alt_rep.rejected.len() },
-                    });
-                }
-                let entries: Vec<LogEntry> =
-                    poses.iter().enumerate().map(|(k, p)| LogEntry { i: k, j: k, n: n_frag, matrix: p.to_homogeneous() }).collect();
-                write_file(&opt_path, |w| write_log(w, &entries).map_err(|e| Error::io(&opt_path, e)))?;
-                write_bytes(&result_dir.join("ba.json"), serde_json::to_string_pretty(&v).expect("json").as_bytes())?;
-                rcache.mark("ba", &key_ba, &v)?;
-                if let Some(r) = rep.rounds.last() {
-                    eprintln!(
+            let entries: Vec<LogEntry> = poses
+                .iter()
+                .enumerate()
+                .map(|(k, p)| LogEntry { i: k, j: k, n: n_frag, matrix: p.to_homogeneous() })
+                .collect();
+            write_file(&opt_path, |w| write_log(w, &entries).map_err(|e| Error::io(&opt_path, e)))?;
+            write_bytes(&result_dir.join("ba.json"), serde_json::to_string_pretty(&v).expect("json").as_bytes())?;
+            rcache.mark("ba", &key_ba, &v)?;
+            if let Some(r) = rep.rounds.last() {
+                eprintln!(
                         "ba: {} poses, {} landmarks, {} observations; cost {:.4e} -> {:.4e} in {} iterations ({}), {} edges rejected",
                         r.poses, r.landmarks, r.observations, r.initial_cost, r.final_cost, r.iterations, r.termination, rep.rejected.len()
                     );
-                }
-                timed(&mut report, "ba", false, t, (poses, v))
             }
-        };
+            timed(&mut report, "ba", false, t, (poses, v))
+        }
+    };
     report.section("ba", &ba_section);
     stop_check(opts, "ba")?;
 
@@ -434,17 +466,23 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         candidate_pairs: records.len(),
         ..Default::default()
     };
-    let truth: Option<Vec<Pose>> =
-        if ds.has_poses() { Some(frames.iter().map(|&i| ds.read_frame(i).map(|f| f.world_from_camera.unwrap())).collect::<Result<_>>()?) } else { None };
+    let truth: Option<Vec<Pose>> = if ds.has_poses() {
+        Some(frames.iter().map(|&i| ds.read_frame(i).map(|f| f.world_from_camera.unwrap())).collect::<Result<_>>()?)
+    } else {
+        None
+    };
     let traj = truth.as_ref().and_then(|t| evaluate::trajectory_error(&frame_poses, t));
     metrics.ate_rmse_m = traj.as_ref().map(|t| t.ate_rmse_m);
     metrics.rpe_trans_m = traj.as_ref().map(|t| t.rpe_trans_m);
-    report.section("trajectory", serde_json::json!({
-        "frames": frames.len(),
-        "ate_rmse_m": metrics.ate_rmse_m,
-        "rpe_trans_m": metrics.rpe_trans_m,
-        "detail": traj,
-    }));
+    report.section(
+        "trajectory",
+        serde_json::json!({
+            "frames": frames.len(),
+            "ate_rmse_m": metrics.ate_rmse_m,
+            "rpe_trans_m": metrics.rpe_trans_m,
+            "detail": traj,
+        }),
+    );
     let gt_mesh_path = ds.root.join("gt_mesh.ply");
     let mesh_err = if gt_mesh_path.exists() {
         let truth_mesh = read_mesh_file(&gt_mesh_path)?;
@@ -456,20 +494,30 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     };
     metrics.mesh_accuracy_median_m = mesh_err.as_ref().map(|m| m.accuracy_median_m);
     metrics.mesh_completeness = mesh_err.as_ref().map(|m| m.completeness);
-    report.section("mesh", serde_json::json!({
-        "path": mesh_path.display().to_string(),
-        "accuracy_median_m": metrics.mesh_accuracy_median_m,
-        "completeness": metrics.mesh_completeness,
-        "detail": mesh_err,
-    }));
-    let recall = registration_recall(&ds, &frag_dir, n_frag, &records)?;
+    report.section(
+        "mesh",
+        serde_json::json!({
+            "path": mesh_path.display().to_string(),
+            "accuracy_median_m": metrics.mesh_accuracy_median_m,
+            "completeness": metrics.mesh_completeness,
+            "detail": mesh_err,
+        }),
+    );
+    let ba_rejected: Vec<[usize; 2]> = ba_section["rejected"]
+        .as_array()
+        .map(|v| v.iter().filter_map(|e| Some([e["a"].as_u64()? as usize, e["b"].as_u64()? as usize])).collect())
+        .unwrap_or_default();
+    let recall = registration_recall(&ds, &frag_dir, n_frag, &records, &ba_rejected)?;
     metrics.registration_recall = recall.as_ref().map(|r| r.recall);
-    report.section("registration", serde_json::json!({
-        "recall": metrics.registration_recall,
-        "candidate_pairs": metrics.candidate_pairs,
-        "registered_pairs": metrics.registered_pairs,
-        "detail": recall,
-    }));
+    report.section(
+        "registration",
+        serde_json::json!({
+            "recall": metrics.registration_recall,
+            "candidate_pairs": metrics.candidate_pairs,
+            "registered_pairs": metrics.registered_pairs,
+            "detail": recall,
+        }),
+    );
     report.stage("evaluate", t.elapsed().as_secs_f64());
     metrics.seconds = t_all.elapsed().as_secs_f64();
     report.section("total_seconds", metrics.seconds);
@@ -494,7 +542,11 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     );
     if let (Some(a), Some(m)) = (metrics.ate_rmse_m, metrics.mesh_accuracy_median_m) {
         let ok = a <= 0.02 && m <= 0.01;
-        line.push_str(if ok { " — ATE ≤ 2 cm and accuracy ≤ 1 cm: met" } else { " — ATE ≤ 2 cm and accuracy ≤ 1 cm: NOT met" });
+        line.push_str(if ok {
+            " — ATE ≤ 2 cm and accuracy ≤ 1 cm: met"
+        } else {
+            " — ATE ≤ 2 cm and accuracy ≤ 1 cm: NOT met"
+        });
     }
     Ok(RunSummary { report, line, metrics })
 }
@@ -549,19 +601,32 @@ pub struct RecallReport {
     pub recall: f64,
     /// Verified pairs whose transform is > 0.2 m RMS from the truth.
     pub wrong: usize,
+    /// Those pairs, `[a, b]`.
+    pub wrong_pairs: Vec<[usize; 2]>,
+    /// Wrong pairs the bundle adjuster kept (did not reject): these bend the map.
+    pub wrong_kept_by_ba: usize,
 }
 
 /// Registration recall of the verified pairs against the true fragment poses
 /// (Choi et al.'s rule: RMS error over the fragment's points ≤ 0.2 m; pairs
 /// with j − i > 1 and true overlap ≥ 30 %).
-fn registration_recall(ds: &Dataset, frag_dir: &Path, n: usize, records: &[PairRecord]) -> Result<Option<RecallReport>> {
+fn registration_recall(
+    ds: &Dataset,
+    frag_dir: &Path,
+    n: usize,
+    records: &[PairRecord],
+    ba_rejected: &[[usize; 2]],
+) -> Result<Option<RecallReport>> {
     let Some(truth) = fragment_truth(ds, frag_dir, n)? else { return Ok(None) };
     let grids: Vec<(OverlapGrid, Vec<Vector3<f64>>)> = (0..n)
         .into_par_iter()
         .map(|k| {
             let c = features::read_cloud(frag_dir, k)?;
-            let sample: Vec<Vector3<f64>> =
-                c.iter().step_by((c.len() / 2000).max(1)).map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect();
+            let sample: Vec<Vector3<f64>> = c
+                .iter()
+                .step_by((c.len() / 2000).max(1))
+                .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                .collect();
             Ok((OverlapGrid::new(&c), sample))
         })
         .collect::<Result<_>>()?;
@@ -580,20 +645,32 @@ fn registration_recall(ds: &Dataset, frag_dir: &Path, n: usize, records: &[PairR
             }
         }
     }
+    let mut wrong_pairs = Vec::new();
     for r in records.iter().filter(|r| r.verified) {
         let t = truth[r.a].inverse() * truth[r.b];
         if rms(&matching::from_array(&r.transform), &t, &grids[r.b].1) > 0.2 {
             wrong += 1;
+            wrong_pairs.push([r.a, r.b]);
         }
     }
-    Ok(Some(RecallReport { true_pairs, registered, recall: registered as f64 / true_pairs.max(1) as f64, wrong }))
+    let wrong_kept_by_ba = wrong_pairs.iter().filter(|p| !ba_rejected.contains(p)).count();
+    Ok(Some(RecallReport {
+        true_pairs,
+        registered,
+        recall: registered as f64 / true_pairs.max(1) as f64,
+        wrong,
+        wrong_pairs,
+        wrong_kept_by_ba,
+    }))
 }
 
 fn rms(a: &Isometry3<f64>, b: &Isometry3<f64>, pts: &[Vector3<f64>]) -> f64 {
     if pts.is_empty() {
         return 0.0;
     }
-    (pts.iter().map(|p| ((a * Point3::from(*p)) - (b * Point3::from(*p))).norm_squared()).sum::<f64>() / pts.len() as f64).sqrt()
+    (pts.iter().map(|p| ((a * Point3::from(*p)) - (b * Point3::from(*p))).norm_squared()).sum::<f64>()
+        / pts.len() as f64)
+        .sqrt()
 }
 
 /// Whether a true-surface point was seen: it projects into one of a subset
@@ -632,7 +709,13 @@ impl SeenTest {
 /// Integrate every frame with its final pose into one TSDF; write the mesh
 /// (binary PLY with colours, and OBJ), a PNG preview, and the trajectory
 /// as `.log` and TUM text.
-fn fuse_and_export(scene: &Scene, ds: &Dataset, frames: &[usize], poses: &[Pose], dir: &Path) -> Result<serde_json::Value> {
+fn fuse_and_export(
+    scene: &Scene,
+    ds: &Dataset,
+    frames: &[usize],
+    poses: &[Pose],
+    dir: &Path,
+) -> Result<serde_json::Value> {
     let g = &scene.pipeline.global;
     let mut tsdf_cfg = scene.pipeline.tsdf.clone();
     tsdf_cfg.voxel_size_m = g.voxel_size_m;

@@ -144,7 +144,10 @@ fn build_problem(
         let mut ok = true;
         let mut k_prev = usize::MAX;
         let mut group: Vec<(Vector3<f64>, f64, u8)> = Vec::new();
-        let flush = |k: usize, group: &mut Vec<(Vector3<f64>, f64, u8)>, per: &mut Vec<(usize, Vector3<f64>, f64, usize, u8)>, ok: &mut bool| {
+        let flush = |k: usize,
+                     group: &mut Vec<(Vector3<f64>, f64, u8)>,
+                     per: &mut Vec<(usize, Vector3<f64>, f64, usize, u8)>,
+                     ok: &mut bool| {
             if group.is_empty() {
                 return;
             }
@@ -174,7 +177,8 @@ fn build_problem(
             continue;
         }
         let l = problem.landmarks.len();
-        let x = per.iter().map(|(k, p, ..)| (start[*k] * Point3::from(*p)).coords).sum::<Vector3<f64>>() / per.len() as f64;
+        let x =
+            per.iter().map(|(k, p, ..)| (start[*k] * Point3::from(*p)).coords).sum::<Vector3<f64>>() / per.len() as f64;
         problem.landmarks.push(x);
         for (k, p, sigma, _, s) in per {
             problem.observations.push(Observation { pose: k, landmark: l, point: p, sigma });
@@ -195,7 +199,12 @@ fn build_problem(
                 let q = (link.relative * Point3::from(p)).coords;
                 let l = problem.landmarks.len();
                 problem.landmarks.push((start[k + 1] * Point3::from(p)).coords);
-                problem.observations.push(Observation { pose: k + 1, landmark: l, point: p, sigma: cfg.odometry_sigma_m });
+                problem.observations.push(Observation {
+                    pose: k + 1,
+                    landmark: l,
+                    point: p,
+                    sigma: cfg.odometry_sigma_m,
+                });
                 problem.observations.push(Observation { pose: k, landmark: l, point: q, sigma: cfg.odometry_sigma_m });
                 sources.push(2);
                 sources.push(2);
@@ -214,12 +223,14 @@ fn start_poses(
     links: &[Link],
     cfg: &BaConfig,
 ) -> Result<(Vec<Isometry3<f64>>, Option<InitSummary>, Vec<usize>), String> {
-    let mut edges: Vec<RelativeEdge> =
-        pairs.iter().map(|p| RelativeEdge { i: p.a, j: p.b, relative: from_array(&p.transform), weight: 1.0 }).collect();
+    let mut edges: Vec<RelativeEdge> = pairs
+        .iter()
+        .map(|p| RelativeEdge { i: p.a, j: p.b, relative: from_array(&p.transform), weight: 1.0 })
+        .collect();
     if cfg.odometry {
         for (k, l) in links.iter().enumerate() {
             if l.ok && k + 1 < n {
-                edges.push(RelativeEdge { i: k, j: k + 1, relative: l.relative, weight: 1.0 });
+                edges.push(RelativeEdge { i: k, j: k + 1, relative: l.relative, weight: cfg.odometry_init_weight });
             }
         }
     }

@@ -148,7 +148,8 @@ fn reflect(i: isize, n: usize) -> usize {
 
 fn gaussian_kernel(sigma: f64) -> Vec<f32> {
     let r = ((sigma * 4.0).round() as usize).max(1);
-    let mut k: Vec<f64> = (0..=2 * r).map(|i| (-((i as f64 - r as f64).powi(2)) / (2.0 * sigma * sigma)).exp()).collect();
+    let mut k: Vec<f64> =
+        (0..=2 * r).map(|i| (-((i as f64 - r as f64).powi(2)) / (2.0 * sigma * sigma)).exp()).collect();
     let s: f64 = k.iter().sum();
     k.iter_mut().for_each(|v| *v /= s);
     k.into_iter().map(|v| v as f32).collect()
@@ -244,7 +245,15 @@ fn build_pyramid(img: &Plane, p: &SiftParams) -> (Vec<Octave>, i32) {
 /// Quadratic refinement of a DoG extremum (OpenCV's adjustLocalExtrema).
 /// Returns the refined keypoint, or None when it drifts out, has low
 /// contrast or lies on an edge.
-fn refine(oct: &Octave, o: usize, first_octave: i32, mut x: usize, mut y: usize, mut l: usize, p: &SiftParams) -> Option<Keypoint> {
+fn refine(
+    oct: &Octave,
+    o: usize,
+    first_octave: i32,
+    mut x: usize,
+    mut y: usize,
+    mut l: usize,
+    p: &SiftParams,
+) -> Option<Keypoint> {
     let s = p.octave_layers;
     let (w, h) = (oct.dog[0].width, oct.dog[0].height);
     let (mut xc, mut xr, mut xi) = (0f64, 0f64, 0f64);
@@ -258,7 +267,8 @@ fn refine(oct: &Octave, o: usize, first_octave: i32, mut x: usize, mut y: usize,
         let dxx = cur.at(x + 1, y) as f64 + cur.at(x - 1, y) as f64 - 2.0 * v;
         let dyy = cur.at(x, y + 1) as f64 + cur.at(x, y - 1) as f64 - 2.0 * v;
         let dss = next.at(x, y) as f64 + prev.at(x, y) as f64 - 2.0 * v;
-        let dxy = (cur.at(x + 1, y + 1) - cur.at(x - 1, y + 1) - cur.at(x + 1, y - 1) + cur.at(x - 1, y - 1)) as f64 * 0.25;
+        let dxy =
+            (cur.at(x + 1, y + 1) - cur.at(x - 1, y + 1) - cur.at(x + 1, y - 1) + cur.at(x - 1, y - 1)) as f64 * 0.25;
         let dxs = (next.at(x + 1, y) - next.at(x - 1, y) - prev.at(x + 1, y) + prev.at(x - 1, y)) as f64 * 0.25;
         let dys = (next.at(x, y + 1) - next.at(x, y - 1) - prev.at(x, y + 1) + prev.at(x, y - 1)) as f64 * 0.25;
         let hm = nalgebra::Matrix3::new(dxx, dxy, dxs, dxy, dyy, dys, dxs, dys, dss);
@@ -275,7 +285,13 @@ fn refine(oct: &Octave, o: usize, first_octave: i32, mut x: usize, mut y: usize,
         let nx = x as i64 + xc.round() as i64;
         let ny = y as i64 + xr.round() as i64;
         let nl = l as i64 + xi.round() as i64;
-        if nl < 1 || nl > s as i64 || nx < BORDER as i64 || nx >= (w - BORDER) as i64 || ny < BORDER as i64 || ny >= (h - BORDER) as i64 {
+        if nl < 1
+            || nl > s as i64
+            || nx < BORDER as i64
+            || nx >= (w - BORDER) as i64
+            || ny < BORDER as i64
+            || ny >= (h - BORDER) as i64
+        {
             return None;
         }
         (x, y, l) = (nx as usize, ny as usize, nl as usize);
@@ -513,10 +529,8 @@ pub fn detect_and_describe(img: &Plane, p: &SiftParams) -> SiftFeatures {
     let (octaves, first_octave) = build_pyramid(img, p);
     let s = p.octave_layers;
     let jobs: Vec<(usize, usize)> = (0..octaves.len()).flat_map(|o| (1..=s).map(move |l| (o, l))).collect();
-    let mut kps: Vec<Keypoint> = jobs
-        .par_iter()
-        .flat_map_iter(|&(o, l)| detect_layer(&octaves[o], o, first_octave, l, p))
-        .collect();
+    let mut kps: Vec<Keypoint> =
+        jobs.par_iter().flat_map_iter(|&(o, l)| detect_layer(&octaves[o], o, first_octave, l, p)).collect();
     // Strongest first (stable, so equal responses keep detection order).
     kps.sort_by(|a, b| b.response.total_cmp(&a.response));
     let oriented: Vec<Keypoint> = kps
@@ -721,7 +735,16 @@ mod tests {
             }
         }
         depth[5 * 20 + 3] = 0.0;
-        let kp = |x: f32, y: f32| Keypoint { x, y, scale: 1.0, angle: 0.0, response: 1.0, octave: 0, layer: 1, octave_scale: 1.0 };
+        let kp = |x: f32, y: f32| Keypoint {
+            x,
+            y,
+            scale: 1.0,
+            angle: 0.0,
+            response: 1.0,
+            octave: 0,
+            layer: 1,
+            octave_scale: 1.0,
+        };
         let got = lift(&[kp(6.0, 5.0), kp(3.0, 5.0), kp(12.0, 5.0), kp(0.0, 0.0)], &depth, &k, (0.3, 6.0), 0.05);
         let p = got[0].expect("valid");
         assert!((p.z - 2.0).abs() < 1e-9 && (p.x - (6.0 - 9.5) * 0.2).abs() < 1e-9);

@@ -3,6 +3,7 @@ mod common;
 mod config;
 mod descriptor;
 mod fusion;
+mod pipeline;
 mod readers;
 mod registration;
 mod synth;

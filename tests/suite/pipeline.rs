@@ -1,0 +1,121 @@
+//! `matchfuse run` end to end on a small generated scene: outputs, report
+//! keys and quality, and resume after a kill.
+
+use super::common::matchfuse;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Three 20-frame fragments along a short arc (every pair overlaps), small images.
+const SCENE: &str = "name: small\nsource:\n  synthetic:\n    seed: 44\n    frames: 60\n    noise: kinect\n    camera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\n    trajectory: {loops: 0.1}\noutput: out\noverrides:\n  fragment: {frames: 20}\n  features: {keypoints: 1500}\n  colour: {keyframe_every: 5}\n";
+
+fn report(dir: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+}
+
+/// The run's outputs, byte for byte except the per-pair timings of `pairs.json`.
+fn outputs(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out: Vec<(String, Vec<u8>)> = ["fragments_optimised.log", "trajectory.log", "trajectory.tum", "mesh.ply"]
+        .iter()
+        .map(|f| (f.to_string(), std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"))))
+        .collect();
+    let mut pairs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("pairs.json")).unwrap()).unwrap();
+    for p in pairs.as_array_mut().unwrap() {
+        p.as_object_mut().unwrap().remove("seconds").expect("a per-pair time");
+    }
+    out.push(("pairs.json".into(), pairs.to_string().into_bytes()));
+    out
+}
+
+#[test]
+fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
+    // Uninterrupted run.
+    let a = tempfile::tempdir().unwrap();
+    std::fs::write(a.path().join("s.yaml"), SCENE).unwrap();
+    let o = matchfuse(&["run", "s.yaml"], a.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let out = a.path().join("out");
+    let r = report(&out);
+    let stages: Vec<&str> = r["stages"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
+    for s in ["ingest", "fragments", "features", "matching", "ba", "fuse", "evaluate"] {
+        assert!(stages.contains(&s), "stage {s} in {stages:?}");
+    }
+    let ate = r["trajectory"]["ate_rmse_m"].as_f64().unwrap();
+    assert!(ate < 0.01, "ATE {ate}");
+    assert!(r["trajectory"]["rpe_trans_m"].as_f64().unwrap() < 0.01);
+    let acc = r["mesh"]["accuracy_median_m"].as_f64().unwrap();
+    assert!(acc < 0.01, "mesh accuracy {acc}");
+    assert!(r["mesh"]["completeness"].as_f64().unwrap() > 0.5);
+    // Pairwise recall is the registration's own (a wrong pair counts against it even when BA
+    // rejects it); what must hold is that no wrong pair survives into the map.
+    let recall = r["registration"]["recall"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&recall), "{}", r["registration"]);
+    let det = &r["registration"]["detail"];
+    assert_eq!(det["wrong_kept_by_ba"].as_u64(), Some(0), "{}", r["registration"]);
+    assert_eq!(det["wrong"].as_u64().unwrap() as usize, det["wrong_pairs"].as_array().unwrap().len());
+    assert_eq!(r["matching"]["verified_pairs"].as_u64(), Some(3), "{}", r["matching"]);
+    for f in ["mesh.ply", "mesh.obj", "preview.png", "trajectory.log", "trajectory.tum", "ba_problem.txt"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    assert!(o.stdout.contains("ATE") && o.stdout.contains("met"), "{}", o.stdout);
+    // A re-run skips every stage.
+    let o2 = matchfuse(&["run", "s.yaml"], a.path());
+    assert_eq!(o2.code, 0, "{}", o2.stderr);
+    for s in ["fragments", "features", "matching", "ba", "fuse"] {
+        assert!(o2.stderr.contains(&format!("{s}: up to date, skipped")), "{s}: {}", o2.stderr);
+    }
+    let reference = outputs(&out);
+
+    // Killed during the features stage, then re-run.
+    let b = tempfile::tempdir().unwrap();
+    std::fs::write(b.path().join("s.yaml"), SCENE).unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_matchfuse"))
+        .args(["run", "s.yaml"])
+        .current_dir(b.path())
+        .env("MATCHFUSE_NO_PROGRESS", "1")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let stages = b.path().join("out/stages");
+    let t0 = Instant::now();
+    while !stages.join("fragments.key").exists() {
+        assert!(t0.elapsed() < Duration::from_secs(300), "the fragments stage never finished");
+        assert!(child.try_wait().unwrap().is_none(), "the run ended before it could be killed");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!stages.join("features-geometry.key").exists(), "killed inside the features stage");
+    assert!(!b.path().join("out/mesh.ply").exists());
+    let o = matchfuse(&["run", "s.yaml"], b.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(o.stderr.contains("fragments: up to date, skipped"), "{}", o.stderr);
+    assert_eq!(outputs(&b.path().join("out")), reference, "resumed outputs differ from an uninterrupted run");
+
+    // A stop between stages (--stop-after) resumes the same way.
+    let c = tempfile::tempdir().unwrap();
+    std::fs::write(c.path().join("s.yaml"), SCENE).unwrap();
+    let o = matchfuse(&["run", "s.yaml", "--stop-after", "matching"], c.path());
+    assert_eq!(o.code, 2, "{}", o.stderr);
+    let o = matchfuse(&["run", "s.yaml"], c.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(o.stderr.contains("matching: up to date, skipped"), "{}", o.stderr);
+    assert_eq!(outputs(&c.path().join("out")), reference);
+}
+
+#[test]
+fn compare_prints_one_row_per_mode_and_bad_modes_are_errors() {
+    let a = tempfile::tempdir().unwrap();
+    std::fs::write(a.path().join("s.yaml"), SCENE).unwrap();
+    let o = matchfuse(&["run", "s.yaml", "--mode", "sideways"], a.path());
+    assert_eq!(o.code, 2);
+    assert!(o.stderr.contains("expected geometry, colour or both"), "{}", o.stderr);
+    let o = matchfuse(&["compare", "s.yaml", "--modes", "colour,both"], a.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let rows: Vec<&str> = o.stdout.lines().filter(|l| l.starts_with("| colour") || l.starts_with("| both")).collect();
+    assert_eq!(rows.len(), 2, "{}", o.stdout);
+    assert!(a.path().join("out/compare/both/mesh.ply").exists());
+    assert!(a.path().join("out/compare/compare.json").exists());
+}
