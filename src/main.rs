@@ -198,6 +198,12 @@ enum BenchCommand {
         /// Ratio test
         #[arg(long, default_value_t = 0.8)]
         ratio: f32,
+        /// DoG contrast threshold (as OpenCV's contrastThreshold); lower it so both detectors reach --features
+        #[arg(long, default_value_t = 0.04)]
+        contrast: f64,
+        /// Double the image first (as OpenCV does)
+        #[arg(long)]
+        upsample: bool,
         /// A match is correct within this many pixels of the true projection
         #[arg(long, default_value_t = 3.0)]
         tolerance: f64,
@@ -783,7 +789,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     );
                 }
             }
-            BenchCommand::Sift { scene, pairs, gap, features, ratio, tolerance, list, external, name } => {
+            BenchCommand::Sift {
+                scene,
+                pairs,
+                gap,
+                features,
+                ratio,
+                contrast,
+                upsample,
+                tolerance,
+                list,
+                external,
+                name,
+            } => {
                 use matchfuse::bench::sift as bs;
                 let scene = config::load_scene(&scene)?;
                 if let Source::Synthetic { spec, dir } = &scene.source {
@@ -792,7 +810,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     }
                 }
                 let ds = matchfuse::stages::ingest::open_dataset(&scene)?;
-                let b = bs::SiftBench { pairs, gap, features, ratio, tolerance_px: tolerance };
+                let b = bs::SiftBench { pairs, gap, features, ratio, contrast, upsample, tolerance_px: tolerance };
                 if let Some(l) = list {
                     bs::write_pair_list(&ds, &b, &l)?;
                 }

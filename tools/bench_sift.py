@@ -4,7 +4,7 @@ Writes DIR/pair_K.txt (`a x y` / `b x y` keypoints, `m i j` matches: ratio
 test and mutual, as matchfuse matches) and DIR/times.txt (detect + describe
 ms per image) for `matchfuse bench sift --external DIR`.
 
-Usage: bench_sift.py PAIRS.txt DIR FEATURES RATIO
+Usage: bench_sift.py PAIRS.txt DIR FEATURES RATIO CONTRAST
 """
 
 import sys
@@ -27,9 +27,9 @@ def matches(da, db, ratio):
 
 
 def main():
-    pairs, out, features, ratio = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4])
+    pairs, out, features, ratio, contrast = sys.argv[1], sys.argv[2], int(sys.argv[3]), float(sys.argv[4]), float(sys.argv[5])
     cv2.setNumThreads(2)
-    sift = cv2.SIFT_create(nfeatures=features)
+    sift = cv2.SIFT_create(nfeatures=features, contrastThreshold=contrast)
     times = []
     for k, line in enumerate(open(pairs).read().split("\n")):
         if not line.strip():

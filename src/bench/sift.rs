@@ -22,6 +22,8 @@ pub struct SiftBench {
     pub gap: usize,
     pub features: usize,
     pub ratio: f32,
+    pub contrast: f64,
+    pub upsample: bool,
     pub tolerance_px: f64,
 }
 
@@ -109,7 +111,12 @@ fn finish(mut s: SiftScore, times: &mut [f64], keypoints: usize) -> SiftScore {
 
 /// Our detector, descriptor and matcher (ratio test, mutual).
 pub fn run_ours(ds: &Dataset, b: &SiftBench) -> Result<SiftScore> {
-    let params = SiftParams { max_features: b.features, ..Default::default() };
+    let params = SiftParams {
+        max_features: b.features,
+        contrast_threshold: b.contrast,
+        upsample: b.upsample,
+        ..Default::default()
+    };
     let mut s = SiftScore::default();
     let mut times = Vec::new();
     let mut kp_total = 0;
