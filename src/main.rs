@@ -9,6 +9,12 @@ use matchfuse::datasets::{Dataset, Layout};
 use matchfuse::Error;
 use std::path::PathBuf;
 
+/// mimalloc keeps freed memory for reuse; glibc's malloc unmaps every large
+/// buffer on free, and page-faulting image-sized buffers back in cost half
+/// of SIFT's time (Cargo.toml).
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
 #[derive(Parser)]
 #[command(name = "matchfuse", version, about = "Offline RGB-D reconstruction around the 3DMatch descriptor", long_about = None)]
 struct Cli {

@@ -132,6 +132,32 @@ impl Plane {
     }
 }
 
+/// atan2(y, x) in radians, [−π, π], to about 2e-4 rad (a minimax
+/// polynomial on [0, 1] and octant folding; OpenCV's SIFT uses a similar
+/// approximation). A hot path of orientations and descriptors.
+#[inline]
+fn fast_atan2(y: f32, x: f32) -> f32 {
+    let (ax, ay) = (x.abs(), y.abs());
+    let (mn, mx) = (ax.min(ay), ax.max(ay));
+    if mx == 0.0 {
+        return 0.0;
+    }
+    let a = mn / mx;
+    let s = a * a;
+    let mut r = ((-0.046_496_475 * s + 0.159_314_22) * s - 0.327_622_77) * s * a + a;
+    if ay > ax {
+        r = std::f32::consts::FRAC_PI_2 - r;
+    }
+    if x < 0.0 {
+        r = std::f32::consts::PI - r;
+    }
+    if y < 0.0 {
+        -r
+    } else {
+        r
+    }
+}
+
 /// Mirror index into [0, n) (reflect-101, as OpenCV's default border).
 #[inline]
 fn reflect(i: isize, n: usize) -> usize {
@@ -161,24 +187,23 @@ pub fn blur(src: &Plane, sigma: f64) -> Plane {
     let k = gaussian_kernel(sigma);
     let r = (k.len() / 2) as isize;
     let mut tmp = vec![0f32; w * h];
-    tmp.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
-        let s = &src.data[y * w..(y + 1) * w];
-        for (x, out) in row.iter_mut().enumerate() {
-            let xi = x as isize;
-            let mut acc = 0f32;
-            if xi >= r && xi + r < w as isize {
-                let base = (xi - r) as usize;
-                for (kk, v) in k.iter().zip(&s[base..base + k.len()]) {
-                    acc += kk * v;
-                }
-            } else {
-                for (i, kk) in k.iter().enumerate() {
-                    acc += kk * s[reflect(xi + i as isize - r, w)];
+    // Rows: each padded (reflect-101) once, then one shifted multiply-add per
+    // tap over the whole row, which vectorises (a per-pixel dot product does not).
+    tmp.par_chunks_mut(w).enumerate().for_each_init(
+        || vec![0f32; w + 2 * r as usize],
+        |padded, (y, row)| {
+            let s = &src.data[y * w..(y + 1) * w];
+            for (i, p) in padded.iter_mut().enumerate() {
+                *p = s[reflect(i as isize - r, w)];
+            }
+            row.fill(0.0);
+            for (i, kk) in k.iter().enumerate() {
+                for (o, v) in row.iter_mut().zip(&padded[i..i + w]) {
+                    *o += kk * v;
                 }
             }
-            *out = acc;
-        }
-    });
+        },
+    );
     let mut data = vec![0f32; w * h];
     data.par_chunks_mut(w).enumerate().for_each(|(y, row)| {
         for (i, kk) in k.iter().enumerate() {
@@ -225,9 +250,18 @@ fn build_pyramid(img: &Plane, p: &SiftParams) -> (Vec<Octave>, i32) {
             break;
         }
         let mut gauss = vec![first];
+        let tb = std::time::Instant::now();
         for sig in &inc {
             let next = blur(gauss.last().unwrap(), *sig);
             gauss.push(next);
+        }
+        if crate::util::profiling() {
+            eprintln!(
+                "  octave {o}: {}x{} blurs {:.1} ms",
+                gauss[0].width,
+                gauss[0].height,
+                tb.elapsed().as_secs_f64() * 1e3
+            );
         }
         let dog: Vec<Plane> = gauss
             .windows(2)
@@ -385,30 +419,40 @@ fn orientations(img: &Plane, kp: &Keypoint, first_octave: i32) -> Vec<f32> {
     let cy = (kp.y as f64 / s).round() as isize;
     let mut hist = [0f64; ORI_BINS];
     let (w, h) = (img.width as isize, img.height as isize);
+    // exp(−(dx² + dy²)/2σ²) = g(dx)·g(dy).
+    let g: Vec<f32> = (-radius..=radius).map(|d| (((d * d) as f64) * expf).exp() as f32).collect();
+    let bins_per_rad = ORI_BINS as f32 / std::f32::consts::TAU;
     for dy in -radius..=radius {
         let y = cy + dy;
         if y <= 0 || y >= h - 1 {
             continue;
         }
+        let gy_w = g[(dy + radius) as usize];
+        let yu = y as usize;
+        let (row, up, down) = (
+            &img.data[yu * img.width..(yu + 1) * img.width],
+            &img.data[(yu - 1) * img.width..yu * img.width],
+            &img.data[(yu + 1) * img.width..(yu + 2) * img.width],
+        );
         for dx in -radius..=radius {
             let x = cx + dx;
             if x <= 0 || x >= w - 1 {
                 continue;
             }
-            let (xu, yu) = (x as usize, y as usize);
-            let gx = (img.at(xu + 1, yu) - img.at(xu - 1, yu)) as f64;
-            let gy = (img.at(xu, yu - 1) - img.at(xu, yu + 1)) as f64;
-            let wgt = (((dx * dx + dy * dy) as f64) * expf).exp();
+            let xu = x as usize;
+            let gx = row[xu + 1] - row[xu - 1];
+            let gy = up[xu] - down[xu];
+            let wgt = gy_w * g[(dx + radius) as usize];
             let mag = (gx * gx + gy * gy).sqrt();
-            let mut ang = gy.atan2(gx).to_degrees();
+            let mut ang = fast_atan2(gy, gx);
             if ang < 0.0 {
-                ang += 360.0;
+                ang += std::f32::consts::TAU;
             }
-            let mut bin = (ang * ORI_BINS as f64 / 360.0).round() as usize;
+            let mut bin = (ang * bins_per_rad).round() as usize;
             if bin >= ORI_BINS {
                 bin -= ORI_BINS;
             }
-            hist[bin] += wgt * mag;
+            hist[bin] += (wgt * mag) as f64;
         }
     }
     let n = ORI_BINS;
@@ -458,29 +502,47 @@ fn descriptor(img: &Plane, kp: &Keypoint, first_octave: i32, out: &mut [f32]) {
     let radius = ((hist_width * std::f64::consts::SQRT_2 * (D as f64 + 1.0) * 0.5).round() as isize)
         .min(((img.width * img.width + img.height * img.height) as f64).sqrt() as isize);
     let (cos_t, sin_t) = (cos_t / hist_width, sin_t / hist_width);
-    let mut hist = [0f64; (D + 2) * (D + 2) * (N_ORI + 2)];
+    let mut hist = [0f32; (D + 2) * (D + 2) * (N_ORI + 2)];
     let (w, h) = (img.width as isize, img.height as isize);
+    // The rotation keeps the norm: exp((c_rot² + r_rot²)·s) = g(i)·g(j).
+    let hw2 = 1.0 / (hist_width * hist_width);
+    let g: Vec<f32> = (-radius..=radius).map(|d| (((d * d) as f64) * hw2 * exp_scale).exp() as f32).collect();
+    let (cos_t, sin_t) = (cos_t as f32, sin_t as f32);
+    let (kang, bpr) = (kp.angle, bins_per_rad as f32);
+    let half = D as f32 / 2.0 - 0.5;
     for i in -radius..=radius {
+        let y = cy + i;
+        if y <= 0 || y >= h - 1 {
+            continue;
+        }
+        let yu = y as usize;
+        let (row, up, down) = (
+            &img.data[yu * img.width..(yu + 1) * img.width],
+            &img.data[(yu - 1) * img.width..yu * img.width],
+            &img.data[(yu + 1) * img.width..(yu + 2) * img.width],
+        );
+        let gi = g[(i + radius) as usize];
         for j in -radius..=radius {
             // Rotate into the keypoint frame (y up: rows grow downwards, so flip i).
-            let c_rot = j as f64 * cos_t - i as f64 * sin_t;
-            let r_rot = j as f64 * sin_t + i as f64 * cos_t;
-            let rbin = r_rot + D as f64 / 2.0 - 0.5;
-            let cbin = c_rot + D as f64 / 2.0 - 0.5;
-            if rbin <= -1.0 || rbin >= D as f64 || cbin <= -1.0 || cbin >= D as f64 {
+            let (jf, if_) = (j as f32, i as f32);
+            let c_rot = jf * cos_t - if_ * sin_t;
+            let r_rot = jf * sin_t + if_ * cos_t;
+            let rbin = r_rot + half;
+            let cbin = c_rot + half;
+            if rbin <= -1.0 || rbin >= D as f32 || cbin <= -1.0 || cbin >= D as f32 {
                 continue;
             }
-            let (y, x) = (cy + i, cx + j);
-            if y <= 0 || y >= h - 1 || x <= 0 || x >= w - 1 {
+            let x = cx + j;
+            if x <= 0 || x >= w - 1 {
                 continue;
             }
-            let (xu, yu) = (x as usize, y as usize);
-            let gx = (img.at(xu + 1, yu) - img.at(xu - 1, yu)) as f64;
-            let gy = (img.at(xu, yu - 1) - img.at(xu, yu + 1)) as f64;
-            let mut ang = gy.atan2(gx) - kp.angle as f64;
-            ang = ang.rem_euclid(std::f64::consts::TAU);
-            let obin = ang * bins_per_rad;
-            let mag = (gx * gx + gy * gy).sqrt() * ((c_rot * c_rot + r_rot * r_rot) * exp_scale).exp();
+            let xu = x as usize;
+            let gx = row[xu + 1] - row[xu - 1];
+            let gy = up[xu] - down[xu];
+            let mut ang = fast_atan2(gy, gx) - kang;
+            ang = ang.rem_euclid(std::f32::consts::TAU);
+            let obin = ang * bpr;
+            let mag = (gx * gx + gy * gy).sqrt() * gi * g[(j + radius) as usize];
             let (r0, c0, o0) = (rbin.floor(), cbin.floor(), obin.floor());
             let (fr, fc, fo) = (rbin - r0, cbin - c0, obin - o0);
             let (r0, c0) = (r0 as isize, c0 as isize);
@@ -493,11 +555,11 @@ fn descriptor(img: &Plane, kp: &Keypoint, first_octave: i32, out: &mut [f32]) {
             }
             for (dr, wr) in [(0, 1.0 - fr), (1, fr)] {
                 for (dc, wc) in [(0, 1.0 - fc), (1, fc)] {
-                    for (dob, wo) in [(0, 1.0 - fo), (1, fo)] {
-                        let idx = (((r0 + 1 + dr) as usize * (D + 2)) + (c0 + 1 + dc) as usize) * (N_ORI + 2)
-                            + (o0 + dob) as usize;
-                        hist[idx] += mag * wr * wc * wo;
-                    }
+                    let v = mag * wr * wc;
+                    let base =
+                        (((r0 + 1 + dr) as usize * (D + 2)) + (c0 + 1 + dc) as usize) * (N_ORI + 2) + o0 as usize;
+                    hist[base] += v * (1.0 - fo);
+                    hist[base + 1] += v * fo;
                 }
             }
         }
@@ -509,7 +571,7 @@ fn descriptor(img: &Plane, kp: &Keypoint, first_octave: i32, out: &mut [f32]) {
             hist[base] += hist[base + N_ORI];
             hist[base + 1] += hist[base + N_ORI + 1];
             for o in 0..N_ORI {
-                out[(r * D + c) * N_ORI + o] = hist[base + o] as f32;
+                out[(r * D + c) * N_ORI + o] = hist[base + o];
             }
         }
     }
@@ -526,13 +588,17 @@ fn descriptor(img: &Plane, kp: &Keypoint, first_octave: i32, out: &mut [f32]) {
 
 /// Detect keypoints and compute their descriptors.
 pub fn detect_and_describe(img: &Plane, p: &SiftParams) -> SiftFeatures {
+    let t0 = std::time::Instant::now();
     let (octaves, first_octave) = build_pyramid(img, p);
+    let t1 = std::time::Instant::now();
     let s = p.octave_layers;
     let jobs: Vec<(usize, usize)> = (0..octaves.len()).flat_map(|o| (1..=s).map(move |l| (o, l))).collect();
     let mut kps: Vec<Keypoint> =
         jobs.par_iter().flat_map_iter(|&(o, l)| detect_layer(&octaves[o], o, first_octave, l, p)).collect();
     // Strongest first (stable, so equal responses keep detection order).
     kps.sort_by(|a, b| b.response.total_cmp(&a.response));
+    let n_detected = kps.len();
+    let t2 = std::time::Instant::now();
     let oriented: Vec<Keypoint> = kps
         .par_iter()
         .flat_map_iter(|k| {
@@ -540,6 +606,7 @@ pub fn detect_and_describe(img: &Plane, p: &SiftParams) -> SiftFeatures {
             orientations(img, k, first_octave).into_iter().map(move |a| Keypoint { angle: a, ..*k })
         })
         .collect();
+    let t3 = std::time::Instant::now();
     let mut keypoints = oriented;
     if p.max_features > 0 && keypoints.len() > p.max_features {
         keypoints.truncate(p.max_features);
@@ -548,6 +615,17 @@ pub fn detect_and_describe(img: &Plane, p: &SiftParams) -> SiftFeatures {
     descriptors.par_chunks_mut(DESCRIPTOR_DIM).zip(keypoints.par_iter()).for_each(|(d, k)| {
         descriptor(&octaves[k.octave as usize].gauss[k.layer], k, first_octave, d);
     });
+    if crate::util::profiling() {
+        eprintln!(
+            "sift: pyramid {:.1} ms, detect {:.1} ms ({} extrema), orientations {:.1} ms, descriptors {:.1} ms ({})",
+            (t1 - t0).as_secs_f64() * 1e3,
+            (t2 - t1).as_secs_f64() * 1e3,
+            n_detected,
+            (t3 - t2).as_secs_f64() * 1e3,
+            t3.elapsed().as_secs_f64() * 1e3,
+            keypoints.len()
+        );
+    }
     SiftFeatures { keypoints, descriptors }
 }
 
@@ -660,6 +738,21 @@ mod tests {
             }
         }
         Plane { width: w, height: h, data }
+    }
+
+    #[test]
+    fn fast_atan2_is_within_3e4_rad_everywhere() {
+        let mut worst = 0f64;
+        for k in 0..3600 {
+            let t = k as f64 * std::f64::consts::TAU / 3600.0 - std::f64::consts::PI;
+            for r in [1e-3, 0.5, 7.0] {
+                let (y, x) = ((r * t.sin()) as f32, (r * t.cos()) as f32);
+                let e = (fast_atan2(y, x) as f64 - (y as f64).atan2(x as f64)).abs();
+                worst = worst.max(e.min(std::f64::consts::TAU - e));
+            }
+        }
+        assert!(worst < 3e-4, "worst error {worst}");
+        assert_eq!(fast_atan2(0.0, 0.0), 0.0);
     }
 
     #[test]
