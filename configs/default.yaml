@@ -54,11 +54,11 @@ ba:                       # bundle adjustment of fragment poses and landmarks
   kernel_scale: 3.0       # in sigma units
   max_iterations: 50
   reject_edge_m: 0.05     # pair edges with a larger median residual are rejected, worst first
-  max_rejections: 10
+  max_rejections: 50
   odometry: true          # tracking links between consecutive fragments as constraints
   odometry_sigma_m: 0.02
   odometry_points: 20
-  odometry_init_weight: 2  # an odometry link against a pair edge (1) in the global initialisation
+  odometry_init_weight: 2  # an odometry link in the global initialisation; a pair edge weighs inliers/50 (at most 4)
 global:                   # the final TSDF
   voxel_size_m: 0.01
   truncation_m: 0.04

@@ -195,7 +195,7 @@ pub struct BaConfig {
     pub max_iterations: usize,
     /// A pair edge whose median correspondence residual after BA exceeds this is rejected (metres; the worst one per round). Default 0.05.
     pub reject_edge_m: f64,
-    /// Rounds of edge rejection at most. Default 10.
+    /// Rounds of edge rejection at most. Default 50.
     pub max_rejections: usize,
     /// Use the tracking link between consecutive fragments as constraints. Default true.
     pub odometry: bool,
@@ -215,7 +215,7 @@ impl Default for BaConfig {
             kernel_scale: 3.0,
             max_iterations: 50,
             reject_edge_m: 0.05,
-            max_rejections: 10,
+            max_rejections: 50,
             odometry: true,
             odometry_sigma_m: 0.02,
             odometry_points: 20,

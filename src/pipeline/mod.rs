@@ -540,6 +540,13 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         metrics.seconds,
         report_path.display()
     );
+    let unconnected: Vec<u64> =
+        ba_section["unconnected"].as_array().map(|v| v.iter().filter_map(|x| x.as_u64()).collect()).unwrap_or_default();
+    if !unconnected.is_empty() {
+        line.push_str(&format!(
+            "; fragments {unconnected:?} are linked to fragment 0 by no verified pair or odometry (placed by chaining: the trajectory error across them is not meaningful)"
+        ));
+    }
     if let (Some(a), Some(m)) = (metrics.ate_rmse_m, metrics.mesh_accuracy_median_m) {
         let ok = a <= 0.02 && m <= 0.01;
         line.push_str(if ok {

@@ -216,6 +216,10 @@ fn build_problem(
 
 /// Starting poses: the odometry chain, or global averaging over the pair
 /// edges and links (fragments it cannot reach are chained from the previous one).
+/// Inliers for a pair edge of weight 1 in the global initialisation, and the largest weight.
+const EDGE_WEIGHT_INLIERS: f64 = 50.0;
+const EDGE_WEIGHT_MAX: f64 = 4.0;
+
 fn start_poses(
     n: usize,
     odometry: &[Isometry3<f64>],
@@ -225,7 +229,14 @@ fn start_poses(
 ) -> Result<(Vec<Isometry3<f64>>, Option<InitSummary>, Vec<usize>), String> {
     let mut edges: Vec<RelativeEdge> = pairs
         .iter()
-        .map(|p| RelativeEdge { i: p.a, j: p.b, relative: from_array(&p.transform), weight: 1.0 })
+        // A pair's vote grows with its support: a few dozen inliers (the level a wrong
+        // registration on flat walls reaches) weigh less than one odometry link.
+        .map(|p| RelativeEdge {
+            i: p.a,
+            j: p.b,
+            relative: from_array(&p.transform),
+            weight: (p.correspondences.len() as f64 / EDGE_WEIGHT_INLIERS).min(EDGE_WEIGHT_MAX),
+        })
         .collect();
     if cfg.odometry {
         for (k, l) in links.iter().enumerate() {
