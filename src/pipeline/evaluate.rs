@@ -30,7 +30,13 @@ pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError>
     }
     let a: Vec<Vector3<f64>> = est.iter().map(|p| p.translation.vector).collect();
     let b: Vec<Vector3<f64>> = truth.iter().map(|p| p.translation.vector).collect();
-    let align = kabsch(&a, &b)?;
+    // A degenerate estimate (fewer than three distinct positions, e.g. every
+    // frame but the first failed to track) has no unique rotation: align the
+    // centroids only.
+    let align = kabsch(&a, &b).unwrap_or_else(|| {
+        let c = |v: &[Vector3<f64>]| v.iter().sum::<Vector3<f64>>() / v.len() as f64;
+        nalgebra::Isometry3::from_parts((c(&b) - c(&a)).into(), nalgebra::UnitQuaternion::identity())
+    });
     let errs: Vec<f64> =
         a.iter().zip(&b).map(|(x, y)| (align * nalgebra::Point3::from(*x)).coords - y).map(|d| d.norm()).collect();
     let ate = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
@@ -155,6 +161,16 @@ pub fn mesh_error(
 mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn a_degenerate_estimate_is_scored_by_its_centroid() {
+        let truth: Vec<Pose> = (0..4).map(|i| Pose::translation(0.1 * i as f64, 0.0, 0.0)).collect();
+        let stuck = vec![Pose::translation(5.0, 5.0, 5.0); 4];
+        let e = trajectory_error(&stuck, &truth).unwrap();
+        // Truth x = 0, 0.1, 0.2, 0.3 about its centroid 0.15.
+        let expect = ((0.15f64.powi(2) * 2.0 + 0.05f64.powi(2) * 2.0) / 4.0).sqrt();
+        assert!((e.ate_rmse_m - expect).abs() < 1e-12, "{e:?}");
+    }
 
     #[test]
     fn ate_is_zero_up_to_a_rigid_motion_and_sees_noise() {

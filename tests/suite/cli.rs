@@ -19,13 +19,16 @@ fn run_synthesises_ingests_and_reports() {
     std::fs::write(tmp.path().join("s.yaml"), SMALL_SCENE).unwrap();
     let o = matchfuse(&["run", "s.yaml"], tmp.path());
     assert_eq!(o.code, 0, "{}", o.stderr);
-    assert!(o.stdout.contains("small: 12 frames"), "{}", o.stdout);
+    assert!(o.stdout.contains("small [both]: 12 frames"), "{}", o.stdout);
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(tmp.path().join("out/report.json")).unwrap()).unwrap();
     assert_eq!(report["frames"], 12);
     assert_eq!(report["source"]["layout"], "3dmatch");
     assert!(report["stages"].as_array().unwrap().iter().any(|s| s["name"] == "ingest"));
     assert!(report["depth"]["median_m"].as_f64().unwrap() > 0.5);
+    // A synthetic scene has the truth: the trajectory is scored even when tracking
+    // fails on most of these 12 widely spaced frames.
+    assert!(report["trajectory"]["ate_rmse_m"].as_f64().is_some(), "{}", report["trajectory"]);
     // A second run reuses the synthesised sequence.
     let o2 = matchfuse(&["run", "s.yaml"], tmp.path());
     assert_eq!(o2.code, 0);
