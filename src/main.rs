@@ -53,7 +53,7 @@ enum Command {
         /// Levenberg–Marquardt iterations at most
         #[arg(long, default_value_t = 50)]
         iterations: usize,
-        /// Write the solved poses (TUM-like text: index tx ty tz qx qy qz qw)
+        /// Write the solved poses (TUM text, the pose index as timestamp: index tx ty tz qx qy qz qw)
         #[arg(long)]
         out: Option<PathBuf>,
     },
@@ -403,28 +403,17 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let params = ba::BaParams { kernel, kernel_scale, max_iterations: iterations, ..Default::default() };
             let s = ba::solve(&mut p, &params).map_err(Error::Internal)?;
             if let Some(out) = out {
-                matchfuse::util::atomic::write_file(&out, |w| {
-                    for (i, pose) in p.poses.iter().enumerate() {
-                        let t = pose.translation.vector;
-                        let q = pose.rotation.quaternion();
-                        writeln!(
-                            w,
-                            "{i} {:.12} {:.12} {:.12} {:.12} {:.12} {:.12} {:.12}",
-                            t.x, t.y, t.z, q.i, q.j, q.k, q.w
-                        )
-                        .map_err(|e| Error::io(&out, e))?;
-                    }
-                    Ok(())
-                })?;
+                use matchfuse::io::trajectory::{write_tum, Stamped};
+                let stamped: Vec<Stamped> =
+                    p.poses.iter().enumerate().map(|(i, &pose)| Stamped { timestamp: i as f64, pose }).collect();
+                matchfuse::util::atomic::write_file(&out, |w| write_tum(w, &stamped).map_err(|e| Error::io(&out, e)))?;
             }
             println!("{}", serde_json::to_string(&s)?);
         }
         Command::Fragments { scene } => {
             let scene = config::load_scene(&scene)?;
             if let Source::Synthetic { spec, dir } = &scene.source {
-                if !matchfuse::synth::is_synthesized(spec, dir) {
-                    matchfuse::synth::synthesize(spec, dir)?;
-                }
+                matchfuse::synth::ensure(spec, dir)?;
             }
             let ds = matchfuse::stages::ingest::open_dataset(&scene)?;
             let r = matchfuse::stages::fragments::run(&scene, &ds)?;
@@ -811,9 +800,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 use matchfuse::bench::sift as bs;
                 let scene = config::load_scene(&scene)?;
                 if let Source::Synthetic { spec, dir } = &scene.source {
-                    if !matchfuse::synth::is_synthesized(spec, dir) {
-                        matchfuse::synth::synthesize(spec, dir)?;
-                    }
+                    matchfuse::synth::ensure(spec, dir)?;
                 }
                 let ds = matchfuse::stages::ingest::open_dataset(&scene)?;
                 let b = bs::SiftBench { pairs, gap, features, ratio, contrast, upsample, tolerance_px: tolerance };

@@ -623,8 +623,7 @@ pub fn synthetic_problem(poses: usize, landmarks: usize, per_landmark: usize, se
     }
     for (i, pose) in p.poses.iter_mut().enumerate() {
         if i > 0 {
-            let d = Vector6::new(rng.normal(), rng.normal(), rng.normal(), rng.normal(), rng.normal(), rng.normal());
-            let d = Vector6::new(d[0] * 0.03, d[1] * 0.03, d[2] * 0.03, d[3] * 0.03, d[4] * 0.03, d[5] * 0.03);
+            let d = Vector6::from_fn(|_, _| rng.normal()) * 0.03;
             *pose = apply_increment(pose, &d);
         }
     }

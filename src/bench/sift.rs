@@ -9,8 +9,9 @@
 //! keypoints and matches (`--external DIR`, as tools/bench_sift writes them
 //! for OpenCV), so both are judged identically.
 
-use crate::datasets::Dataset;
+use crate::datasets::{Dataset, Frame};
 use crate::error::{Error, Result};
+use crate::geometry::Intrinsics;
 use crate::sift::{detect_and_describe, match_features, Plane, SiftParams};
 use nalgebra::{Point3, Vector2};
 use serde::Serialize;
@@ -38,6 +39,43 @@ pub struct SiftScore {
     pub recall: f64,
     /// Median detect + describe time per image (ms).
     pub ms_per_image: f64,
+    /// Keypoints over all images so far (for `keypoints_per_image`).
+    #[serde(skip)]
+    keypoints: usize,
+}
+
+impl SiftScore {
+    /// Add one pair's keypoints and matches: a match is correct when A's
+    /// keypoint lands within `tol` px of B's; a keypoint of A is repeatable
+    /// when some keypoint of B lies that close to where it lands.
+    fn add(
+        &mut self,
+        k: &Intrinsics,
+        (fa, fb): (&Frame, &Frame),
+        ka: &[Vector2<f64>],
+        kb: &[Vector2<f64>],
+        matches: &[(usize, usize)],
+        tol: f64,
+    ) -> Result<()> {
+        let proj = project_all(k, fa, fb, ka)?;
+        let tol2 = tol * tol;
+        self.pairs += 1;
+        self.keypoints += ka.len() + kb.len();
+        self.matches += matches.len();
+        self.repeatable +=
+            proj.iter().filter(|p| p.is_some_and(|p| kb.iter().any(|q| (q - p).norm_squared() <= tol2))).count();
+        self.correct +=
+            matches.iter().filter(|&&(i, j)| proj[i].is_some_and(|p| (kb[j] - p).norm_squared() <= tol2)).count();
+        Ok(())
+    }
+
+    fn finish(mut self, times: &mut [f64]) -> SiftScore {
+        self.precision = self.correct as f64 / self.matches.max(1) as f64;
+        self.recall = self.correct as f64 / self.repeatable.max(1) as f64;
+        self.keypoints_per_image = self.keypoints as f64 / (2 * self.pairs).max(1) as f64;
+        self.ms_per_image = crate::stages::fuse::median(times);
+        self
+    }
 }
 
 /// Frame pairs of the benchmark.
@@ -51,14 +89,11 @@ pub fn pairs(ds: &Dataset, b: &SiftBench) -> Vec<(usize, usize)> {
 }
 
 /// Where each keypoint of A lands in B (None: invalid depth or outside B).
-fn project_all(ds: &Dataset, a: usize, bidx: usize, kps: &[Vector2<f64>]) -> Result<Vec<Option<Vector2<f64>>>> {
-    let fa = ds.read_frame(a)?;
-    let fb = ds.read_frame(bidx)?;
+fn project_all(k: &Intrinsics, fa: &Frame, fb: &Frame, kps: &[Vector2<f64>]) -> Result<Vec<Option<Vector2<f64>>>> {
     let (Some(pa), Some(pb)) = (fa.world_from_camera, fb.world_from_camera) else {
         return Err(Error::Usage("bench sift needs a dataset with poses for every frame".into()));
     };
     let b_from_a = pb.inverse() * pa;
-    let k = &ds.intrinsics;
     let w = k.width as usize;
     Ok(kps
         .iter()
@@ -84,31 +119,6 @@ fn project_all(ds: &Dataset, a: usize, bidx: usize, kps: &[Vector2<f64>]) -> Res
         .collect())
 }
 
-/// Score one pair's keypoints and matches.
-pub fn score_pair(
-    ds: &Dataset,
-    (a, b): (usize, usize),
-    ka: &[Vector2<f64>],
-    kb: &[Vector2<f64>],
-    matches: &[(usize, usize)],
-    tol: f64,
-) -> Result<(usize, usize, usize)> {
-    let proj = project_all(ds, a, b, ka)?;
-    let tol2 = tol * tol;
-    let repeatable =
-        proj.iter().filter(|p| p.is_some_and(|p| kb.iter().any(|q| (q - p).norm_squared() <= tol2))).count();
-    let correct = matches.iter().filter(|&&(i, j)| proj[i].is_some_and(|p| (kb[j] - p).norm_squared() <= tol2)).count();
-    Ok((matches.len(), correct, repeatable))
-}
-
-fn finish(mut s: SiftScore, times: &mut [f64], keypoints: usize) -> SiftScore {
-    s.precision = s.correct as f64 / s.matches.max(1) as f64;
-    s.recall = s.correct as f64 / s.repeatable.max(1) as f64;
-    s.keypoints_per_image = keypoints as f64 / (2 * s.pairs).max(1) as f64;
-    s.ms_per_image = crate::stages::fuse::median(times);
-    s
-}
-
 /// Our detector, descriptor and matcher (ratio test, mutual).
 pub fn run_ours(ds: &Dataset, b: &SiftBench) -> Result<SiftScore> {
     let params = SiftParams {
@@ -119,11 +129,10 @@ pub fn run_ours(ds: &Dataset, b: &SiftBench) -> Result<SiftScore> {
     };
     let mut s = SiftScore::default();
     let mut times = Vec::new();
-    let mut kp_total = 0;
     for (a, c) in pairs(ds, b) {
+        let frames = [ds.read_frame(a)?, ds.read_frame(c)?];
         let mut feats = Vec::new();
-        for i in [a, c] {
-            let f = ds.read_frame(i)?;
+        for f in &frames {
             let t = Instant::now();
             let img = Plane::from_rgb(f.width as usize, f.height as usize, &f.color);
             feats.push(detect_and_describe(&img, &params));
@@ -132,14 +141,9 @@ pub fn run_ours(ds: &Dataset, b: &SiftBench) -> Result<SiftScore> {
         let m = match_features(&feats[0], &feats[1], b.ratio, true);
         let ka: Vec<Vector2<f64>> = feats[0].keypoints.iter().map(|k| Vector2::new(k.x as f64, k.y as f64)).collect();
         let kb: Vec<Vector2<f64>> = feats[1].keypoints.iter().map(|k| Vector2::new(k.x as f64, k.y as f64)).collect();
-        kp_total += ka.len() + kb.len();
-        let (n, c, r) = score_pair(ds, (a, c), &ka, &kb, &m, b.tolerance_px)?;
-        s.pairs += 1;
-        s.matches += n;
-        s.correct += c;
-        s.repeatable += r;
+        s.add(&ds.intrinsics, (&frames[0], &frames[1]), &ka, &kb, &m, b.tolerance_px)?;
     }
-    Ok(finish(s, &mut times, kp_total))
+    Ok(s.finish(&mut times))
 }
 
 /// Score an external detector: `DIR/pair_K.txt` per pair with lines
@@ -147,7 +151,6 @@ pub fn run_ours(ds: &Dataset, b: &SiftBench) -> Result<SiftScore> {
 /// `DIR/times.txt` with one detect+describe time per image in ms.
 pub fn run_external(ds: &Dataset, b: &SiftBench, dir: &Path) -> Result<SiftScore> {
     let mut s = SiftScore::default();
-    let mut kp_total = 0;
     for (k, (a, c)) in pairs(ds, b).into_iter().enumerate() {
         let path = dir.join(format!("pair_{k}.txt"));
         let text = crate::io::text::read_text(&path)?;
@@ -177,19 +180,14 @@ pub fn run_external(ds: &Dataset, b: &SiftBench, dir: &Path) -> Result<SiftScore
         if m.iter().any(|&(i, j)| i >= ka.len() || j >= kb.len()) {
             return Err(Error::input(&path, "a match refers to a keypoint that is not listed"));
         }
-        kp_total += ka.len() + kb.len();
-        let (n, cc, r) = score_pair(ds, (a, c), &ka, &kb, &m, b.tolerance_px)?;
-        s.pairs += 1;
-        s.matches += n;
-        s.correct += cc;
-        s.repeatable += r;
+        s.add(&ds.intrinsics, (&ds.read_frame(a)?, &ds.read_frame(c)?), &ka, &kb, &m, b.tolerance_px)?;
     }
     let tpath = dir.join("times.txt");
     let mut times: Vec<f64> = crate::io::text::read_text(&tpath)?
         .split_whitespace()
         .map(|t| t.parse::<f64>().map_err(|_| Error::input(&tpath, format!("`{t}` is not a time in ms"))))
         .collect::<Result<_>>()?;
-    Ok(finish(s, &mut times, kp_total))
+    Ok(s.finish(&mut times))
 }
 
 /// The image pairs as text (`colour_a colour_b` per line) for the external tool.

@@ -80,10 +80,7 @@ pub fn gt_fragments(scene: &Scene) -> Result<Vec<Fragment>> {
         format!("{:?}\n{:?}\n{:?}\n{:?}\n", scene.source, scene.frames, scene.intrinsics, scene.pipeline.fragment);
     let mut stale = std::fs::read_to_string(&stamp_path).ok().as_deref() != Some(stamp.as_str());
     if let Source::Synthetic { spec, dir } = &scene.source {
-        if !crate::synth::is_synthesized(spec, dir) {
-            crate::synth::synthesize(spec, dir)?;
-            stale = true;
-        }
+        stale |= crate::synth::ensure(spec, dir)?.is_some();
     }
     if stale || !dir.join("fragments.log").is_file() {
         let mut s = scene.clone();

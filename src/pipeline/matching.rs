@@ -213,20 +213,18 @@ fn verify(
     ModalityResult { matches: pa.len(), inliers, trials: r.trials, overlap, verified, transform: to_array(&model) }
 }
 
-/// Matches `(i, j)` with `‖a_i − T b_j‖ ≤ threshold`.
-fn count_inliers(
-    fa: &FragmentFeatures,
-    fb: &FragmentFeatures,
-    m: &[(u32, u32)],
-    t: &Isometry3<f64>,
+/// The matches `(i, j)` with `‖a_i − T b_j‖ ≤ threshold`.
+fn inliers<'a>(
+    fa: &'a FragmentFeatures,
+    fb: &'a FragmentFeatures,
+    m: &'a [(u32, u32)],
+    t: &'a Isometry3<f64>,
     threshold: f64,
-) -> usize {
+) -> impl Iterator<Item = (u32, u32)> + 'a {
     let thr2 = threshold * threshold;
-    m.iter()
-        .filter(|&&(i, j)| {
-            (fa.point(i as usize) - (t * Point3::from(fb.point(j as usize))).coords).norm_squared() <= thr2
-        })
-        .count()
+    m.iter().copied().filter(move |&(i, j)| {
+        (fa.point(i as usize) - (t * Point3::from(fb.point(j as usize))).coords).norm_squared() <= thr2
+    })
 }
 
 fn agree(x: &Isometry3<f64>, y: &Isometry3<f64>, cfg: &MatchingConfig) -> bool {
@@ -309,8 +307,8 @@ pub fn register_pair(
                 let (ga, gb) = (fa.geometry.as_ref().unwrap(), fb.geometry.as_ref().unwrap());
                 let (ca, cb) = (fa.colour.as_ref().unwrap(), fb.colour.as_ref().unwrap());
                 let support = |t: &Isometry3<f64>| {
-                    let g = count_inliers(ga, gb, gm, t, cfg.geometry_threshold_m) as f64 / g.inliers.max(1) as f64;
-                    let c = count_inliers(ca, cb, cm, t, cfg.colour_threshold_m) as f64 / c.inliers.max(1) as f64;
+                    let g = inliers(ga, gb, gm, t, cfg.geometry_threshold_m).count() as f64 / g.inliers.max(1) as f64;
+                    let c = inliers(ca, cb, cm, t, cfg.colour_threshold_m).count() as f64 / c.inliers.max(1) as f64;
                     g.min(1.0) + c.min(1.0)
                 };
                 if support(&tg) > support(&tc) {
@@ -328,23 +326,17 @@ pub fn register_pair(
         let use_col = cv && (kept == "colour" || kept == "both" || kept == "conflict:colour");
         if use_geo {
             let (ga, gb) = (fa.geometry.as_ref().unwrap(), fb.geometry.as_ref().unwrap());
-            let thr2 = cfg.geometry_threshold_m.powi(2);
-            for &(i, j) in &geo.as_ref().unwrap().1 {
-                let r = ga.point(i as usize) - (transform * Point3::from(gb.point(j as usize))).coords;
-                if r.norm_squared() <= thr2 {
-                    correspondences.push(Correspondence { source: 0, a: i, b: j });
-                }
-            }
+            correspondences.extend(
+                inliers(ga, gb, &geo.as_ref().unwrap().1, &transform, cfg.geometry_threshold_m)
+                    .map(|(a, b)| Correspondence { source: 0, a, b }),
+            );
         }
         if use_col {
             let (ca, cb) = (fa.colour.as_ref().unwrap(), fb.colour.as_ref().unwrap());
-            let thr2 = cfg.colour_threshold_m.powi(2);
-            for &(i, j) in &col.as_ref().unwrap().1 {
-                let r = ca.point(i as usize) - (transform * Point3::from(cb.point(j as usize))).coords;
-                if r.norm_squared() <= thr2 {
-                    correspondences.push(Correspondence { source: 1, a: i, b: j });
-                }
-            }
+            correspondences.extend(
+                inliers(ca, cb, &col.as_ref().unwrap().1, &transform, cfg.colour_threshold_m)
+                    .map(|(a, b)| Correspondence { source: 1, a, b }),
+            );
         }
     }
     PairRecord {

@@ -22,7 +22,7 @@ use crate::config::{Scene, Source};
 use crate::datasets::Dataset;
 use crate::error::{Error, Result};
 use crate::geometry::Pose;
-use crate::io::trajectory::{read_log, write_log, write_tum, LogEntry, Stamped};
+use crate::io::trajectory::{log_to_trajectory, read_log, trajectory_to_log, write_log, write_tum, LogEntry, Stamped};
 use crate::report::Report;
 use crate::util::atomic::{write_bytes, write_file};
 use indicatif::ParallelProgressIterator;
@@ -134,8 +134,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     // synth
     if let Source::Synthetic { spec, dir } = &scene.source {
         let t = Instant::now();
-        if !crate::synth::is_synthesized(spec, dir) {
-            let s = crate::synth::synthesize(spec, dir)?;
+        if let Some(s) = crate::synth::ensure(spec, dir)? {
             eprintln!(
                 "synth: {} frames in {:.1} s ({:.1} frames/s) -> {}",
                 s.frames,
@@ -371,13 +370,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         std::slice::from_ref(&opt_path),
     ) {
         Some(v) => {
-            let poses = read_log(&opt_path)?
-                .iter()
-                .map(|e| {
-                    crate::geometry::pose::pose_from_matrix(&e.matrix)
-                        .map_err(|err| Error::input(&opt_path, err.to_string()))
-                })
-                .collect::<Result<_>>()?;
+            let poses = log_to_trajectory(&read_log(&opt_path)?, &opt_path)?;
             timed(&mut report, "ba", true, t, (poses, v))
         }
         None => {
@@ -410,12 +403,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                     "rejected_edges": { rep.init.clone(): rep.rejected.len(), alt_rep.init.clone(): alt_rep.rejected.len() },
                 });
             }
-            let entries: Vec<LogEntry> = poses
-                .iter()
-                .enumerate()
-                .map(|(k, p)| LogEntry { i: k, j: k, n: n_frag, matrix: p.to_homogeneous() })
-                .collect();
-            write_file(&opt_path, |w| write_log(w, &entries).map_err(|e| Error::io(&opt_path, e)))?;
+            write_file(&opt_path, |w| write_log(w, &trajectory_to_log(&poses)).map_err(|e| Error::io(&opt_path, e)))?;
             write_bytes(&result_dir.join("ba.json"), serde_json::to_string_pretty(&v).expect("json").as_bytes())?;
             rcache.mark("ba", &key_ba, &v)?;
             if let Some(r) = rep.rounds.last() {
@@ -434,9 +422,9 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let mut frames: Vec<usize> = Vec::new();
     let mut frame_poses: Vec<Pose> = Vec::new();
     for (k, base) in poses.iter().enumerate() {
-        for e in read_log(&frag_dir.join(format!("fragment_{k}.log")))? {
-            let local = crate::geometry::pose::pose_from_matrix(&e.matrix)
-                .map_err(|err| Error::input(&frag_dir.join(format!("fragment_{k}.log")), err.to_string()))?;
+        let path = frag_dir.join(format!("fragment_{k}.log"));
+        let log = read_log(&path)?;
+        for (e, local) in log.iter().zip(log_to_trajectory(&log, &path)?) {
             if frames.last().is_some_and(|&f| f >= e.i) {
                 continue; // shared with the previous fragment
             }
@@ -466,11 +454,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         candidate_pairs: records.len(),
         ..Default::default()
     };
-    let truth: Option<Vec<Pose>> = if ds.has_poses() {
-        Some(frames.iter().map(|&i| ds.read_frame(i).map(|f| f.world_from_camera.unwrap())).collect::<Result<_>>()?)
-    } else {
-        None
-    };
+    let truth = given_poses(&ds, &frames)?;
     let traj = truth.as_ref().and_then(|t| evaluate::trajectory_error(&frame_poses, t));
     metrics.ate_rmse_m = traj.as_ref().map(|t| t.ate_rmse_m);
     metrics.rpe_trans_m = traj.as_ref().map(|t| t.rpe_trans_m);
@@ -570,10 +554,16 @@ fn load_network(scene: &Scene) -> Result<crate::nn::Network> {
 
 fn read_bases(frag_dir: &Path) -> Result<Vec<Pose>> {
     let path = frag_dir.join("fragments.log");
-    read_log(&path)?
-        .iter()
-        .map(|e| crate::geometry::pose::pose_from_matrix(&e.matrix).map_err(|err| Error::input(&path, err.to_string())))
-        .collect()
+    log_to_trajectory(&read_log(&path)?, &path)
+}
+
+/// The dataset's poses of `frames` (read without decoding the images), or
+/// None when the dataset has no poses or some frame lacks one.
+fn given_poses(ds: &Dataset, frames: &[usize]) -> Result<Option<Vec<Pose>>> {
+    if !ds.has_poses() {
+        return Ok(None);
+    }
+    frames.iter().map(|&i| ds.pose(i)).collect()
 }
 
 fn read_pairs(path: &Path) -> Result<Vec<PairRecord>> {
@@ -588,16 +578,12 @@ fn read_mesh_file(path: &Path) -> Result<crate::io::ply::Mesh> {
 
 /// True world_from_fragment of each fragment (its first frame's given pose).
 fn fragment_truth(ds: &Dataset, frag_dir: &Path, n: usize) -> Result<Option<Vec<Pose>>> {
-    if !ds.has_poses() {
-        return Ok(None);
-    }
-    let mut out = Vec::with_capacity(n);
+    let mut firsts = Vec::with_capacity(n);
     for k in 0..n {
-        let log = read_log(&frag_dir.join(format!("fragment_{k}.log")))?;
-        let first = log.first().ok_or_else(|| Error::input(&frag_dir.join(format!("fragment_{k}.log")), "empty"))?;
-        out.push(ds.read_frame(first.i)?.world_from_camera.expect("has poses"));
+        let path = frag_dir.join(format!("fragment_{k}.log"));
+        firsts.push(read_log(&path)?.first().ok_or_else(|| Error::input(&path, "empty"))?.i);
     }
-    Ok(Some(out))
+    given_poses(ds, &firsts)
 }
 
 #[derive(Debug, Clone, Serialize)]

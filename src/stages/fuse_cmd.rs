@@ -34,9 +34,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
     let (ds, pipeline) = if input.is_file() {
         let scene = config::load_scene(input)?;
         if let config::Source::Synthetic { spec, dir } = &scene.source {
-            if !crate::synth::is_synthesized(spec, dir) {
-                crate::synth::synthesize(spec, dir)?;
-            }
+            crate::synth::ensure(spec, dir)?;
         }
         (super::ingest::open_dataset(&scene)?, scene.pipeline.clone())
     } else {

@@ -5,4 +5,3 @@ pub mod fragments;
 pub mod fuse;
 pub mod fuse_cmd;
 pub mod ingest;
-pub mod run;

@@ -151,6 +151,15 @@ pub fn synthesize(spec: &SynthSpec, dir: &Path) -> Result<SynthReport> {
     Ok(report)
 }
 
+/// Synthesise `spec` into `dir` unless it is already there; the report when it
+/// was written now.
+pub fn ensure(spec: &SynthSpec, dir: &Path) -> Result<Option<SynthReport>> {
+    if is_synthesized(spec, dir) {
+        return Ok(None);
+    }
+    synthesize(spec, dir).map(Some)
+}
+
 /// Whether `dir` already holds a complete sequence for `spec`.
 pub fn is_synthesized(spec: &SynthSpec, dir: &Path) -> bool {
     let Ok(text) = std::fs::read_to_string(dir.join("synth.json")) else { return false };

@@ -119,3 +119,31 @@ fn compare_prints_one_row_per_mode_and_bad_modes_are_errors() {
     assert!(a.path().join("out/compare/both/mesh.ply").exists());
     assert!(a.path().join("out/compare/compare.json").exists());
 }
+
+#[test]
+fn ba_solves_a_problem_file_writes_tum_poses_and_names_bad_lines() {
+    let a = tempfile::tempdir().unwrap();
+    let o = matchfuse(&["ba", "p.txt", "--generate", "20,500,3"], a.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let o = matchfuse(&["ba", "p.txt", "--out", "poses.tum"], a.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let s: serde_json::Value = serde_json::from_str(o.stdout.trim()).unwrap();
+    assert!(s["final_cost"].as_f64().unwrap() < 0.1 * s["initial_cost"].as_f64().unwrap(), "{s}");
+    let tum = std::fs::read_to_string(a.path().join("poses.tum")).unwrap();
+    let rows: Vec<Vec<f64>> = tum
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| l.split_whitespace().map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 20);
+    assert!(rows.iter().all(|r| r.len() == 8));
+    // The first pose is the fixed gauge: written exactly as generated.
+    let p = std::fs::read_to_string(a.path().join("p.txt")).unwrap();
+    let first: Vec<f64> = p.lines().nth(1).unwrap().split_whitespace().map(|v| v.parse().unwrap()).collect();
+    assert!((rows[0][1] - first[5]).abs() < 1e-8 && (rows[0][7] - first[1]).abs() < 1e-8, "{:?} vs {first:?}", rows[0]);
+    // A damaged file is an error naming the file and the line.
+    std::fs::write(a.path().join("bad.txt"), p.replacen("\n0 ", "\n0 x ", 1)).unwrap();
+    let o = matchfuse(&["ba", "bad.txt"], a.path());
+    assert_eq!(o.code, 2, "{}", o.stderr);
+    assert!(o.stderr.contains("bad.txt") && o.stderr.contains("line"), "{}", o.stderr);
+}
