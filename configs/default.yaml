@@ -20,7 +20,7 @@ tracking:                 # frame-to-model point-to-plane ICP inside fragments
   min_inlier_fraction: 0.25   # a frame with fewer matched pixels fails and is skipped
   max_step_m: 0.2         # a frame moving farther than this from the previous one fails
   max_step_deg: 20
-  photometric_weight: 0.3 # intensity term; keeps ICP from sliding along flat textured walls (0 = off)
+  photometric_weight: 1.0 # intensity term (brightness gain/offset fitted per frame); keeps ICP from sliding along plain walls (0 = off)
   photometric_from_level: 2  # coarsest level (0 = finest) with the intensity term
 features:                 # geometric keypoints and descriptors on each fragment
   descriptor: 3dmatch     # 3dmatch | fpfh | spin

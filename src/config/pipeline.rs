@@ -259,8 +259,10 @@ pub struct TrackingConfig {
     pub max_step_m: f64,
     /// ... or turns more than this (degrees). Default 20.
     pub max_step_deg: f64,
-    /// Weight of the photometric residual (intensity in [0, 1] against metres); 0 = geometry only. Default 0.3:
-    /// without it, ICP slides along walls with little relief (measured on test-01 frames 50–99: 18 cm drift).
+    /// Weight of the photometric residual (intensity in [0, 1] against metres); 0 = geometry only. Default 1:
+    /// without it, ICP slides along walls with little relief (measured on test-01 frames 50–99: 18 cm drift);
+    /// at 0.3 it was too weak where the only intensity edges are object outlines (test-textureless frames
+    /// 550–599: 19.7 cm mean drift, 0.6 cm at 1).
     pub photometric_weight: f64,
     /// Coarsest pyramid level (0 = finest) that uses the photometric term. Default 2 (all three levels);
     /// close-range captures with auto-exposure do better with 1.
@@ -276,7 +278,7 @@ impl Default for TrackingConfig {
             min_inlier_fraction: 0.25,
             max_step_m: 0.2,
             max_step_deg: 20.0,
-            photometric_weight: 0.3,
+            photometric_weight: 1.0,
             photometric_from_level: 2,
         }
     }

@@ -93,6 +93,14 @@ pub fn write_log(w: &mut dyn Write, entries: &[LogEntry]) -> std::io::Result<()>
     Ok(())
 }
 
+/// Poses of dataset frames as `.log` entries `frame frame n` (`n`: the
+/// dataset's frame count), written atomically to `path`.
+pub fn write_frame_log(path: &Path, frames: &[usize], poses: &[Pose], n: usize) -> Result<()> {
+    let entries: Vec<LogEntry> =
+        frames.iter().zip(poses).map(|(&i, p)| LogEntry { i, j: i, n, matrix: p.to_homogeneous() }).collect();
+    crate::util::atomic::write_file(path, |w| write_log(w, &entries).map_err(|e| Error::io(path, e)))
+}
+
 /// A camera trajectory as `.log` entries `k k n`.
 pub fn trajectory_to_log(poses: &[Pose]) -> Vec<LogEntry> {
     let n = poses.len();

@@ -16,7 +16,7 @@ use crate::datasets::Dataset;
 use crate::error::{Error, Result};
 use crate::geometry::Pose;
 use crate::io::ply::{write_mesh, PlyFormat};
-use crate::io::trajectory::{write_log, LogEntry};
+use crate::io::trajectory::{write_frame_log, write_log, LogEntry};
 use crate::tracking::{FrameTrack, Tracker};
 use crate::tsdf::{marching_cubes, points, TsdfParams, TsdfVolume};
 use crate::util::atomic::{write_bytes, write_dir, write_file};
@@ -155,24 +155,10 @@ fn build_one(
         write_mesh(w, &mesh, PlyFormat::BinaryLittleEndian).map_err(|e| Error::io(&mesh_path, e))
     })?;
     let log_path = dir.join(format!("fragment_{k}.log"));
-    let entries: Vec<LogEntry> = frames
-        .iter()
-        .zip(&poses)
-        .map(|(&i, p)| LogEntry { i, j: i, n: ds.len(), matrix: p.to_homogeneous() })
-        .collect();
-    write_file(&log_path, |w| write_log(w, &entries).map_err(|e| Error::io(&log_path, e)))?;
+    write_frame_log(&log_path, &frames, &poses, ds.len())?;
     // Tracked against given poses, when the dataset has them.
-    let (mut ate_mean, mut ate_max) = (None, None);
-    if mode == FragmentPoses::Track && given.iter().all(|g| g.is_some()) {
-        let g0 = given[0].unwrap().inverse();
-        let errs: Vec<f64> = poses
-            .iter()
-            .zip(&given)
-            .map(|(p, g)| ((g0 * g.unwrap()).inverse() * p).translation.vector.norm())
-            .collect();
-        ate_mean = Some(errs.iter().sum::<f64>() / errs.len() as f64);
-        ate_max = Some(errs.iter().cloned().fold(0.0, f64::max));
-    }
+    let drift = if mode == FragmentPoses::Track { crate::tracking::drift_vs_given(&poses, &given) } else { None };
+    let (ate_mean, ate_max) = (drift.map(|d| d.0), drift.map(|d| d.1));
     let summary = FragmentSummary {
         index: k,
         first_frame: ds.frames[frames[0]].name.clone(),

@@ -5,6 +5,7 @@ use super::fuse::{fuse_frames, up_from_poses, write_mesh_file, write_preview};
 use crate::config::{self, PipelineConfig};
 use crate::datasets::Dataset;
 use crate::error::{Error, Result};
+use crate::io::trajectory::write_frame_log;
 use crate::tsdf::{marching_cubes, TsdfParams};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -59,6 +60,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
     };
     let frames: Vec<usize> = (a..b).collect();
     let params = TsdfParams::from_config(&tsdf, &pipeline.ingest);
+    let mut drift = None;
     let poses = match o.poses.as_str() {
         "given" => {
             if !ds.has_poses() {
@@ -71,7 +73,19 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
         }
         "track" => {
             let tr = crate::tracking::track_sequence(&ds, &frames, &pipeline.tracking, params)?;
-            eprintln!("tracking: {} of {} frames tracked, {} failed", tr.tracked(), frames.len(), tr.failed.len());
+            let given = if ds.has_poses() {
+                frames.iter().map(|&i| ds.pose(i)).collect::<Result<Vec<_>>>()?
+            } else {
+                Vec::new()
+            };
+            drift = crate::tracking::drift_vs_given(&tr.poses, &given);
+            let vs = match drift {
+                Some((mean, max)) => {
+                    format!("; vs given poses: mean {:.2} cm, max {:.2} cm", 100.0 * mean, 100.0 * max)
+                }
+                None => String::new(),
+            };
+            eprintln!("tracking: {} of {} frames tracked, {} failed{vs}", tr.tracked(), frames.len(), tr.failed.len());
             tr.poses
         }
         other => return Err(Error::Usage(format!("--poses {other}: expected given or track"))),
@@ -85,6 +99,12 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
     write_mesh_file(&o.out, &mesh)?;
     let preview = o.out.with_extension("preview.png");
     write_preview(&preview, &vol, &mesh, up_from_poses(&poses))?;
+    if o.poses == "track" {
+        // The tracked trajectory beside the mesh, block headers naming dataset frames.
+        let log_path = o.out.with_extension("log");
+        write_frame_log(&log_path, &frames, &poses, ds.len())?;
+        eprintln!("tracked trajectory -> {}", log_path.display());
+    }
     if o.json {
         let v = serde_json::json!({
             "frames": stats.frames, "voxel_size_m": tsdf.voxel_size_m, "truncation_m": tsdf.truncation_m,
@@ -92,6 +112,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
             "frames_per_second": stats.frames_per_second, "marching_cubes_seconds": mc_seconds,
             "blocks": stats.blocks, "memory_mb": stats.memory_mb, "vertices": mesh.vertices.len(), "triangles": mesh.triangles.len(),
             "mesh": o.out.display().to_string(), "preview": preview.display().to_string(),
+            "tracking_vs_given_mean_m": drift.map(|d| d.0), "tracking_vs_given_max_m": drift.map(|d| d.1),
         });
         println!("{v}");
     } else {

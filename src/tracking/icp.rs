@@ -16,7 +16,8 @@ pub struct ModelLevel {
     pub points: Vec<Vector3<f32>>,
     pub normals: Vec<Vector3<f32>>,
     pub intensity: Vec<f32>,
-    /// d intensity / d(u, v).
+    /// d intensity / d(u, v); NaN where undefined (no surface or no colour
+    /// at the pixel or a 4-neighbour). `intensity` is NaN where there is no colour.
     pub grad: Vec<[f32; 2]>,
 }
 
@@ -28,6 +29,8 @@ pub struct IcpParams {
     pub photometric_weight: f64,
     /// Coarsest pyramid level (0 = finest) that uses the photometric term.
     pub photometric_from_level: usize,
+    /// Fit the current frame's brightness to the model's (gain and offset).
+    pub brightness: bool,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -44,11 +47,14 @@ struct Acc {
     b: [f64; 6],
     n: usize,
     sq: f64,
+    /// Current against model intensity where both exist: n, Σc, Σm, Σc², Σcm
+    /// (for the brightness gain and offset).
+    ph: [f64; 5],
 }
 
 impl Acc {
     fn zero() -> Self {
-        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0 }
+        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0, ph: [0.0; 5] }
     }
     #[inline]
     fn add(&mut self, j: &[f64; 6], r: f64, w: f64) {
@@ -70,7 +76,28 @@ impl Acc {
         }
         self.n += o.n;
         self.sq += o.sq;
+        for k in 0..5 {
+            self.ph[k] += o.ph[k];
+        }
         self
+    }
+    /// Least-squares `model ≈ a·current + b` over the pixels seen in both
+    /// (auto-exposure changes a frame's brightness); identity when there are
+    /// too few or the fit is implausible.
+    fn brightness(&self) -> (f64, f64) {
+        let [n, sc, sm, scc, scm] = self.ph;
+        if n < 100.0 {
+            return (1.0, 0.0);
+        }
+        let var = scc / n - (sc / n).powi(2);
+        if var < 1e-6 {
+            return (1.0, sm / n - sc / n);
+        }
+        let a = (scm / n - sc * sm / (n * n)) / var;
+        if !(0.5..=2.0).contains(&a) {
+            return (1.0, sm / n - sc / n);
+        }
+        (a, sm / n - a * sc / n)
     }
     fn matrix(&self) -> Matrix6<f64> {
         let mut m = Matrix6::zeros();
@@ -138,6 +165,7 @@ fn accumulate(
     p: &IcpParams,
     dist: f64,
     stride: usize,
+    gain: (f64, f64),
 ) -> Acc {
     let rot = world_from_camera.rotation.to_rotation_matrix();
     let t = world_from_camera.translation.vector;
@@ -147,75 +175,105 @@ fn accumulate(
     let mk = model.k;
     let photo = p.photometric_weight > 0.0 && !cur_i.is_empty() && !model.intensity.is_empty();
     let h = cur_v.len() / w;
-    (0..h)
-        .into_par_iter()
-        .step_by(stride)
-        .fold(Acc::zero, |mut acc, v| {
-            for u in (0..w).step_by(stride) {
-                let i = v * w + u;
-                let vc = cur_v[i];
-                if vc.x.is_nan() {
-                    continue;
-                }
-                let pw = rot * vc.cast::<f64>() + t;
-                let q = mrot * pw + mt;
-                if q.z <= 1e-6 {
-                    continue;
-                }
-                let (uf, vf) = (mk.fx * q.x / q.z + mk.cx, mk.fy * q.y / q.z + mk.cy);
-                let (ui, vi) = ((uf + 0.5).floor() as i64, (vf + 0.5).floor() as i64);
-                if ui < 1 || vi < 1 || ui >= mw - 1 || vi >= mh - 1 {
-                    continue;
-                }
-                let mi = (vi * mw + ui) as usize;
-                let m = model.points[mi];
-                let nm = model.normals[mi];
-                if m.x.is_nan() || nm.x.is_nan() {
-                    continue;
-                }
-                let (m, nm) = (m.cast::<f64>(), nm.cast::<f64>());
-                let diff = pw - m;
-                if diff.norm() > dist {
-                    continue;
-                }
-                let nc = cur_n[i];
-                if !nc.x.is_nan() && (rot * nc.cast::<f64>()).dot(&nm) < p.min_normal_cos {
-                    continue;
-                }
-                let r = nm.dot(&diff);
-                let wgt = if r.abs() <= p.huber_m { 1.0 } else { p.huber_m / r.abs() };
-                let c = pw.cross(&nm);
-                let j = [nm.x, nm.y, nm.z, c.x, c.y, c.z];
-                acc.add(&j, r, wgt);
-                acc.n += 1;
-                acc.sq += r * r;
-                if photo {
-                    let g = model.grad[mi];
-                    let ic = cur_i[i] as f64;
-                    let im = model.intensity[mi] as f64;
-                    let rp = ic - im;
-                    if rp.abs() < 0.3 && (g[0] != 0.0 || g[1] != 0.0) {
-                        // d(π(q))/dq, then dq/dp = mrot, dp/dξ = [I | −[p]×].
-                        let (iz, iz2) = (1.0 / q.z, 1.0 / (q.z * q.z));
-                        let gu = g[0] as f64;
-                        let gv = g[1] as f64;
-                        let dq = Vector3::new(
-                            gu * mk.fx * iz,
-                            gv * mk.fy * iz,
-                            -(gu * mk.fx * q.x + gv * mk.fy * q.y) * iz2,
-                        );
-                        // r_p = I_c − I_m(π(q)): d r_p / dξ = −∇I_m · dπ/dq · mrot · [I | −[p]×].
-                        let dp = -(mrot.transpose() * dq);
-                        let dw = pw.cross(&dp);
-                        let s = p.photometric_weight;
-                        let jp = [s * dp.x, s * dp.y, s * dp.z, s * dw.x, s * dw.y, s * dw.z];
-                        acc.add(&jp, s * rp, 1.0);
+    // Fixed bands of rows, each summed in order, then the bands in order:
+    // the sums (and so the poses) do not depend on how rayon schedules
+    // them, which keeps runs, and resumed runs, byte-identical.
+    let rows: Vec<usize> = (0..h).step_by(stride).collect();
+    let bands: Vec<Acc> = rows
+        .par_chunks(8)
+        .map(|band| {
+            let mut acc = Acc::zero();
+            for &v in band {
+                for u in (0..w).step_by(stride) {
+                    let i = v * w + u;
+                    let vc = cur_v[i];
+                    if vc.x.is_nan() {
+                        continue;
+                    }
+                    let pw = rot * vc.cast::<f64>() + t;
+                    let q = mrot * pw + mt;
+                    if q.z <= 1e-6 {
+                        continue;
+                    }
+                    let (uf, vf) = (mk.fx * q.x / q.z + mk.cx, mk.fy * q.y / q.z + mk.cy);
+                    let (ui, vi) = ((uf + 0.5).floor() as i64, (vf + 0.5).floor() as i64);
+                    if ui < 1 || vi < 1 || ui >= mw - 1 || vi >= mh - 1 {
+                        continue;
+                    }
+                    let mi = (vi * mw + ui) as usize;
+                    let m = model.points[mi];
+                    let nm = model.normals[mi];
+                    if m.x.is_nan() || nm.x.is_nan() {
+                        continue;
+                    }
+                    let (m, nm) = (m.cast::<f64>(), nm.cast::<f64>());
+                    let diff = pw - m;
+                    if diff.norm() > dist {
+                        continue;
+                    }
+                    let nc = cur_n[i];
+                    if !nc.x.is_nan() && (rot * nc.cast::<f64>()).dot(&nm) < p.min_normal_cos {
+                        continue;
+                    }
+                    let r = nm.dot(&diff);
+                    let wgt = if r.abs() <= p.huber_m { 1.0 } else { p.huber_m / r.abs() };
+                    let c = pw.cross(&nm);
+                    let j = [nm.x, nm.y, nm.z, c.x, c.y, c.z];
+                    acc.add(&j, r, wgt);
+                    acc.n += 1;
+                    acc.sq += r * r;
+                    if photo {
+                        // Intensity and gradient bilinear at the projection
+                        // (nearest-pixel sampling made a staircase of the cost).
+                        let (fu, fv) = (uf.floor(), vf.floor());
+                        let (au, av) = ((uf - fu) as f32, (vf - fv) as f32);
+                        let b = (fv as i64 * mw + fu as i64) as usize;
+                        let (c00, c10, c01, c11) = (b, b + 1, b + mw as usize, b + mw as usize + 1);
+                        let gs = [model.grad[c00], model.grad[c10], model.grad[c01], model.grad[c11]];
+                        let wts = [(1.0 - au) * (1.0 - av), au * (1.0 - av), (1.0 - au) * av, au * av];
+                        let mut g = [0f32; 2];
+                        let mut im = 0f32;
+                        let mut ok = true;
+                        for (k, &ci) in [c00, c10, c01, c11].iter().enumerate() {
+                            ok &= gs[k][0].is_finite();
+                            g[0] += wts[k] * gs[k][0];
+                            g[1] += wts[k] * gs[k][1];
+                            im += wts[k] * model.intensity[ci];
+                        }
+                        let ic = cur_i[i] as f64;
+                        let im = im as f64;
+                        if im.is_finite() {
+                            acc.ph[0] += 1.0;
+                            acc.ph[1] += ic;
+                            acc.ph[2] += im;
+                            acc.ph[3] += ic * ic;
+                            acc.ph[4] += ic * im;
+                        }
+                        let rp = gain.0 * ic + gain.1 - im;
+                        if ok && rp.abs() < 0.3 && (g[0] != 0.0 || g[1] != 0.0) {
+                            // d(π(q))/dq, then dq/dp = mrot, dp/dξ = [I | −[p]×].
+                            let (iz, iz2) = (1.0 / q.z, 1.0 / (q.z * q.z));
+                            let gu = g[0] as f64;
+                            let gv = g[1] as f64;
+                            let dq = Vector3::new(
+                                gu * mk.fx * iz,
+                                gv * mk.fy * iz,
+                                -(gu * mk.fx * q.x + gv * mk.fy * q.y) * iz2,
+                            );
+                            // r_p = I_c − I_m(π(q)): d r_p / dξ = −∇I_m · dπ/dq · mrot · [I | −[p]×].
+                            let dp = -(mrot.transpose() * dq);
+                            let dw = pw.cross(&dp);
+                            let s = p.photometric_weight;
+                            let jp = [s * dp.x, s * dp.y, s * dp.z, s * dw.x, s * dw.y, s * dw.z];
+                            acc.add(&jp, s * rp, 1.0);
+                        }
                     }
                 }
             }
             acc
         })
-        .reduce(Acc::zero, Acc::merge)
+        .collect();
+    bands.into_iter().fold(Acc::zero(), Acc::merge)
 }
 
 /// Align the current frame's pyramid to the model; returns the refined
@@ -231,6 +289,7 @@ pub fn align(
     let model_from_world = world_from_model_camera.inverse();
     let mut pose = *init;
     let mut outcome = IcpOutcome::default();
+    let mut gain = (1.0, 0.0);
     for level in (0..cur.len()).rev() {
         let c = &cur[level];
         let w = c.k.width as usize;
@@ -258,9 +317,13 @@ pub fn align(
                 photometric_weight: if level <= p.photometric_from_level { p.photometric_weight } else { 0.0 },
                 ..*p
             };
-            let acc = accumulate(&cv, &cn, &c.intensity, w, &model[level], &model_from_world, &pose, &pl, dist, stride);
+            let acc =
+                accumulate(&cv, &cn, &c.intensity, w, &model[level], &model_from_world, &pose, &pl, dist, stride, gain);
             if acc.n < 6 {
                 break;
+            }
+            if p.brightness {
+                gain = acc.brightness();
             }
             let mut a = acc.matrix();
             let b = Vector6::from_column_slice(&acc.b);

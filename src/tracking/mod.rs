@@ -57,8 +57,21 @@ fn subsampled(k: &Intrinsics, level: usize) -> Intrinsics {
 /// raycast serves levels 0 and 1; coarser levels subsample it).
 fn model_levels(maps: &raycast::RaycastMaps, k: &Intrinsics, levels: usize, half_res: bool) -> Vec<ModelLevel> {
     let (w, h) = (k.width as usize, k.height as usize);
-    let inten: Vec<f32> =
-        maps.color.iter().map(|c| (0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32) / 255.0).collect();
+    // NaN where the surface has no colour.
+    let inten: Vec<f32> = maps
+        .color
+        .iter()
+        .zip(&maps.has_color)
+        .map(
+            |(c, &has)| {
+                if has {
+                    (0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32) / 255.0
+                } else {
+                    f32::NAN
+                }
+            },
+        )
+        .collect();
     let mut out = Vec::new();
     for level in 0..levels {
         let l = if half_res { level.saturating_sub(1) } else { level };
@@ -67,15 +80,15 @@ fn model_levels(maps: &raycast::RaycastMaps, k: &Intrinsics, levels: usize, half
         let normals = pyramid::subsample(&maps.normals, w, h, l);
         let intensity = pyramid::subsample(&inten, w, h, l);
         let (lw, lh) = (kl.width as usize, kl.height as usize);
-        let mut grad = vec![[0f32; 2]; lw * lh];
+        let mut grad = vec![[f32::NAN; 2]; lw * lh];
         for v in 1..lh.saturating_sub(1) {
             for u in 1..lw.saturating_sub(1) {
                 let i = v * lw + u;
-                if points[i - 1].x.is_nan()
-                    || points[i + 1].x.is_nan()
-                    || points[i - lw].x.is_nan()
-                    || points[i + lw].x.is_nan()
-                {
+                // Only where the pixel and its four neighbours hit surface
+                // with colour: an uncoloured pixel is no intensity at all
+                // (taking it as black made a false edge around every depth
+                // edge, which pulled textureless tracking 1–2 cm per frame).
+                if [i, i - 1, i + 1, i - lw, i + lw].iter().any(|&j| points[j].x.is_nan() || intensity[j].is_nan()) {
                     continue;
                 }
                 grad[i] = [0.5 * (intensity[i + 1] - intensity[i - 1]), 0.5 * (intensity[i + lw] - intensity[i - lw])];
@@ -184,6 +197,7 @@ impl Tracker {
             huber_m: 0.01,
             photometric_weight: self.cfg.photometric_weight,
             photometric_from_level: self.cfg.photometric_from_level,
+            brightness: true,
         };
         let (pose, out) = icp::align(&cur, &model, &self.last_pose, &predicted, &self.cfg.iterations, &p);
         let step = self.last_pose.inverse() * pose;
@@ -232,6 +246,19 @@ impl Tracker {
             FrameTrack { frame, ok, inlier_fraction: frac, rmse_m: out.rmse_m, reason },
         ))
     }
+}
+
+/// Drift of tracked poses (`first_camera_from_camera`) against given ones
+/// (any frame), both anchored at their first frame: the mean and the largest
+/// camera-position error in metres. `None` unless every frame has a pose.
+pub fn drift_vs_given(poses: &[Pose], given: &[Option<Pose>]) -> Option<(f64, f64)> {
+    if poses.is_empty() || poses.len() != given.len() || given.iter().any(|g| g.is_none()) {
+        return None;
+    }
+    let g0 = given[0].unwrap().inverse();
+    let errs: Vec<f64> =
+        poses.iter().zip(given).map(|(p, g)| ((g0 * g.unwrap()).inverse() * p).translation.vector.norm()).collect();
+    Some((errs.iter().sum::<f64>() / errs.len() as f64, errs.iter().cloned().fold(0.0, f64::max)))
 }
 
 /// Track `frames` of `ds` (first frame at the identity) and fuse them.

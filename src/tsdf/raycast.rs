@@ -19,6 +19,8 @@ pub struct RaycastMaps {
     pub points: Vec<Vector3<f32>>,
     pub normals: Vec<Vector3<f32>>,
     pub color: Vec<[u8; 3]>,
+    /// Pixels whose surface point has colour (`color` is black elsewhere).
+    pub has_color: Vec<bool>,
 }
 
 /// Voxel lookups with a one-block cache (rays stay in a block for several steps).
@@ -69,6 +71,32 @@ impl<'a> Sampler<'a> {
             (p.z * self.inv_vs).round() as i32,
         ];
         self.voxel(g).filter(|v| v.weight > 0.0)
+    }
+
+    /// Colour at a world point: the trilinear blend of the surrounding voxels
+    /// that hold colour (the nearest voxel's colour is blocky at a voxel's
+    /// scale, and near depth edges it is often one that never took colour).
+    /// `None` when no surrounding voxel has colour.
+    pub fn color(&mut self, p: &Vector3<f64>) -> Option<[u8; 3]> {
+        let q = p * self.inv_vs;
+        let g0 = [q.x.floor() as i32, q.y.floor() as i32, q.z.floor() as i32];
+        let f = [(q.x - g0[0] as f64) as f32, (q.y - g0[1] as f64) as f32, (q.z - g0[2] as f64) as f32];
+        let (mut acc, mut wsum) = ([0f32; 3], 0f32);
+        for c in 0..8 {
+            let o = [c & 1, (c >> 1) & 1, (c >> 2) & 1];
+            let Some(v) = self.voxel([g0[0] + o[0], g0[1] + o[1], g0[2] + o[2]]) else { continue };
+            if v.weight <= 0.0 || v.color_weight == 0 {
+                continue;
+            }
+            let w = (if o[0] == 1 { f[0] } else { 1.0 - f[0] })
+                * (if o[1] == 1 { f[1] } else { 1.0 - f[1] })
+                * (if o[2] == 1 { f[2] } else { 1.0 - f[2] });
+            for ch in 0..3 {
+                acc[ch] += w * v.color[ch] as f32;
+            }
+            wsum += w;
+        }
+        (wsum > 1e-6).then(|| acc.map(|a| (a / wsum).round().clamp(0.0, 255.0) as u8))
     }
 
     /// Trilinear TSDF at a world point (None if any corner is unobserved).
@@ -182,13 +210,15 @@ pub fn raycast_with(
     let o = world_from_camera.translation.vector;
     let rot = world_from_camera.rotation;
     let bbox = volume_bounds(vol);
-    let rows: Vec<(Vec<f32>, Vec<Vector3<f32>>, Vec<[u8; 3]>)> = (0..h)
+    #[allow(clippy::type_complexity)]
+    let rows: Vec<(Vec<f32>, Vec<Vector3<f32>>, Vec<[u8; 3]>, Vec<bool>)> = (0..h)
         .into_par_iter()
         .map(|v| {
             let mut s = Sampler::new(vol);
             let mut depth = vec![0f32; w];
             let mut pts = vec![Vector3::repeat(f32::NAN); w];
             let mut col = vec![[0u8; 3]; w];
+            let mut has = vec![false; w];
             for u in 0..w {
                 let rc = Vector3::new((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy, 1.0);
                 let len = rc.norm();
@@ -217,12 +247,13 @@ pub fn raycast_with(
                     let p = o + dir * t;
                     depth[u] = (t / len) as f32;
                     pts[u] = p.cast::<f32>();
-                    if let Some(vx) = s.nearest(&p) {
-                        col[u] = vx.color;
+                    if let Some(c) = s.color(&p) {
+                        col[u] = c;
+                        has[u] = true;
                     }
                 }
             }
-            (depth, pts, col)
+            (depth, pts, col, has)
         })
         .collect();
     let mut maps = RaycastMaps {
@@ -232,11 +263,13 @@ pub fn raycast_with(
         points: Vec::with_capacity(w * h),
         normals: Vec::new(),
         color: Vec::with_capacity(w * h),
+        has_color: Vec::with_capacity(w * h),
     };
-    for (d, p, c) in rows {
+    for (d, p, c, hc) in rows {
         maps.depth.extend(d);
         maps.points.extend(p);
         maps.color.extend(c);
+        maps.has_color.extend(hc);
     }
     // Normals from the vertex map; where a neighbour is missing (holes in
     // speckled real depth), from the TSDF gradient around the hit. (The

@@ -161,6 +161,18 @@ fn fuse_command_writes_mesh_and_preview() {
     );
     assert_eq!(o.code, 0, "{}", o.stderr);
     assert!(std::fs::read_to_string(tmp.path().join("m.obj")).unwrap().contains("\nf "));
+    // Tracked: the trajectory beside the mesh, and its drift against the given poses.
+    let o = matchfuse(
+        &["fuse", data("realsense-tote-50").to_str().unwrap(), "--poses", "track", "--out", "t.ply", "--json"],
+        tmp.path(),
+    );
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let v: serde_json::Value = serde_json::from_str(o.stdout.trim()).unwrap();
+    let drift = v["tracking_vs_given_mean_m"].as_f64().unwrap();
+    assert!(drift < 0.01, "tracked vs given: mean {drift} m");
+    let log = matchfuse::io::trajectory::read_log(&tmp.path().join("t.log")).unwrap();
+    assert_eq!(log.len(), 2);
+    assert_eq!((log[1].i, log[1].j), (1, 1));
     let o = matchfuse(&["fuse", data("realsense-tote-50").to_str().unwrap(), "--frames", "5..2"], tmp.path());
     assert_eq!(o.code, 2);
     assert!(o.stderr.contains("--frames 5..2"), "{}", o.stderr);
@@ -180,4 +192,42 @@ fn reads_matlab_style_3dmatch_cloud() {
     let m = read_mesh(&bytes).unwrap();
     assert_eq!(m.vertices, vec![[1.0, 2.0, 3.0], [-1.5, 0.25, 4.0]]);
     assert_eq!(m.colors, vec![[10, 20, 30], [1, 2, 3]]);
+}
+
+/// The intensity term on a textureless room (its only intensity edges are
+/// the outlines of differently coloured objects): started at the true pose
+/// and weighted to dominate, it must keep the pose there. (Surface without
+/// colour in the model, read as black, made false edges around every depth
+/// edge and pulled the pose by millimetres per frame from the truth and by
+/// 1–2 cm per frame from the previous pose.)
+#[test]
+fn photometric_term_holds_the_true_pose_on_a_textureless_room() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    synthesize(
+        &spec(
+            "seed: 211\nframes: 12\nnoise: kinect\nroom: {walls: textureless, floor: textureless, furniture: textureless}\ntrajectory: {loops: 0.02}",
+        ),
+        &dir,
+    )
+    .unwrap();
+    let ds = Dataset::open(&dir, None, None).unwrap();
+    let c = PipelineConfig::default();
+    let cfg = matchfuse::config::pipeline::TrackingConfig { photometric_weight: 3.0, ..c.tracking.clone() };
+    let mut tr = matchfuse::tracking::Tracker::new(ds.intrinsics, TsdfParams::from_config(&c.tsdf, &c.ingest), cfg);
+    let g0 = ds.pose(0).unwrap().unwrap().inverse();
+    let f = ds.read_frame(0).unwrap();
+    tr.start(&f.depth_m, &f.color, matchfuse::geometry::Pose::identity()).unwrap();
+    let mut errs = Vec::new();
+    for i in 1..ds.len() {
+        let truth = g0 * ds.pose(i).unwrap().unwrap();
+        let f = ds.read_frame(i).unwrap();
+        let (p, _, reason) = tr.align_from(&f.depth_m, &f.color, &truth);
+        assert!(reason.is_none(), "frame {i}: {reason:?}");
+        errs.push((truth.inverse() * p).translation.vector.norm());
+        tr.fuse_at(&f.depth_m, &f.color, truth).unwrap();
+    }
+    let mean = errs.iter().sum::<f64>() / errs.len() as f64;
+    let max = errs.iter().cloned().fold(0.0, f64::max);
+    assert!(mean < 0.0015 && max < 0.003, "from the truth: mean {mean} m, max {max} m ({errs:?})");
 }
