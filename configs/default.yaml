@@ -56,7 +56,7 @@ ba:                       # bundle adjustment of fragment poses and landmarks
   reject_edge_m: 0.05     # pair edges with a larger median residual are rejected, worst first
   max_rejections: 50
   odometry: true          # tracking links between consecutive fragments as constraints
-  odometry_sigma_m: 0.02
+  odometry_sigma_m: 0.005  # about the tracking drift over a fragment
   odometry_points: 20
   odometry_init_weight: 2  # an odometry link in the global initialisation; a pair edge weighs inliers/50 (at most 4)
 global:                   # the final TSDF

@@ -199,7 +199,9 @@ pub struct BaConfig {
     pub max_rejections: usize,
     /// Use the tracking link between consecutive fragments as constraints. Default true.
     pub odometry: bool,
-    /// σ of the odometry link's virtual correspondences (metres). Default 0.02.
+    /// σ of the odometry link's virtual correspondences (metres). Default 0.005, the drift of tracking over a
+    /// 50-frame fragment (0.1–0.9 cm mean on the test rooms); at 0.02 the pair edges' coarser correspondences
+    /// outweighed it and BA made the fragment poses worse than the odometry chain (test-flatwalls: 0.57 vs 0.23 cm).
     pub odometry_sigma_m: f64,
     /// Virtual correspondences per odometry link. Default 20.
     pub odometry_points: usize,
@@ -217,7 +219,7 @@ impl Default for BaConfig {
             reject_edge_m: 0.05,
             max_rejections: 50,
             odometry: true,
-            odometry_sigma_m: 0.02,
+            odometry_sigma_m: 0.005,
             odometry_points: 20,
             odometry_init_weight: 2.0,
         }
