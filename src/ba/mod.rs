@@ -168,7 +168,7 @@ impl Problem {
                     o.pose, o.landmark
                 ));
             }
-            if !(o.sigma > 0.0 && o.sigma.is_finite()) || !o.point.iter().all(|v| v.is_finite()) {
+            if !(o.sigma > 0.0 && o.sigma.is_finite() && o.point.iter().all(|v| v.is_finite())) {
                 return Err(format!("observation {i} has sigma {} or a non-finite point", o.sigma));
             }
         }

@@ -215,7 +215,7 @@ pub fn colour(scene: &Scene, ds: &Dataset, fragments: &Path, k: usize) -> Result
             continue;
         }
         let pose = crate::geometry::pose::pose_from_matrix(&e.matrix).map_err(|err| {
-            Error::input(&fragments.join(format!("fragment_{k}.log")), format!("frame {}: {err}", e.i))
+            Error::input(fragments.join(format!("fragment_{k}.log")), format!("frame {}: {err}", e.i))
         })?;
         let img = Plane::from_rgb(frame.width as usize, frame.height as usize, &frame.color);
         let f = detect_and_describe(&img, &params);

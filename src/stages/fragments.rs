@@ -155,7 +155,7 @@ fn build_one(
         write_mesh(w, &mesh, PlyFormat::BinaryLittleEndian).map_err(|e| Error::io(&mesh_path, e))
     })?;
     let log_path = dir.join(format!("fragment_{k}.log"));
-    write_frame_log(&log_path, &frames, &poses, ds.len())?;
+    write_frame_log(&log_path, frames, &poses, ds.len())?;
     // Tracked against given poses, when the dataset has them.
     let drift = if mode == FragmentPoses::Track { crate::tracking::drift_vs_given(&poses, &given) } else { None };
     let (ate_mean, ate_max) = (drift.map(|d| d.0), drift.map(|d| d.1));

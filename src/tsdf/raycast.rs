@@ -91,8 +91,8 @@ impl<'a> Sampler<'a> {
             let w = (if o[0] == 1 { f[0] } else { 1.0 - f[0] })
                 * (if o[1] == 1 { f[1] } else { 1.0 - f[1] })
                 * (if o[2] == 1 { f[2] } else { 1.0 - f[2] });
-            for ch in 0..3 {
-                acc[ch] += w * v.color[ch] as f32;
+            for (a, &c) in acc.iter_mut().zip(&v.color) {
+                *a += w * c as f32;
             }
             wsum += w;
         }
