@@ -99,6 +99,10 @@ pub struct PairRecord {
     /// `geometry`, `colour`, `both`, or `conflict:geometry` / `conflict:colour` (the models disagreed; the named one was kept).
     pub kept: String,
     pub transform: [f64; 16],
+    /// Where both modalities verified the pair and agreed: `transform`
+    /// refined by point-to-plane ICP between the fragment surfaces.
+    #[serde(default)]
+    pub refined: Option<[f64; 16]>,
     pub correspondences: Vec<Correspondence>,
     pub seconds: f64,
 }
@@ -124,6 +128,8 @@ pub struct FragmentInput {
     pub geometry: Option<FragmentFeatures>,
     pub colour: Option<FragmentFeatures>,
     pub grid: OverlapGrid,
+    /// The fragment's surface for ICP (matching `both` only).
+    pub surface: Option<crate::registration::pair::Surface>,
 }
 
 /// Mutual matches with a ratio test between two descriptor sets.
@@ -320,6 +326,16 @@ pub fn register_pair(
         }
     };
     let verified = gv || cv;
+    // Two independent modalities agreeing make the pair trustworthy enough
+    // for a dense refinement (a wrong pair would pull the map the harder).
+    let refined = match (kept.as_str(), &fa.surface, &fb.surface) {
+        ("both", Some(sa), Some(sb)) => {
+            let coarse = crate::registration::pair::icp(sa, sb, transform, 0.05, 15);
+            let fine = crate::registration::pair::icp(sa, sb, coarse, 0.02, 15);
+            agree(&transform, &fine, cfg).then(|| to_array(&fine))
+        }
+        _ => None,
+    };
     let mut correspondences = Vec::new();
     if verified {
         let use_geo = gv && (kept == "geometry" || kept == "both" || kept == "conflict:geometry");
@@ -348,6 +364,7 @@ pub fn register_pair(
         verified,
         kept,
         transform: to_array(&transform),
+        refined,
         correspondences,
         seconds: t0.elapsed().as_secs_f64(),
     }

@@ -43,6 +43,8 @@ pub struct OptimiseReport {
     pub observations_geometry: usize,
     pub observations_colour: usize,
     pub observations_odometry: usize,
+    /// Virtual correspondences of ICP-refined pairs.
+    pub observations_refined: usize,
     /// Tracks dropped because one fragment saw them at places too far apart.
     pub inconsistent_tracks: usize,
     /// Fragments not connected to the first by any edge (placed by odometry).
@@ -86,7 +88,7 @@ pub struct Link {
 }
 
 /// Tracks → a BA problem at the given starting poses. Returns the problem
-/// and, per observation, the source (0 geometry, 1 colour, 2 odometry).
+/// and, per observation, the source (0 geometry, 1 colour, 2 odometry, 3 refined pair).
 fn build_problem(
     frags: &[FragmentObs],
     pairs: &[&PairRecord],
@@ -209,6 +211,23 @@ fn build_problem(
                 sources.push(2);
                 sources.push(2);
             }
+        }
+    }
+    // ICP-refined pairs (both modalities agreed) as virtual correspondences
+    // at the pair's own matched points, as precise as the odometry links.
+    for p in pairs {
+        let Some(refined) = p.refined.as_ref() else { continue };
+        let t = from_array(refined);
+        let step = (p.correspondences.len() / cfg.odometry_points).max(1);
+        for c in p.correspondences.iter().step_by(step).take(cfg.odometry_points) {
+            let pb = frags[p.b].sources[c.source as usize].unwrap().point(c.b as usize);
+            let qa = (t * Point3::from(pb)).coords;
+            let l = problem.landmarks.len();
+            problem.landmarks.push((start[p.b] * Point3::from(pb)).coords);
+            problem.observations.push(Observation { pose: p.b, landmark: l, point: pb, sigma: cfg.odometry_sigma_m });
+            problem.observations.push(Observation { pose: p.a, landmark: l, point: qa, sigma: cfg.odometry_sigma_m });
+            sources.push(3);
+            sources.push(3);
         }
     }
     (problem, sources, inconsistent)
@@ -367,6 +386,7 @@ pub fn optimise(
                     observations_geometry: count(0),
                     observations_colour: count(1),
                     observations_odometry: count(2),
+                    observations_refined: count(3),
                     inconsistent_tracks: inconsistent,
                     unconnected,
                     rounds,

@@ -61,6 +61,17 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
         assert!(out.join(f).exists(), "{f}");
     }
     assert!(o.stdout.contains("ATE") && o.stdout.contains("met"), "{}", o.stdout);
+    // Pairs both modalities agree on are ICP-refined (and only those), and
+    // their refinements enter BA.
+    let pairs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("pairs.json")).unwrap()).unwrap();
+    let pairs = pairs.as_array().unwrap();
+    assert!(pairs.iter().any(|p| p["kept"] == "both"), "no pair verified by both modalities");
+    for p in pairs {
+        assert_eq!(p["kept"] == "both", p["refined"].is_array(), "{} {} kept {}", p["a"], p["b"], p["kept"]);
+    }
+    let ba: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("ba.json")).unwrap()).unwrap();
+    assert!(ba["observations_refined"].as_u64().unwrap() > 0, "{ba}");
     // A re-run skips every stage.
     let o2 = matchfuse(&["run", "s.yaml"], a.path());
     assert_eq!(o2.code, 0, "{}", o2.stderr);
