@@ -211,24 +211,27 @@ pub fn icp(dst: &Surface, src: &Surface, init: Isometry3<f64>, max_dist: f64, it
     // for six unknowns, at a quarter of the neighbour queries.
     let sample: Vec<Vector3<f64>> = src.points.iter().step_by(4).copied().collect();
     for _ in 0..iterations {
-        let (h, g, count) = sample
-            .par_iter()
-            .fold(
-                || (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros(), 0usize),
-                |(mut h, mut g, c), p| {
+        // Fixed chunks summed in order: the result does not depend on how
+        // rayon schedules them (runs and resumed runs stay byte-identical).
+        let parts: Vec<(Matrix6<f64>, Vector6<f64>, usize)> = sample
+            .par_chunks(1024)
+            .map(|chunk| {
+                let (mut h, mut g, mut c) = (Matrix6::<f64>::zeros(), Vector6::<f64>::zeros(), 0usize);
+                for p in chunk {
                     let q = (t * Point3::from(*p)).coords;
-                    let Some((j, _)) = dst.nearest_within(&q, max_dist) else {
-                        return (h, g, c);
-                    };
+                    let Some((j, _)) = dst.nearest_within(&q, max_dist) else { continue };
                     let n = dst.normals[j];
                     let r = (q - dst.points[j]).dot(&n);
                     let jac = Vector6::new(n.x, n.y, n.z, q.cross(&n).x, q.cross(&n).y, q.cross(&n).z);
                     h += jac * jac.transpose();
                     g += jac * r;
-                    (h, g, c + 1)
-                },
-            )
-            .reduce(|| (Matrix6::zeros(), Vector6::zeros(), 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
+                    c += 1;
+                }
+                (h, g, c)
+            })
+            .collect();
+        let (h, g, count) =
+            parts.into_iter().fold((Matrix6::zeros(), Vector6::zeros(), 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
         if count < 6 {
             break;
         }
