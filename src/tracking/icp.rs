@@ -29,8 +29,6 @@ pub struct IcpParams {
     pub photometric_weight: f64,
     /// Coarsest pyramid level (0 = finest) that uses the photometric term.
     pub photometric_from_level: usize,
-    /// Fit the current frame's brightness to the model's (gain and offset).
-    pub brightness: bool,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -322,9 +320,8 @@ pub fn align(
             if acc.n < 6 {
                 break;
             }
-            if p.brightness {
-                gain = acc.brightness();
-            }
+            // The current frame's brightness fitted to the model's (gain and offset).
+            gain = acc.brightness();
             let mut a = acc.matrix();
             let b = Vector6::from_column_slice(&acc.b);
             // Tiny Levenberg damping keeps degenerate (planar) views stable.
