@@ -9,7 +9,8 @@
 //! coordinates, a 1 cm occupancy bitset); mining a pair is a few k-d tree
 //! queries; a patch is a 40³ exact distance transform (≈ 0.3 ms).
 
-use super::tdf::Occupancy;
+use super::lrf::{FrameIndex, PatchFrame};
+use super::tdf::{Occupancy, PatchScratch};
 use crate::config::pipeline::FragmentPoses;
 use crate::config::{Scene, Source};
 use crate::error::{Error, Result};
@@ -17,7 +18,7 @@ use crate::geometry::Pose;
 use crate::io::trajectory::{log_to_trajectory, read_log};
 use crate::util::rng::Rng;
 use kiddo::ImmutableKdTree;
-use nalgebra::{Point3, Vector3};
+use nalgebra::{Point3, Rotation3, Vector3};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -43,6 +44,8 @@ pub struct Fragment {
     /// The fragment's middle camera centre (world).
     pub camera_world: Vector3<f64>,
     pub occupancy: Occupancy,
+    /// `cloud` indexed for local frames and frame-aligned patches.
+    pub frames: FrameIndex,
     /// `cloud` in world coordinates.
     pub tree_world: Tree,
 }
@@ -54,6 +57,34 @@ impl Fragment {
 
     pub fn to_fragment(&self, w: &Vector3<f64>) -> Vector3<f64> {
         (self.world_from_fragment.inverse() * Point3::from(*w)).coords
+    }
+
+    /// The TDF patch at `center` (fragment coordinates) oriented by
+    /// `frame`. `spin` turns a local-frame patch about its normal, by at
+    /// most `spin.1` radians where the frame is upright and by any angle
+    /// elsewhere (training augmentation; see `lrf`).
+    pub fn patch(
+        &self,
+        center: &Vector3<f64>,
+        frame: PatchFrame,
+        spin: Option<(&mut Rng, f64)>,
+        s: &mut PatchScratch,
+        out: &mut [f32],
+    ) {
+        match frame {
+            PatchFrame::Camera => self.occupancy.patch(center, s, out),
+            PatchFrame::Local => {
+                let mut idx = std::mem::take(&mut s.idx);
+                let f = self.frames.frame(center, &Vector3::zeros(), &mut idx);
+                s.idx = idx;
+                let mut rot = f.rotation;
+                if let Some((rng, max)) = spin {
+                    let a = if f.upright { rng.range(-max, max) } else { rng.range(0.0, std::f64::consts::TAU) };
+                    rot *= Rotation3::from_axis_angle(&Vector3::z_axis(), a);
+                }
+                self.frames.patch(center, &rot, s, out);
+            }
+        }
     }
 
     /// Whether world point `w` lies on this fragment's fused surface: its
@@ -123,6 +154,7 @@ pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
             let tree_world =
                 Tree::new_from_slice(&world).map_err(|e| Error::input(&ply, format!("k-d tree: {e:?}")))?;
             let occupancy = Occupancy::from_points(&mesh.vertices, TDF_VOXEL_M);
+            let frames = FrameIndex::new(&mesh.vertices, TDF_VOXEL_M);
             Ok(Fragment {
                 scene: scene.to_string(),
                 index: k,
@@ -130,6 +162,7 @@ pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
                 world_from_fragment: bases[k],
                 camera_world,
                 occupancy,
+                frames,
                 tree_world,
             })
         })

@@ -3,6 +3,7 @@
 
 pub mod data;
 pub mod handcrafted;
+pub mod lrf;
 pub mod metric;
 pub mod tdf;
 

@@ -104,7 +104,7 @@ impl Occupancy {
                 }
             }
         }
-        self.finish_patch(scratch, out);
+        finish_window(scratch, out);
     }
 
     /// The patch in a frame rotated by `rot` (patch axes = `rot` applied to
@@ -135,23 +135,7 @@ impl Occupancy {
                 }
             }
         }
-        self.finish_patch(scratch, out);
-    }
-
-    fn finish_patch(&self, scratch: &mut PatchScratch, out: &mut [f32]) {
-        let f = &mut scratch.f;
-        edt3(f, [WIN, WIN, WIN], &mut scratch.line);
-        let t = TRUNC_VOXELS as f32;
-        let m = TRUNC_VOXELS;
-        for z in 0..PATCH {
-            for y in 0..PATCH {
-                let src = (m) + WIN * ((y + m) + WIN * (z + m));
-                let dst = PATCH * (y + PATCH * z);
-                for x in 0..PATCH {
-                    out[dst + x] = 1.0 - (f[src + x].sqrt() / t).min(1.0);
-                }
-            }
-        }
+        finish_window(scratch, out);
     }
 
     /// The whole grid's TDF (x fastest), for export and tests.
@@ -171,6 +155,35 @@ impl Occupancy {
 pub struct PatchScratch {
     f: Vec<f32>,
     line: LineScratch,
+    /// Neighbour indices (frame-aligned patches).
+    pub(crate) idx: Vec<usize>,
+}
+
+impl PatchScratch {
+    /// The (30 + 2·5)³ window, every voxel empty.
+    pub(crate) fn window(&mut self) -> &mut [f32] {
+        self.f.clear();
+        self.f.resize(WIN * WIN * WIN, FAR);
+        &mut self.f
+    }
+}
+
+/// Distance-transform the window (0 at occupied voxels, `FAR` elsewhere)
+/// and write its central 30³ as TDF values.
+pub(crate) fn finish_window(scratch: &mut PatchScratch, out: &mut [f32]) {
+    let f = &mut scratch.f;
+    edt3(f, [WIN, WIN, WIN], &mut scratch.line);
+    let t = TRUNC_VOXELS as f32;
+    let m = TRUNC_VOXELS;
+    for z in 0..PATCH {
+        for y in 0..PATCH {
+            let src = m + WIN * ((y + m) + WIN * (z + m));
+            let dst = PATCH * (y + PATCH * z);
+            for x in 0..PATCH {
+                out[dst + x] = 1.0 - (f[src + x].sqrt() / t).min(1.0);
+            }
+        }
+    }
 }
 
 #[derive(Default)]

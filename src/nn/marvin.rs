@@ -183,5 +183,5 @@ pub fn from_bytes(bytes: &[u8], source: &Path) -> Result<Network> {
         note: "imported from the Marvin tensor format".into(),
         ..Default::default()
     };
-    Ok(Network { width, convs, provenance })
+    Ok(Network { width, frame: super::PatchFrame::Camera, convs, provenance })
 }

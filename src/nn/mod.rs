@@ -21,6 +21,7 @@ pub mod weights;
 use layers::{conv_backward, conv_forward, conv_out, maxpool_backward, maxpool_forward, Conv3};
 use rayon::prelude::*;
 
+pub use crate::descriptor::lrf::PatchFrame;
 pub use crate::descriptor::tdf::{PATCH, PATCH_VOXELS};
 /// The paper's channel counts.
 pub const BASE_CHANNELS: [usize; 8] = [64, 64, 128, 128, 256, 256, 512, 512];
@@ -65,6 +66,8 @@ pub struct Provenance {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Network {
     pub width: f64,
+    /// How its input patches are oriented (camera axes or local frames).
+    pub frame: PatchFrame,
     pub convs: Vec<Conv3>,
     pub provenance: Provenance,
 }
@@ -99,7 +102,7 @@ impl Network {
             convs.push(c);
             cin = cout;
         }
-        Network { width, convs, provenance: Provenance::default() }
+        Network { width, frame: PatchFrame::Camera, convs, provenance: Provenance::default() }
     }
 
     pub fn descriptor_dim(&self) -> usize {

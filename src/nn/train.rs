@@ -11,7 +11,7 @@
 //! 2 forward + 2 backward passes), parallel over pairs.
 
 use super::layers::{contrastive, Conv3};
-use super::{weights, Network, Provenance, Workspace, PATCH_VOXELS};
+use super::{weights, Network, PatchFrame, Provenance, Workspace, PATCH_VOXELS};
 use crate::config::validate::Checker;
 use crate::descriptor::data::{gt_fragments, Fragment, Miner, PairSample, MATCH_CAMERA_DISTANCE_M};
 use crate::descriptor::metric::fpr_at_95_any;
@@ -54,9 +54,19 @@ pub struct TrainConfig {
     /// Rotate each training patch by a random angle about the camera's
     /// vertical axis (y), so the network learns the yaw invariance that
     /// matches between far-apart cameras need (not in the paper; its
-    /// data had more views per point). Validation patches are never rotated.
+    /// data had more views per point). With `patch_frame: lrf`, the patch
+    /// spins about its normal instead (`augment_spin_deg`). Validation
+    /// patches are never rotated.
     #[serde(default)]
     pub augment_yaw: bool,
+    /// Patch orientation (`camera`, the paper's, or `lrf`, local frames).
+    #[serde(default)]
+    pub patch_frame: PatchFrame,
+    /// With `patch_frame: lrf` and `augment_yaw`, upright frames turn by up
+    /// to this many degrees about the normal (the camera's roll and normal
+    /// errors), the others by any angle (their x is not repeatable).
+    #[serde(default = "default_spin")]
+    pub augment_spin_deg: f64,
     pub validation_pairs: usize,
     pub validate_every: u64,
     pub checkpoint_every: u64,
@@ -72,6 +82,10 @@ fn one() -> f64 {
     1.0
 }
 
+fn default_spin() -> f64 {
+    10.0
+}
+
 impl TrainConfig {
     fn check(&self, c: &mut Checker) {
         c.rule(!self.scenes.is_empty(), "scenes", "[]", "at least one training scene");
@@ -83,6 +97,7 @@ impl TrainConfig {
         c.in_range("momentum", self.momentum, 0.0, 0.999);
         c.in_range("weight_decay", self.weight_decay, 0.0, 0.1);
         c.positive("margin", self.margin);
+        c.in_range("augment_spin_deg", self.augment_spin_deg, 0.0, 180.0);
         c.in_range("lr_gamma", self.lr_gamma, 1e-6, 1.0);
         c.rule(
             self.lr_milestones.is_empty() || self.lr_step == 0,
@@ -144,8 +159,8 @@ pub fn pair_distances(net: &Network, frags: &[Fragment], pairs: &[PairSample]) -
         .map(|p| {
             PAIR.with(|cell| {
                 let (wa, wb, s, pa, pb) = &mut *cell.borrow_mut();
-                frags[p.a.fragment].occupancy.patch(&p.a.center, s, pa);
-                frags[p.b.fragment].occupancy.patch(&p.b.center, s, pb);
+                frags[p.a.fragment].patch(&p.a.center, net.frame, None, s, pa);
+                frags[p.b.fragment].patch(&p.b.center, net.frame, None, s, pb);
                 net.forward(pa, wa);
                 net.forward(pb, wb);
                 wa.output().iter().zip(wb.output()).map(|(x, y)| ((x - y) * (x - y)) as f64).sum::<f64>().sqrt()
@@ -161,15 +176,22 @@ fn batch_gradients(
     pairs: &[PairSample],
     margin: f32,
     augment: Option<u64>,
+    spin_deg: f64,
 ) -> (f64, Vec<Conv3>) {
     pair_gradients(net, pairs.len(), margin, |i, s, pa, pb| {
         let p = &pairs[i];
-        match augment {
-            None => {
-                frags[p.a.fragment].occupancy.patch(&p.a.center, s, pa);
-                frags[p.b.fragment].occupancy.patch(&p.b.center, s, pb);
+        match (augment, net.frame) {
+            (None, frame) => {
+                frags[p.a.fragment].patch(&p.a.center, frame, None, s, pa);
+                frags[p.b.fragment].patch(&p.b.center, frame, None, s, pb);
             }
-            Some(seed) => {
+            (Some(seed), PatchFrame::Local) => {
+                let mut rng = crate::util::rng::Rng::substream(seed, i as u64);
+                let max = spin_deg.to_radians();
+                frags[p.a.fragment].patch(&p.a.center, PatchFrame::Local, Some((&mut rng, max)), s, pa);
+                frags[p.b.fragment].patch(&p.b.center, PatchFrame::Local, Some((&mut rng, max)), s, pb);
+            }
+            (Some(seed), PatchFrame::Camera) => {
                 let mut rng = crate::util::rng::Rng::substream(seed, i as u64);
                 let ya = nalgebra::Rotation3::from_axis_angle(
                     &nalgebra::Vector3::y_axis(),
@@ -283,12 +305,15 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     let (mut net, mut vel, start) = if ckpt.is_file() && vel_path.is_file() {
         let net = weights::load(&ckpt)?;
         let vel = weights::load(&vel_path)?;
-        if net.width != cfg.width {
+        if net.width != cfg.width || net.frame != cfg.patch_frame {
             return Err(Error::input(
                 &ckpt,
                 format!(
-                    "checkpoint width {} differs from the config's {}: remove the output folder to start over",
-                    net.width, cfg.width
+                    "checkpoint width {} / patch frame {} differ from the config's {} / {}: remove the output folder to start over",
+                    net.width,
+                    net.frame.name(),
+                    cfg.width,
+                    cfg.patch_frame.name()
                 ),
             ));
         }
@@ -296,7 +321,8 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         eprintln!("train: resuming from {} at iteration {it}", ckpt.display());
         (net, vel.convs, it)
     } else {
-        let net = Network::new(cfg.width, cfg.seed);
+        let mut net = Network::new(cfg.width, cfg.seed);
+        net.frame = cfg.patch_frame;
         let vel = net.zeros_like();
         (net, vel, 0)
     };
@@ -327,7 +353,7 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     for it in start..cfg.iterations {
         let pairs = miner.pairs(&frags, cfg.batch, cfg.seed.wrapping_mul(1_000_003).wrapping_add(it));
         let augment = cfg.augment_yaw.then(|| cfg.seed.wrapping_mul(7_919).wrapping_add(it) ^ 0xa46);
-        let (loss, grads) = batch_gradients(&net, &frags, &pairs, margin, augment);
+        let (loss, grads) = batch_gradients(&net, &frags, &pairs, margin, augment, cfg.augment_spin_deg);
         let lr = learning_rate(&cfg, it);
         sgd_step(&mut net, &mut vel, &grads, cfg.batch, lr, cfg.momentum, cfg.weight_decay);
         last_loss = loss / cfg.batch as f64;
@@ -367,8 +393,9 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
                 iterations: done,
                 seed: cfg.seed,
                 note: format!(
-                    "width {}, batch {}, lr {}, momentum {}, weight decay {}; validation FPR@95 {}",
+                    "width {}, patch frame {}, batch {}, lr {}, momentum {}, weight decay {}; validation FPR@95 {}",
                     cfg.width,
+                    cfg.patch_frame.name(),
                     cfg.batch,
                     cfg.learning_rate,
                     cfg.momentum,
@@ -376,7 +403,8 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
                     last_fpr.map(|f| format!("{:.2}%", 100.0 * f)).unwrap_or_else(|| "n/a".into())
                 ),
             };
-            let v = Network { width: net.width, convs: vel.clone(), provenance: net.provenance.clone() };
+            let v =
+                Network { width: net.width, frame: net.frame, convs: vel.clone(), provenance: net.provenance.clone() };
             weights::save(&v, &vel_path)?;
             weights::save(&net, &ckpt)?;
             if cfg.keep_checkpoints {

@@ -7,6 +7,7 @@
 //!           {"architecture": "3dmatch", "width": 0.25,
 //!            "channels": [16, 16, 32, 32, 64, 64, 128, 128],
 //!            "layout": "f32le oidhw+bias",
+//!            "frame": "camera" | "lrf",   (patch orientation; absent = camera)
 //!            "provenance": {"data": …, "iterations": …, "seed": …, "note": …}}
 //! then, for each of the 8 convolutions in order: the weights as f32 in
 //! [out channel][in channel][kz][ky][kx] order (PyTorch's Conv3d and
@@ -30,6 +31,9 @@ struct Header {
     width: f64,
     channels: Vec<usize>,
     layout: String,
+    /// Patch orientation; files without it are camera-aligned.
+    #[serde(default)]
+    frame: super::PatchFrame,
     provenance: Provenance,
 }
 
@@ -40,6 +44,7 @@ pub fn to_bytes(net: &Network) -> Vec<u8> {
         width: net.width,
         channels: net.convs.iter().map(|c| c.cout).collect(),
         layout: "f32le oidhw+bias".into(),
+        frame: net.frame,
         provenance: net.provenance.clone(),
     };
     let json = serde_json::to_vec(&header).expect("header serialises");
@@ -118,7 +123,7 @@ pub fn from_bytes(bytes: &[u8], source: &Path) -> Result<Network> {
     if let Some(i) = convs.iter().flat_map(|c| c.w.iter().chain(&c.b)).position(|v| !v.is_finite()) {
         return Err(bad(format!("parameter {i} is not finite")));
     }
-    Ok(Network { width: header.width, convs, provenance: header.provenance })
+    Ok(Network { width: header.width, frame: header.frame, convs, provenance: header.provenance })
 }
 
 /// Write `net` to `path` atomically.

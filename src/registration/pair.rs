@@ -14,6 +14,7 @@ use super::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
 use crate::descriptor::data::TDF_VOXEL_M;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
+use crate::descriptor::lrf::{FrameIndex, PatchFrame};
 use crate::descriptor::tdf::{Occupancy, PatchScratch, PATCH_VOXELS};
 use crate::descriptor::Method;
 use crate::nn::Network;
@@ -92,11 +93,26 @@ pub fn describe(cloud: &[[f32; 3]], keypoints: Vec<Vector3<f64>>, method: Method
     let t0 = Instant::now();
     let (descriptors, dim) = match method {
         Method::ThreeDMatch => {
-            let occ = Occupancy::from_points(cloud, TDF_VOXEL_M);
             let mut patches = vec![0f32; keypoints.len() * PATCH_VOXELS];
-            patches.par_chunks_mut(PATCH_VOXELS).zip(&keypoints).for_each_init(PatchScratch::default, |s, (p, k)| {
-                occ.patch(k, s, p);
-            });
+            match net.frame {
+                PatchFrame::Camera => {
+                    let occ = Occupancy::from_points(cloud, TDF_VOXEL_M);
+                    patches
+                        .par_chunks_mut(PATCH_VOXELS)
+                        .zip(&keypoints)
+                        .for_each_init(PatchScratch::default, |s, (p, k)| occ.patch(k, s, p));
+                }
+                PatchFrame::Local => {
+                    let idx = FrameIndex::new(cloud, TDF_VOXEL_M);
+                    patches.par_chunks_mut(PATCH_VOXELS).zip(&keypoints).for_each_init(
+                        || (PatchScratch::default(), Vec::new()),
+                        |(s, nb), (p, k)| {
+                            let f = idx.frame(k, &Vector3::zeros(), nb);
+                            idx.patch(k, &f.rotation, s, p);
+                        },
+                    );
+                }
+            }
             (net.describe(&patches), net.descriptor_dim())
         }
         Method::Fpfh => {
