@@ -282,4 +282,28 @@ mod tests {
         let cam = pa.iter().zip(&pb).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / PATCH_VOXELS as f64;
         assert!(cam > 3.0 * diff, "camera-aligned Δ {cam} vs frame-aligned {diff}");
     }
+
+    #[test]
+    fn identity_frame_patch_equals_the_camera_aligned_patch_on_grid_points() {
+        // Points and keypoint on the 1 cm grid: rasterising in an identity
+        // frame must give exactly the occupancy-grid patch.
+        let mut rng = Rng::new(9);
+        let pts: Vec<[f32; 3]> = (0..4000)
+            .map(|_| {
+                let g = |r: &mut Rng| (r.below(50) as f64 * 0.01 - 0.25) as f32;
+                let (x, y) = (g(&mut rng), g(&mut rng));
+                [x, y, (1.0 + 0.01 * ((x * 40.0).sin() * 3.0).round() as f64) as f32]
+            })
+            .collect();
+        let idx = FrameIndex::new(&pts, 0.01);
+        let occ = crate::descriptor::tdf::Occupancy::from_points(&pts, 0.01);
+        let mut sc = PatchScratch::default();
+        let (mut a, mut b) = (vec![0f32; PATCH_VOXELS], vec![0f32; PATCH_VOXELS]);
+        let c = Vector3::new(pts[7][0] as f64, pts[7][1] as f64, pts[7][2] as f64);
+        idx.patch(&c, &Rotation3::identity(), &mut sc, &mut a);
+        occ.patch(&c, &mut sc, &mut b);
+        let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0f32, f32::max);
+        assert!(worst < 1e-6, "max |Δ| {worst}");
+        assert!(a.iter().filter(|&&v| v == 1.0).count() > 100);
+    }
 }

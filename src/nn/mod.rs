@@ -449,6 +449,13 @@ mod tests {
         let bytes = weights::to_bytes(&net);
         let back = weights::from_bytes(&bytes, std::path::Path::new("x.mfnet")).unwrap();
         assert_eq!(back, net);
+        // The patch frame travels in the header; files without it are camera-aligned.
+        net.frame = PatchFrame::Local;
+        let lrf = weights::from_bytes(&weights::to_bytes(&net), std::path::Path::new("x.mfnet")).unwrap();
+        assert_eq!(lrf.frame, PatchFrame::Local);
+        let text = String::from_utf8_lossy(&bytes[..200]).to_string();
+        assert!(text.contains("\"frame\":\"camera\""), "{text}");
+        net.frame = PatchFrame::Camera;
         let m = marvin::write_tensors(&marvin::to_tensors(&net));
         let back = marvin::from_bytes(&m, std::path::Path::new("x.marvin")).unwrap();
         assert_eq!(back.convs, net.convs);

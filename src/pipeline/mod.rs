@@ -48,6 +48,16 @@ pub fn stage_key(parts: &[&str]) -> String {
     format!("{h:016x}")
 }
 
+/// FNV-1a of raw bytes, as hex.
+fn bytes_key(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        h ^= b as u64;
+        h = h.wrapping_mul(0x100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
 fn json<T: Serialize>(v: &T) -> String {
     serde_json::to_string(v).expect("config serialises")
 }
@@ -214,7 +224,11 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     // features
     let t = Instant::now();
     let feat_dir = scene.output.join("features");
-    let key_geo = stage_key(&["features-geometry", &key_frag, &json(&p.features)]);
+    // The descriptor weights' content is part of the key (a new shipped
+    // model, or a weights file rewritten in place, recomputes features).
+    let net = if mode.geometry() { Some(load_network(scene)?) } else { None };
+    let net_id = net.as_ref().map(|n| bytes_key(&crate::nn::weights::to_bytes(n))).unwrap_or_default();
+    let key_geo = stage_key(&["features-geometry", &key_frag, &json(&p.features), &net_id]);
     let key_col = stage_key(&["features-colour", &key_frag, &json(&p.colour)]);
     let mut feat_section = serde_json::Map::new();
     let mut skipped = true;
@@ -224,7 +238,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             Some(v) => v,
             None => {
                 skipped = false;
-                let net = load_network(scene)?;
+                let net = net.as_ref().expect("loaded in geometry mode");
                 let bases = read_bases(&frag_dir)?;
                 let pb = crate::synth::progress_bar(n_frag as u64, "geometry");
                 let secs: Vec<f64> = (0..n_frag)
@@ -234,7 +248,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                         } else {
                             nalgebra::UnitQuaternion::identity()
                         };
-                        let (f, s) = features::geometry(scene, &frag_dir, k, &net, &orientation)?;
+                        let (f, s) = features::geometry(scene, &frag_dir, k, net, &orientation)?;
                         features::write(&outs[k], &f)?;
                         pb.inc(1);
                         Ok(s)
