@@ -9,15 +9,17 @@ scenes:
 validation_scenes:
   - ../scenes/train/train-05.yaml
 width: 0.125            # channels 8…64, descriptor 64-d (1.0 = the paper)
-iterations: 10000
+patch_frame: lrf        # patches in local reference frames (src/descriptor/lrf.rs), not the camera axes
+iterations: 4000
 batch: 32               # pairs per batch, half matches
 learning_rate: 0.01     # (paper: 0.001 with momentum 0.99; this pair learned faster in 150-iteration trials: validation FPR 65.0 vs 71.2 %)
 momentum: 0.9
 weight_decay: 0.0005
-lr_milestones: [4000, 7000, 8500]   # halve the learning rate at these iterations
+lr_milestones: [3000]   # halve the learning rate here
 lr_gamma: 0.5
 margin: 1.0
-augment_yaw: true       # random rotation of each training patch about the camera y axis (see src/nn/train.rs)
+augment_yaw: true       # spin each training patch about its normal (augment_spin_deg; see src/nn/train.rs)
+augment_spin_deg: 15    # upright frames spin by up to ±15°, the others by any angle
 seed: 1
 validation_pairs: 2000
 validate_every: 250

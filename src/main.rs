@@ -238,6 +238,9 @@ enum BenchCommand {
         /// Keypoints per fragment
         #[arg(long, default_value_t = 5000)]
         keypoints: usize,
+        /// Keypoint sampling, the same for every method: random (the paper) or salient (the most curved quarter of the surface)
+        #[arg(long, default_value = "random")]
+        sampling: String,
         #[arg(long, default_value_t = 1)]
         seed: u64,
         /// Network weights (default: the shipped model)
@@ -658,7 +661,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
         }
         Command::Bench { what } => match what {
-            BenchCommand::Registration { inputs, eval, methods, keypoints, seed, weights, json } => {
+            BenchCommand::Registration { inputs, eval, methods, keypoints, sampling, seed, weights, json } => {
                 use matchfuse::registration::eval as ev;
                 if let Some(eval) = eval {
                     let scores = inputs.iter().map(|d| ev::score_dir(d, &eval)).collect::<Result<Vec<_>, _>>()?;
@@ -686,10 +689,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     return Ok(());
                 }
                 let methods = matchfuse::descriptor::parse_methods(&methods)?;
+                let sampling = matchfuse::registration::pair::KeypointSampling::parse(&sampling)
+                    .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
                 let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
                 let mut reports = Vec::new();
                 for s in &inputs {
-                    let r = matchfuse::bench::registration::run_scene(s, &methods, &net, keypoints, seed)?;
+                    let r = matchfuse::bench::registration::run_scene(s, &methods, &net, keypoints, sampling, seed)?;
                     if !json {
                         for m in &r.methods {
                             println!(

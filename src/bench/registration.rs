@@ -13,7 +13,7 @@ use crate::io::trajectory::{write_log, LogEntry};
 use crate::nn::Network;
 use crate::registration::eval::{score, write_info, InfoEntry, SceneScore};
 use crate::registration::groundtruth::ground_truth;
-use crate::registration::pair::{describe, register, sample_keypoints, Surface};
+use crate::registration::pair::{describe, keypoints as pair_keypoints, register, KeypointSampling, Surface};
 use crate::util::atomic::write_file;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -56,6 +56,7 @@ pub fn run_scene(
     methods: &[Method],
     net: &Network,
     keypoints: usize,
+    sampling: KeypointSampling,
     seed: u64,
 ) -> Result<SceneReport> {
     let scene = crate::config::load_scene(scene_file)?;
@@ -86,7 +87,8 @@ pub fn run_scene(
         let feats: Vec<_> = clouds
             .iter()
             .enumerate()
-            .map(|(k, c)| describe(c, sample_keypoints(c, keypoints, seed + k as u64), m, net))
+            .zip(&surfaces)
+            .map(|((k, c), s)| describe(c, pair_keypoints(c, s, keypoints, sampling, seed + k as u64), m, net))
             .collect();
         let t0 = Instant::now();
         let mut reported = Vec::new();
