@@ -10,6 +10,7 @@
 //! fragment and reused for all its pairs); matching O(k²·d); RANSAC
 //! O(trials · matches); ICP O(iterations · points · log points).
 
+use super::groundtruth::OVERLAP_DISTANCE_M;
 use super::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
 use crate::descriptor::data::TDF_VOXEL_M;
@@ -274,7 +275,8 @@ pub struct PairResult {
     pub matched: Vec<(Vector3<f64>, Vector3<f64>)>,
     pub inliers: usize,
     pub trials: usize,
-    /// Fraction of B's points within 0.05 m of A after alignment.
+    /// Fraction of A's points within 0.03 m of the aligned B (the rule
+    /// that decides whether a ground-truth pair exists).
     pub overlap: f64,
     /// Descriptor matching (GEMM distances, mutual nearest neighbours).
     pub matching_seconds: f64,
@@ -309,7 +311,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
         };
     };
     let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 10), 0.02, 10);
-    let overlap = sa.overlap(sb, &refined, 0.05);
+    let overlap = pair_overlap(sa, sb, &refined);
     PairResult {
         success: true,
         transform: refined,
@@ -322,6 +324,13 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
         ransac_seconds,
         seconds: t0.elapsed().as_secs_f64(),
     }
+}
+
+/// The ground truth's own overlap rule: the fraction of A's points with a
+/// point of B (moved into A by `t`) within 3 cm. (B's fraction instead
+/// under-reports pairs where B sees more than A.)
+pub fn pair_overlap(sa: &Surface, sb: &Surface, t: &Isometry3<f64>) -> f64 {
+    sb.overlap(sa, &t.inverse(), OVERLAP_DISTANCE_M)
 }
 
 /// How far a registration is from the truth: rotation error (radians),
@@ -381,6 +390,29 @@ mod tests {
             face(c + y * s, x * s, z * s);
         }
         v
+    }
+
+    #[test]
+    fn overlap_is_the_fraction_of_a_seen_by_b() {
+        // A: the whole scene; B: its half with x < 0, moved by `t`.
+        let a = scene();
+        let t =
+            Isometry3::from_parts(Translation3::new(0.3, 0.1, -0.2), UnitQuaternion::from_euler_angles(0.2, 0.1, -0.5));
+        let inv = t.inverse();
+        let b: Vec<[f32; 3]> = a
+            .iter()
+            .filter(|p| p[0] < 0.0)
+            .map(|p| {
+                let q = inv * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                [q.x as f32, q.y as f32, q.z as f32]
+            })
+            .collect();
+        let (sa, sb) = (Surface::new(&a), Surface::new(&b));
+        let half = a.iter().filter(|p| p[0] < 0.0).count() as f64 / a.len() as f64;
+        let o = pair_overlap(&sa, &sb, &t);
+        assert!((o - half).abs() < 0.05, "overlap {o}, A's fraction in B {half}");
+        // B's fraction in A would be 1; a wrong motion sees far less.
+        assert!(pair_overlap(&sa, &sb, &Isometry3::identity()) < 0.5 * o);
     }
 
     #[test]
