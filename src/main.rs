@@ -698,7 +698,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     if !json {
                         for m in &r.methods {
                             println!(
-                                "{:<14} {:<8} recall {:>6.2}% precision {:>7} ({} of {} gt pairs, {} reported) | 10-30% overlap: recall {:>6.2}% of {} | {:.2} s/pair (matching {:.3} + RANSAC {:.3} s; describing {:.1} s/fragment)",
+                                "{:<14} {:<8} recall {:>6.2}% precision {:>7} ({} of {} gt pairs, {} reported) | 10-30% overlap, any registered pair: recall {:>6.2}% of {} | {:.2} s/pair (matching {:.3} + RANSAC {:.3} s; describing {:.1} s/fragment)",
                                 r.scene,
                                 m.method,
                                 100.0 * m.score.recall,

@@ -6,8 +6,8 @@ checkers; FGR with its option at distance 0.5 * 1.4 voxels), ICP refinement
 as in the system's finest scale (point-to-plane at 1.4 × voxel/4 on clouds
 downsampled to voxel/4, 30 iterations), on a scene's fragments
 (cloud_bin_K.ply). Writes open3d_ransac.log and open3d_fgr.log beside them
-(pairs reported when the aligned overlap within 0.05 m exceeds 0.30, the same
-rule as ours) and prints the time per pair of each method.
+(pairs reported when the aligned overlap exceeds 0.30: the fraction of A's
+points within 0.03 m of the aligned B, the same rule as ours) and prints the time per pair of each method.
 
 Usage: python bench_registration_open3d.py FRAGMENT_DIR
 """
@@ -38,8 +38,9 @@ def load(d, k):
 
 
 def overlap(a, b, t):
-    # Fraction of b's points within 0.05 m of a after t (our overlap rule).
-    return o3d.pipelines.registration.evaluate_registration(b, a, 0.05, t).fitness
+    # Fraction of a's points within 0.03 m of b moved by t (our overlap rule,
+    # the ground truth's): evaluate a against b in b's frame.
+    return o3d.pipelines.registration.evaluate_registration(a, b, 0.03, np.linalg.inv(t)).fitness
 
 
 def refine(a, b, t):

@@ -25,6 +25,9 @@ pub const REPORT_OVERLAP: f64 = 0.3;
 pub struct MethodScene {
     pub method: String,
     pub score: SceneScore,
+    /// The 10–30 % overlap pairs, scored on every pair RANSAC registered:
+    /// their overlap is below the reporting threshold by definition, so
+    /// the reported set would never hold them.
     pub low_overlap: SceneScore,
     pub seconds_per_pair: f64,
     pub ransac_seconds_per_pair: f64,
@@ -92,6 +95,7 @@ pub fn run_scene(
             .collect();
         let t0 = Instant::now();
         let mut reported = Vec::new();
+        let mut registered = Vec::new();
         let mut ransac_s = 0.0;
         let mut matching_s = 0.0;
         let mut pairs = 0;
@@ -103,6 +107,9 @@ pub fn run_scene(
                 matching_s += r.matching_seconds;
                 pairs += 1;
                 let report = r.success && r.overlap > REPORT_OVERLAP;
+                if r.success {
+                    registered.push(LogEntry { i, j, n, matrix: r.transform.to_homogeneous() });
+                }
                 csv += &format!("{i},{j},{},{},{},{:.4},{}\n", r.matches, r.inliers, r.trials, r.overlap, report as u8);
                 if report {
                     reported.push(LogEntry { i, j, n, matrix: r.transform.to_homogeneous() });
@@ -115,7 +122,7 @@ pub fn run_scene(
         out.push(MethodScene {
             method: m.name().into(),
             score: score(&scene.name, &gt30, &info30, &reported),
-            low_overlap: score(&scene.name, &gtlo, &infolo, &reported),
+            low_overlap: score(&scene.name, &gtlo, &infolo, &registered),
             seconds_per_pair: t0.elapsed().as_secs_f64() / pairs.max(1) as f64,
             ransac_seconds_per_pair: ransac_s / pairs.max(1) as f64,
             matching_seconds_per_pair: matching_s / pairs.max(1) as f64,
