@@ -107,12 +107,13 @@ pub fn run_scene(
                 matching_s += r.matching_seconds;
                 pairs += 1;
                 let report = r.success && r.overlap > REPORT_OVERLAP;
-                if r.success {
-                    registered.push(LogEntry { i, j, n, matrix: r.transform.to_homogeneous() });
-                }
                 csv += &format!("{i},{j},{},{},{},{:.4},{}\n", r.matches, r.inliers, r.trials, r.overlap, report as u8);
-                if report {
-                    reported.push(LogEntry { i, j, n, matrix: r.transform.to_homogeneous() });
+                if r.success {
+                    let entry = LogEntry { i, j, n, matrix: r.transform.to_homogeneous() };
+                    if report {
+                        reported.push(entry.clone());
+                    }
+                    registered.push(entry);
                 }
             }
         }

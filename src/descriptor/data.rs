@@ -18,7 +18,7 @@ use crate::geometry::Pose;
 use crate::io::trajectory::{log_to_trajectory, read_log};
 use crate::util::rng::Rng;
 use kiddo::ImmutableKdTree;
-use nalgebra::{Point3, Rotation3, Vector3};
+use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -73,17 +73,7 @@ impl Fragment {
     ) {
         match frame {
             PatchFrame::Camera => self.occupancy.patch(center, s, out),
-            PatchFrame::Local => {
-                let mut idx = std::mem::take(&mut s.idx);
-                let f = self.frames.frame(center, &Vector3::zeros(), &mut idx);
-                s.idx = idx;
-                let mut rot = f.rotation;
-                if let Some((rng, max)) = spin {
-                    let a = if f.upright { rng.range(-max, max) } else { rng.range(0.0, std::f64::consts::TAU) };
-                    rot *= Rotation3::from_axis_angle(&Vector3::z_axis(), a);
-                }
-                self.frames.patch(center, &rot, s, out);
-            }
+            PatchFrame::Local => self.frames.local_patch(center, spin, s, out),
         }
     }
 

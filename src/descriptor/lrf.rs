@@ -181,6 +181,30 @@ impl FrameIndex {
     }
 }
 
+impl FrameIndex {
+    /// The patch at `p` in its local frame (normal facing the fragment's
+    /// camera at the origin). `spin` turns it about the normal, by at most
+    /// `spin.1` radians where the frame is upright and by any angle
+    /// elsewhere (training augmentation).
+    pub fn local_patch(
+        &self,
+        p: &Vector3<f64>,
+        spin: Option<(&mut crate::util::rng::Rng, f64)>,
+        scratch: &mut PatchScratch,
+        out: &mut [f32],
+    ) {
+        let mut idx = std::mem::take(&mut scratch.idx);
+        let f = self.frame(p, &Vector3::zeros(), &mut idx);
+        scratch.idx = idx;
+        let mut rot = f.rotation;
+        if let Some((rng, max)) = spin {
+            let a = if f.upright { rng.range(-max, max) } else { rng.range(0.0, std::f64::consts::TAU) };
+            rot *= Rotation3::from_axis_angle(&Vector3::z_axis(), a);
+        }
+        self.patch(p, &rot, scratch, out);
+    }
+}
+
 /// The rotation with z along `z` and x along `x` made orthogonal to it
 /// (any x ⟂ z when `x` is parallel to `z`).
 fn frame_from(z: Vector3<f64>, x: Vector3<f64>) -> Rotation3<f64> {

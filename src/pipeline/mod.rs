@@ -38,23 +38,16 @@ const VERSION: &str = "matchfuse-stages-3";
 
 /// FNV-1a over the parts, as hex.
 pub fn stage_key(parts: &[&str]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for p in parts.iter().chain(std::iter::once(&VERSION)) {
-        for b in p.bytes().chain(std::iter::once(0xff)) {
-            h ^= b as u64;
-            h = h.wrapping_mul(0x100_0000_01b3);
-        }
-    }
-    format!("{h:016x}")
+    fnv1a(parts.iter().chain(std::iter::once(&VERSION)).flat_map(|p| p.bytes().chain(std::iter::once(0xff))))
 }
 
 /// FNV-1a of raw bytes, as hex.
 fn bytes_key(bytes: &[u8]) -> String {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for &b in bytes {
-        h ^= b as u64;
-        h = h.wrapping_mul(0x100_0000_01b3);
-    }
+    fnv1a(bytes.iter().copied())
+}
+
+fn fnv1a(bytes: impl Iterator<Item = u8>) -> String {
+    let h = bytes.fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
     format!("{h:016x}")
 }
 

@@ -105,13 +105,10 @@ pub fn describe(cloud: &[[f32; 3]], keypoints: Vec<Vector3<f64>>, method: Method
                 }
                 PatchFrame::Local => {
                     let idx = FrameIndex::new(cloud, TDF_VOXEL_M);
-                    patches.par_chunks_mut(PATCH_VOXELS).zip(&keypoints).for_each_init(
-                        || (PatchScratch::default(), Vec::new()),
-                        |(s, nb), (p, k)| {
-                            let f = idx.frame(k, &Vector3::zeros(), nb);
-                            idx.patch(k, &f.rotation, s, p);
-                        },
-                    );
+                    patches
+                        .par_chunks_mut(PATCH_VOXELS)
+                        .zip(&keypoints)
+                        .for_each_init(PatchScratch::default, |s, (p, k)| idx.local_patch(k, None, s, p));
                 }
             }
             (net.describe(&patches), net.descriptor_dim())
