@@ -617,16 +617,21 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 matchfuse::io::trajectory::write_log(w, &[entry]).map_err(|e| Error::io(&out, e))
             })?;
             println!(
-                "register {} ({} keypoints each): {}; {} mutual matches ({:.3} s), {} inliers after {} RANSAC trials ({:.3} s), overlap {:.1}%; describe {:.2} + {:.2} s, {:.2} s in all -> {}",
+                "register {} ({} keypoints each): {}; {} mutual matches ({:.3} s), {} inliers after {} RANSAC trials ({:.3} s), overlap {:.1}%, {:.1}% in free space; describe {:.2} + {:.2} s, {:.2} s in all -> {}",
                 method.name(),
                 keypoints,
-                if r.success { "registered" } else { "FAILED (no consistent transform)" },
+                match (r.success, r.registered()) {
+                    (false, _) => "FAILED (no consistent transform)",
+                    (true, false) => "REJECTED (the alignment puts surface in the other fragment's free space)",
+                    (true, true) => "registered",
+                },
                 r.matches,
                 r.matching_seconds,
                 r.inliers,
                 r.trials,
                 r.ransac_seconds,
                 100.0 * r.overlap,
+                100.0 * r.free_space_violation,
                 fa.seconds,
                 fb.seconds,
                 t0.elapsed().as_secs_f64(),

@@ -1,9 +1,9 @@
 //! `matchfuse bench registration SCENE.yaml …`: the geometric-registration
 //! benchmark on our own scenes. Builds each scene's 50-frame fragments from
 //! its poses, writes the scene's `gt.log`/`gt.info` (protocol rules), registers
-//! every pair with each descriptor (+ RANSAC + ICP), writes each method's
-//! result `.log` (a pair is reported when its own estimated overlap exceeds
-//! 0.30, as the paper did) and scores it with the evaluator; pairs whose
+//! every pair with each descriptor (+ RANSAC + ICP + the free-space check),
+//! writes each method's result `.log` (a registered pair is reported when
+//! its own estimated overlap exceeds 0.30, as the paper did) and scores it with the evaluator; pairs whose
 //! true overlap is 10–30 % (the 3DLoMatch range) are scored separately.
 
 use crate::descriptor::data::{gt_fragment_dir, gt_fragments};
@@ -99,16 +99,26 @@ pub fn run_scene(
         let mut ransac_s = 0.0;
         let mut matching_s = 0.0;
         let mut pairs = 0;
-        let mut csv = String::from("i,j,matches,inliers,trials,overlap,reported\n");
+        let mut csv = String::from("i,j,matches,inliers,trials,overlap,free_space_violation,registered,reported\n");
         for i in 0..n {
             for j in i + 1..n {
                 let r = register(&feats[i], &feats[j], &surfaces[i], &surfaces[j], seed);
                 ransac_s += r.ransac_seconds;
                 matching_s += r.matching_seconds;
                 pairs += 1;
-                let report = r.success && r.overlap > REPORT_OVERLAP;
-                csv += &format!("{i},{j},{},{},{},{:.4},{}\n", r.matches, r.inliers, r.trials, r.overlap, report as u8);
-                if r.success {
+                let ok = r.registered();
+                let report = ok && r.overlap > REPORT_OVERLAP;
+                csv += &format!(
+                    "{i},{j},{},{},{},{:.4},{:.4},{},{}\n",
+                    r.matches,
+                    r.inliers,
+                    r.trials,
+                    r.overlap,
+                    r.free_space_violation,
+                    ok as u8,
+                    report as u8
+                );
+                if ok {
                     let entry = LogEntry { i, j, n, matrix: r.transform.to_homogeneous() };
                     if report {
                         reported.push(entry.clone());

@@ -5,3 +5,4 @@ pub mod groundtruth;
 pub mod matching;
 pub mod pair;
 pub mod ransac;
+pub mod visibility;

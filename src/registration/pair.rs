@@ -13,6 +13,7 @@
 use super::groundtruth::OVERLAP_DISTANCE_M;
 use super::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
+use super::visibility::DepthPanorama;
 use crate::descriptor::data::TDF_VOXEL_M;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
 use crate::descriptor::lrf::{FrameIndex, PatchFrame};
@@ -134,6 +135,8 @@ pub struct Surface {
     /// Surface variation λ₀ / (λ₀ + λ₁ + λ₂) of each point's 5 cm
     /// neighbourhood (0 on a plane, up to 1/3 at corners and clutter).
     pub variation: Vec<f32>,
+    /// The surface as the fragment's first camera (its origin) saw it.
+    pub view: DepthPanorama,
     /// Points by `CELL_M` cell, for bounded nearest-neighbour queries (a
     /// k-d tree's nearest query far from the surface visits most leaves).
     cells: std::collections::HashMap<(i32, i32, i32), Vec<u32>>,
@@ -179,7 +182,8 @@ impl Surface {
         for (i, p) in points.iter().enumerate() {
             cells.entry(cell_of(p)).or_default().push(i as u32);
         }
-        Surface { points, normals, variation, cells }
+        let view = DepthPanorama::new(&points, Vector3::zeros());
+        Surface { points, normals, variation, view, cells }
     }
 
     /// Nearest point within `r ≤ CELL_M` of `p`: (index, squared distance).
@@ -275,6 +279,9 @@ pub struct PairResult {
     /// Fraction of A's points within 0.03 m of the aligned B (the rule
     /// that decides whether a ground-truth pair exists).
     pub overlap: f64,
+    /// Fraction of either fragment's points the alignment puts in the
+    /// other's observed free space (the larger of the two; see `visibility`).
+    pub free_space_violation: f64,
     /// Descriptor matching (GEMM distances, mutual nearest neighbours).
     pub matching_seconds: f64,
     pub ransac_seconds: f64,
@@ -302,6 +309,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
             inliers: r.inliers.len(),
             trials: r.trials,
             overlap: 0.0,
+            free_space_violation: 0.0,
             matching_seconds,
             ransac_seconds,
             seconds: t0.elapsed().as_secs_f64(),
@@ -309,6 +317,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
     };
     let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 10), 0.02, 10);
     let overlap = pair_overlap(sa, sb, &refined);
+    let free_space_violation = free_space_violation(sa, sb, &refined);
     PairResult {
         success: true,
         transform: refined,
@@ -317,10 +326,30 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
         inliers: r.inliers.len(),
         trials: r.trials,
         overlap,
+        free_space_violation,
         matching_seconds,
         ransac_seconds,
         seconds: t0.elapsed().as_secs_f64(),
     }
+}
+
+/// Alignments putting more than this fraction of a fragment's points in the
+/// other's free space are rejected. Correct alignments of the synthetic
+/// test rooms stay below 0.5 %; three wrong ones in four exceed 1 %.
+pub const MAX_FREE_SPACE_VIOLATION: f64 = 0.01;
+
+impl PairResult {
+    /// RANSAC found a transform and it is consistent with what both
+    /// cameras saw: the pair is registered.
+    pub fn registered(&self) -> bool {
+        self.success && self.free_space_violation <= MAX_FREE_SPACE_VIOLATION
+    }
+}
+
+/// The larger of B's fraction in A's free space and A's in B's, under `t`
+/// (B into A).
+pub fn free_space_violation(sa: &Surface, sb: &Surface, t: &Isometry3<f64>) -> f64 {
+    sa.view.violation(&sb.points, t).max(sb.view.violation(&sa.points, &t.inverse()))
 }
 
 /// The ground truth's own overlap rule: the fraction of A's points with a

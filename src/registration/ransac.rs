@@ -59,6 +59,15 @@ pub struct RansacReport<M> {
 /// Trials per parallel batch (adaptive termination is checked between batches).
 const BATCH: usize = 256;
 
+/// Samples drawn per trial until one passes the estimator's pre-check (as
+/// OpenCV's RANSAC does): a trial is a scored hypothesis, so the trial
+/// budget is not spent on samples the cheap check throws away. With 1 %
+/// of matches correct, most random triples fail the edge-length check;
+/// counting those as trials left a few hundred scored hypotheses out of
+/// 50 000 and made registration a lottery. A trial whose draws all fail
+/// scores nothing.
+const MAX_DRAWS: usize = 1000;
+
 /// Run RANSAC, then refit the winner on its inliers (once).
 pub fn ransac<E: Estimator>(e: &E, p: &RansacParams) -> RansacReport<E::Model> {
     let t0 = Instant::now();
@@ -80,14 +89,22 @@ pub fn ransac<E: Estimator>(e: &E, p: &RansacParams) -> RansacReport<E::Model> {
                 |res, trial| {
                     let mut rng = Rng::substream(p.seed, trial as u64);
                     let mut sample = Vec::with_capacity(k);
-                    while sample.len() < k {
-                        let i = rng.below(n);
-                        if !sample.contains(&i) {
-                            sample.push(i);
+                    let mut draws = 0;
+                    loop {
+                        sample.clear();
+                        while sample.len() < k {
+                            let i = rng.below(n);
+                            if !sample.contains(&i) {
+                                sample.push(i);
+                            }
                         }
-                    }
-                    if !e.sample_ok(&sample) {
-                        return None;
+                        draws += 1;
+                        if e.sample_ok(&sample) {
+                            break;
+                        }
+                        if draws >= MAX_DRAWS {
+                            return None;
+                        }
                     }
                     let mut best: Option<(usize, E::Model)> = None;
                     for m in e.estimate(&sample) {
@@ -262,5 +279,37 @@ mod tests {
         // Too few points: a counted failure, not a panic.
         let e2 = RigidEstimator { src: &src[..2], dst: &dst[..2], edge_similarity: 0.9 };
         assert!(!ransac(&e2, &RansacParams::default()).success);
+    }
+
+    #[test]
+    fn samples_the_pre_check_rejects_do_not_spend_the_trial_budget() {
+        // 1 % inliers among 2 000 matches, the regime of descriptor matches
+        // between fragments: an all-inlier triple is one draw in a million,
+        // so 50 000 draws find one with probability 0.05, while 50 000
+        // hypotheses that passed the edge-length check hold several.
+        // (Counting rejected draws as trials fails this test.)
+        let mut rng = Rng::new(5);
+        let truth =
+            Isometry3::from_parts(Translation3::new(-0.4, 0.1, 0.6), UnitQuaternion::from_euler_angles(-0.2, 0.4, 0.9));
+        let n = 2000;
+        let src: Vec<Vector3<f64>> =
+            (0..n).map(|_| Vector3::new(rng.range(-2.0, 2.0), rng.range(-1.0, 1.0), rng.range(0.5, 3.0))).collect();
+        let dst: Vec<Vector3<f64>> = src
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                if i % 100 == 0 {
+                    (truth * Point3::from(*s)).coords + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.005
+                } else {
+                    Vector3::new(rng.range(-2.5, 2.5), rng.range(-1.5, 1.5), rng.range(0.0, 4.0))
+                }
+            })
+            .collect();
+        let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
+        let r = ransac(&e, &RansacParams::default());
+        assert!(r.success && r.trials <= 50_000);
+        let err = r.model.unwrap().inverse() * truth;
+        assert!(err.translation.vector.norm() < 0.02, "translation error {}", err.translation.vector.norm());
+        assert!(r.inliers.len() >= 19, "{} inliers", r.inliers.len());
     }
 }
