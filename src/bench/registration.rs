@@ -110,13 +110,7 @@ pub fn run_scene(
                 let report = ok && r.overlap > REPORT_OVERLAP;
                 csv += &format!(
                     "{i},{j},{},{},{},{:.4},{:.4},{},{}\n",
-                    r.matches,
-                    r.inliers,
-                    r.trials,
-                    r.overlap,
-                    r.free_space_violation,
-                    ok as u8,
-                    report as u8
+                    r.matches, r.inliers, r.trials, r.overlap, r.free_space_violation, ok as u8, report as u8
                 );
                 if ok {
                     let entry = LogEntry { i, j, n, matrix: r.transform.to_homogeneous() };

@@ -232,6 +232,15 @@ impl Miner {
 
     /// `n` pairs, alternating match / non-match (1:1), from sub-streams of `seed`.
     pub fn pairs(&self, frags: &[Fragment], n: usize, seed: u64) -> Vec<PairSample> {
+        self.pairs_offset(frags, n, seed, 0.0)
+    }
+
+    /// As `pairs`, but with `offset_m > 0` a match's second centre is a
+    /// random surface point of its fragment within `offset_m` of the true
+    /// point (the true point when none is), as in registration, where two
+    /// fragments' keypoints are sampled independently and the nearest
+    /// partner of a keypoint lies a few centimetres from it.
+    pub fn pairs_offset(&self, frags: &[Fragment], n: usize, seed: u64, offset_m: f64) -> Vec<PairSample> {
         (0..n)
             .into_par_iter()
             .map(|i| {
@@ -240,9 +249,24 @@ impl Miner {
                     let (ia, pa, c) = &self.pool[rng.below(self.pool.len())];
                     let ib = c[rng.below(c.len())];
                     let w = frags[*ia].to_world(pa);
+                    let b = &frags[ib];
+                    let mut center = b.to_fragment(&w);
+                    if offset_m > 0.0 {
+                        let q = [w.x as f32, w.y as f32, w.z as f32];
+                        let near = b
+                            .tree_world
+                            .query(&q)
+                            .within::<kiddo::SquaredEuclidean<f32>>((offset_m * offset_m) as f32)
+                            .unsorted()
+                            .execute();
+                        if !near.is_empty() {
+                            let p = b.cloud[near[rng.below(near.len())].item as usize];
+                            center = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                        }
+                    }
                     PairSample {
                         a: PatchRef { fragment: *ia, center: *pa },
-                        b: PatchRef { fragment: ib, center: frags[ib].to_fragment(&w) },
+                        b: PatchRef { fragment: ib, center },
                         is_match: true,
                     }
                 } else {

@@ -13,7 +13,9 @@
 use super::layers::{contrastive, Conv3};
 use super::{weights, Network, PatchFrame, Provenance, Workspace, PATCH_VOXELS};
 use crate::config::validate::Checker;
-use crate::descriptor::data::{gt_fragments, Fragment, Miner, PairSample, MATCH_CAMERA_DISTANCE_M};
+use crate::descriptor::data::{
+    gt_fragments, Fragment, Miner, PairSample, MATCH_CAMERA_DISTANCE_M, NONMATCH_DISTANCE_M,
+};
 use crate::descriptor::metric::fpr_at_95_any;
 use crate::descriptor::tdf::PatchScratch;
 use crate::error::{ConfigErrors, Error, Result};
@@ -67,6 +69,13 @@ pub struct TrainConfig {
     /// errors), the others by any angle (their x is not repeatable).
     #[serde(default = "default_spin")]
     pub augment_spin_deg: f64,
+    /// A training match's second centre is a random surface point within
+    /// this distance of the true point (metres; 0 = the true point, the
+    /// paper's rule), so that the descriptor tolerates the few centimetres
+    /// between two fragments' independently sampled keypoints in
+    /// registration. Validation pairs always use the true point.
+    #[serde(default)]
+    pub positive_offset_m: f64,
     pub validation_pairs: usize,
     pub validate_every: u64,
     pub checkpoint_every: u64,
@@ -98,6 +107,7 @@ impl TrainConfig {
         c.in_range("weight_decay", self.weight_decay, 0.0, 0.1);
         c.positive("margin", self.margin);
         c.in_range("augment_spin_deg", self.augment_spin_deg, 0.0, 180.0);
+        c.in_range("positive_offset_m", self.positive_offset_m, 0.0, NONMATCH_DISTANCE_M / 2.0);
         c.in_range("lr_gamma", self.lr_gamma, 1e-6, 1.0);
         c.rule(
             self.lr_milestones.is_empty() || self.lr_step == 0,
@@ -351,7 +361,12 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     let mut smooth = None::<f64>;
     let margin = cfg.margin as f32;
     for it in start..cfg.iterations {
-        let pairs = miner.pairs(&frags, cfg.batch, cfg.seed.wrapping_mul(1_000_003).wrapping_add(it));
+        let pairs = miner.pairs_offset(
+            &frags,
+            cfg.batch,
+            cfg.seed.wrapping_mul(1_000_003).wrapping_add(it),
+            cfg.positive_offset_m,
+        );
         let augment = cfg.augment_yaw.then(|| cfg.seed.wrapping_mul(7_919).wrapping_add(it) ^ 0xa46);
         let (loss, grads) = batch_gradients(&net, &frags, &pairs, margin, augment, cfg.augment_spin_deg);
         let lr = learning_rate(&cfg, it);
