@@ -307,3 +307,53 @@ fn mine_nonmatch(frags: &[Fragment], rng: &mut Rng) -> PairSample {
         };
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    /// A fragment holding a 1 m × 1 m patch of the world plane z = 2 on a
+    /// 5 mm grid, `shift` along x in its own coordinates.
+    fn plane_fragment(index: usize, shift: f64, camera_x: f64) -> Fragment {
+        let pose = Pose::from_parts(Translation3::new(-shift, 0.0, 0.0), UnitQuaternion::identity());
+        let cloud: Vec<[f32; 3]> = (0..200)
+            .flat_map(|i| (0..200).map(move |j| [(i as f64 * 0.005 + shift) as f32, (j as f64 * 0.005) as f32, 2.0]))
+            .collect();
+        let world: Vec<[f32; 3]> = cloud.iter().map(|p| [(p[0] as f64 - shift) as f32, p[1], p[2]]).collect();
+        Fragment {
+            scene: "plane".into(),
+            index,
+            occupancy: Occupancy::from_points(&cloud, TDF_VOXEL_M),
+            frames: FrameIndex::new(&cloud, TDF_VOXEL_M),
+            tree_world: Tree::new_from_slice(&world).unwrap(),
+            cloud,
+            world_from_fragment: pose,
+            camera_world: Vector3::new(camera_x, 0.5, 0.0),
+        }
+    }
+
+    #[test]
+    fn offset_matches_are_surface_points_near_the_true_point() {
+        let frags = vec![plane_fragment(0, 0.0, 0.0), plane_fragment(1, 0.3, 1.5)];
+        let miner = Miner::new(&frags, 500, 1, 1.0).unwrap();
+        let dist = |p: &PairSample| {
+            (frags[p.a.fragment].to_world(&p.a.center) - frags[p.b.fragment].to_world(&p.b.center)).norm()
+        };
+        let on_cloud = |p: &PatchRef| {
+            frags[p.fragment]
+                .cloud
+                .iter()
+                .any(|q| (Vector3::new(q[0] as f64, q[1] as f64, q[2] as f64) - p.center).norm() < 1e-6)
+        };
+        let exact: Vec<PairSample> = miner.pairs(&frags, 200, 3).into_iter().filter(|p| p.is_match).collect();
+        assert!(exact.iter().all(|p| dist(p) < 1e-6));
+        let moved: Vec<PairSample> =
+            miner.pairs_offset(&frags, 200, 3, 0.03).into_iter().filter(|p| p.is_match).collect();
+        assert_eq!(moved.len(), 100);
+        assert!(moved.iter().all(|p| dist(p) <= 0.03 + 1e-6 && on_cloud(&p.b)));
+        let mean = moved.iter().map(dist).sum::<f64>() / moved.len() as f64;
+        // Uniform over a 3 cm disc: mean distance 2 cm.
+        assert!((mean - 0.02).abs() < 0.004, "mean offset {mean}");
+    }
+}

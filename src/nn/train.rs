@@ -495,10 +495,15 @@ mod tests {
     #[test]
     fn the_shipped_training_configs_load() {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
-        for (file, frame) in [("train.yaml", PatchFrame::Local), ("train-camera.yaml", PatchFrame::Camera)] {
+        for (file, frame, offset) in [
+            ("train.yaml", PatchFrame::Local, 0.0),
+            ("train-camera.yaml", PatchFrame::Camera, 0.0),
+            ("train-offset.yaml", PatchFrame::Local, 0.03),
+        ] {
             let cfg = load_config(&dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
             assert_eq!(cfg.width, 0.125);
             assert_eq!(cfg.patch_frame, frame, "{file}");
+            assert_eq!(cfg.positive_offset_m, offset, "{file}");
             assert!(cfg.scenes.iter().chain(&cfg.validation_scenes).all(|p| p.is_file()), "{file}: {:?}", cfg.scenes);
             let is_test = |p: &PathBuf| p.parent().and_then(|d| d.file_name()).is_some_and(|d| d == "test");
             assert!(!cfg.scenes.iter().any(is_test), "{file} trains on a test scene");
