@@ -646,6 +646,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     100.0 * e.supported_matches as f64 / r.matches.max(1) as f64
                 );
                 println!(
+                    "the truth's alignment: overlap {:.1}%, {:.1}% in free space",
+                    100.0 * pair::pair_overlap(&sa, &sb, &t),
+                    100.0 * pair::free_space_violation(&sa, &sb, &t)
+                );
+                println!(
                     "error against the truth: rotation {:.2} deg, translation {:.2} cm, RMS over B's points {:.2} cm",
                     e.rotation_rad.to_degrees(),
                     100.0 * e.translation_m,

@@ -110,6 +110,11 @@ fn bench_registration_builds_ground_truth_and_registers_a_small_scene() {
         tmp.path(),
     );
     assert_eq!(o.code, 0, "{}", o.stderr);
+    // The true alignment of two overlapping fragments puts (almost) nothing in free space.
+    let truth = o.stdout.lines().find(|l| l.starts_with("the truth's alignment")).expect("truth line");
+    let free: f64 = truth.split(", ").nth(1).unwrap().trim_end_matches("% in free space").parse().unwrap();
+    assert!(free < 1.0, "{truth}");
+    assert!(o.stdout.contains(": registered;"), "{}", o.stdout);
     let line = o.stdout.lines().find(|l| l.starts_with("error against the truth")).expect("error line");
     let cm: f64 = line.split("RMS over B's points ").nth(1).unwrap().trim_end_matches(" cm").parse().unwrap();
     assert!(cm < 1.0, "{line}");
