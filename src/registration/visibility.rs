@@ -66,7 +66,7 @@ impl DepthPanorama {
     fn bin(&self, p: &Vector3<f64>) -> Option<(usize, f64)> {
         let d = p - self.viewpoint;
         let r = d.norm();
-        if !(r > 1e-6) {
+        if r.is_nan() || r <= 1e-6 {
             return None;
         }
         let azimuth = d.y.atan2(d.x) + PI;
