@@ -3,8 +3,9 @@
 //! its poses, writes the scene's `gt.log`/`gt.info` (protocol rules), registers
 //! every pair with each descriptor (+ RANSAC + ICP + the free-space check),
 //! writes each method's result `.log` (a registered pair is reported when
-//! its own estimated overlap exceeds 0.30, as the paper did) and scores it with the evaluator; pairs whose
-//! true overlap is 10–30 % (the 3DLoMatch range) are scored separately.
+//! its own estimated overlap exceeds 0.30, as the paper did) and scores it
+//! with the evaluator; pairs whose true overlap is 10–30 % (the 3DLoMatch
+//! range) are scored separately.
 
 use crate::descriptor::data::{gt_fragment_dir, gt_fragments};
 use crate::descriptor::Method;

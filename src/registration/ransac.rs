@@ -245,8 +245,8 @@ impl Estimator for RigidEstimator<'_> {
         }
     }
 
-    /// The rotation as a matrix applied to each pair, with no square root
-    /// or quaternion per point (about 3× faster than `residuals2`).
+    /// The rotation as a matrix applied to each pair: no quaternion
+    /// rotation and no stored residual per point.
     fn count_inliers(&self, m: &Isometry3<f64>, thr2: f64, _scratch: &mut [f64]) -> usize {
         let r = m.rotation.to_rotation_matrix().into_inner();
         let t = m.translation.vector;
