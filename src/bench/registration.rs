@@ -26,7 +26,8 @@ pub const REPORT_OVERLAP: f64 = 0.3;
 pub struct MethodScene {
     pub method: String,
     pub score: SceneScore,
-    /// The 10–30 % overlap pairs, scored on every pair RANSAC registered:
+    /// The 10–30 % overlap pairs, scored on every registered pair (RANSAC
+    /// found a transform and it passed the free-space check):
     /// their overlap is below the reporting threshold by definition, so
     /// the reported set would never hold them.
     pub low_overlap: SceneScore,

@@ -336,9 +336,9 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u6
 }
 
 /// Alignments putting more than this fraction of a fragment's points in the
-/// other's free space are rejected. On test-01's pairs, correct
-/// alignments stayed at or below 0.5 %, while 90 % of the wrong ones with
-/// over 30 % overlap exceeded 1 %.
+/// other's free space are rejected. On test-01's pairs (a one-off probe),
+/// correct alignments stayed at or below 0.5 %, while 90 % of the wrong
+/// ones with over 30 % overlap exceeded 1 %.
 pub const MAX_FREE_SPACE_VIOLATION: f64 = 0.01;
 
 impl PairResult {

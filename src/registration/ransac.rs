@@ -265,26 +265,51 @@ impl Estimator for RigidEstimator<'_> {
 mod tests {
     use super::*;
 
-    #[test]
-    fn ransac_recovers_a_rigid_motion_among_outliers() {
-        let mut rng = Rng::new(3);
-        let truth =
-            Isometry3::from_parts(Translation3::new(0.3, -0.2, 1.1), UnitQuaternion::from_euler_angles(0.3, -0.5, 1.2));
-        let n = 1000;
-        let src: Vec<Vector3<f64>> =
-            (0..n).map(|_| Vector3::new(rng.range(-1.0, 1.0), rng.range(-1.0, 1.0), rng.range(0.5, 3.0))).collect();
-        let dst: Vec<Vector3<f64>> = src
+    /// `n` source points in the box ±`src_half` (x, y) × [0.5, 3] (z); a
+    /// destination is the true motion plus 5 mm noise where `inlier(i)`,
+    /// else a random point of the box ±`dst_half` × [0, 4].
+    fn correspondences(
+        seed: u64,
+        truth: &Isometry3<f64>,
+        n: usize,
+        src_half: [f64; 2],
+        dst_half: [f64; 2],
+        inlier: impl Fn(usize) -> bool,
+    ) -> (Vec<Vector3<f64>>, Vec<Vector3<f64>>) {
+        let mut rng = Rng::new(seed);
+        let src: Vec<Vector3<f64>> = (0..n)
+            .map(|_| {
+                Vector3::new(
+                    rng.range(-src_half[0], src_half[0]),
+                    rng.range(-src_half[1], src_half[1]),
+                    rng.range(0.5, 3.0),
+                )
+            })
+            .collect();
+        let dst = src
             .iter()
             .enumerate()
             .map(|(i, s)| {
-                if i % 10 < 7 {
-                    // 70 % outliers
-                    Vector3::new(rng.range(-2.0, 2.0), rng.range(-2.0, 2.0), rng.range(0.0, 4.0))
-                } else {
+                if inlier(i) {
                     (truth * Point3::from(*s)).coords + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.005
+                } else {
+                    Vector3::new(
+                        rng.range(-dst_half[0], dst_half[0]),
+                        rng.range(-dst_half[1], dst_half[1]),
+                        rng.range(0.0, 4.0),
+                    )
                 }
             })
             .collect();
+        (src, dst)
+    }
+
+    #[test]
+    fn ransac_recovers_a_rigid_motion_among_outliers() {
+        let truth =
+            Isometry3::from_parts(Translation3::new(0.3, -0.2, 1.1), UnitQuaternion::from_euler_angles(0.3, -0.5, 1.2));
+        // 70 % outliers.
+        let (src, dst) = correspondences(3, &truth, 1000, [1.0, 1.0], [2.0, 2.0], |i| i % 10 >= 7);
         let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
         let r = ransac(&e, &RansacParams::default());
         assert!(r.success);
@@ -308,23 +333,9 @@ mod tests {
         // so 50 000 draws find one with probability 0.05, while 50 000
         // hypotheses that passed the edge-length check hold several.
         // (Counting rejected draws as trials fails this test.)
-        let mut rng = Rng::new(5);
         let truth =
             Isometry3::from_parts(Translation3::new(-0.4, 0.1, 0.6), UnitQuaternion::from_euler_angles(-0.2, 0.4, 0.9));
-        let n = 2000;
-        let src: Vec<Vector3<f64>> =
-            (0..n).map(|_| Vector3::new(rng.range(-2.0, 2.0), rng.range(-1.0, 1.0), rng.range(0.5, 3.0))).collect();
-        let dst: Vec<Vector3<f64>> = src
-            .iter()
-            .enumerate()
-            .map(|(i, s)| {
-                if i % 100 == 0 {
-                    (truth * Point3::from(*s)).coords + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.005
-                } else {
-                    Vector3::new(rng.range(-2.5, 2.5), rng.range(-1.5, 1.5), rng.range(0.0, 4.0))
-                }
-            })
-            .collect();
+        let (src, dst) = correspondences(5, &truth, 2000, [2.0, 1.0], [2.5, 1.5], |i| i % 100 == 0);
         let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
         let r = ransac(&e, &RansacParams::default());
         assert!(r.success && r.trials <= 50_000);
