@@ -604,7 +604,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let (ca, cb) = (read(&a)?, read(&b)?);
             let sampling = pair::KeypointSampling::parse(&sampling)
                 .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
-            let (sa, sb) = (pair::Surface::new(&ca), pair::Surface::new(&cb));
+            // The free-space check uses each fragment's cameras when its
+            // fragment_K.log lies beside it, else its first camera alone.
+            let cams = |p: &std::path::Path| -> anyhow::Result<Vec<matchfuse::geometry::pose::Pose>> {
+                Ok(matchfuse::descriptor::data::fragment_cameras(p)?.unwrap_or_default())
+            };
+            let (sa, sb) = (pair::Surface::with_cameras(&ca, &cams(&a)?), pair::Surface::with_cameras(&cb, &cams(&b)?));
             let fa = pair::describe(&ca, pair::keypoints(&ca, &sa, keypoints, sampling, seed), method, &net);
             let fb = pair::describe(&cb, pair::keypoints(&cb, &sb, keypoints, sampling, seed + 1), method, &net);
             let r = pair::register(&fa, &fb, &sa, &sb, seed);

@@ -86,7 +86,7 @@ pub fn run_scene(
     save_log(&dir.join("gt-lo.log"), &gtlo)?;
     save_info(&dir.join("gt-lo.info"), &infolo)?;
     let n = frags.len();
-    let surfaces: Vec<Surface> = clouds.iter().map(|c| Surface::new(c)).collect();
+    let surfaces: Vec<Surface> = frags.iter().map(|f| Surface::with_cameras(&f.cloud, &f.cameras)).collect();
     let mut out = Vec::new();
     for &m in methods {
         let feats: Vec<_> = clouds

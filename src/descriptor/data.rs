@@ -43,6 +43,8 @@ pub struct Fragment {
     pub world_from_fragment: Pose,
     /// The fragment's middle camera centre (world).
     pub camera_world: Vector3<f64>,
+    /// The fragment's cameras (fragment-from-camera, `fragment_K.log`).
+    pub cameras: Vec<Pose>,
     pub occupancy: Occupancy,
     /// `cloud` indexed for local frames and frame-aligned patches.
     pub frames: FrameIndex,
@@ -151,12 +153,26 @@ pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
                 cloud: mesh.vertices,
                 world_from_fragment: bases[k],
                 camera_world,
+                cameras: rel,
                 occupancy,
                 frames,
                 tree_world,
             })
         })
         .collect()
+}
+
+/// The cameras of the fragment `ply` (`cloud_bin_K.ply`) from the
+/// `fragment_K.log` beside it, fragment-from-camera; None when the file is
+/// not named so or has no such log (the 3DMatch benchmark's fragments).
+pub fn fragment_cameras(ply: &Path) -> Result<Option<Vec<Pose>>> {
+    let k = ply.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_prefix("cloud_bin_")?.strip_suffix(".ply"));
+    let Some(k) = k.filter(|k| !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit())) else { return Ok(None) };
+    let log = ply.with_file_name(format!("fragment_{k}.log"));
+    if !log.is_file() {
+        return Ok(None);
+    }
+    Ok(Some(log_to_trajectory(&read_log(&log)?, &log)?))
 }
 
 /// One patch: a fragment and a centre in its coordinates.
@@ -330,6 +346,7 @@ mod tests {
             cloud,
             world_from_fragment: pose,
             camera_world: Vector3::new(camera_x, 0.5, 0.0),
+            cameras: vec![Pose::identity()],
         }
     }
 

@@ -15,7 +15,7 @@
 use super::groundtruth::OVERLAP_DISTANCE_M;
 use super::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
-use super::visibility::DepthPanorama;
+use super::visibility::FreeSpace;
 use crate::descriptor::data::TDF_VOXEL_M;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
 use crate::descriptor::lrf::{FrameIndex, PatchFrame};
@@ -137,8 +137,8 @@ pub struct Surface {
     /// Surface variation λ₀ / (λ₀ + λ₁ + λ₂) of each point's 5 cm
     /// neighbourhood (0 on a plane, up to 1/3 at corners and clutter).
     pub variation: Vec<f32>,
-    /// The surface as the fragment's first camera (its origin) saw it.
-    pub view: DepthPanorama,
+    /// The surface as the fragment's cameras saw it (free-space check).
+    pub view: FreeSpace,
     /// Points by `CELL_M` cell, for bounded nearest-neighbour queries (a
     /// k-d tree's nearest query far from the surface visits most leaves).
     cells: std::collections::HashMap<(i32, i32, i32), Vec<u32>>,
@@ -152,7 +152,15 @@ fn cell_of(p: &Vector3<f64>) -> (i32, i32, i32) {
 }
 
 impl Surface {
+    /// A fragment whose cameras are unknown: the free-space check uses its
+    /// first camera (its origin) alone.
     pub fn new(cloud: &[[f32; 3]]) -> Self {
+        Self::with_cameras(cloud, &[])
+    }
+
+    /// A fragment with its trajectory (fragment-from-camera poses,
+    /// `fragment_K.log`).
+    pub fn with_cameras(cloud: &[[f32; 3]], cameras: &[crate::geometry::pose::Pose]) -> Self {
         let points = voxel_downsample(cloud, 0.01);
         let pts: Vec<[f32; 3]> = points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
         let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&pts).expect("finite points");
@@ -184,7 +192,7 @@ impl Surface {
         for (i, p) in points.iter().enumerate() {
             cells.entry(cell_of(p)).or_default().push(i as u32);
         }
-        let view = DepthPanorama::new(&points, Vector3::zeros());
+        let view = FreeSpace::new(&points, cameras);
         Surface { points, normals, variation, view, cells }
     }
 

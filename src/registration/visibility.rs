@@ -1,96 +1,143 @@
 //! Free-space consistency of an alignment (the visibility test of range-scan
-//! registration, Huber & Hebert 2003): a fragment's camera saw empty space
-//! between itself and the surface it fused, so a correct alignment puts
-//! almost none of the other fragment's surface there, while a wrong one
-//! (a floor slid onto a floor, a wall onto a wall) leaves the other
+//! registration, Huber & Hebert 2003): a fragment's cameras saw empty space
+//! between themselves and the surface they fused, so a correct alignment
+//! puts almost none of the other fragment's surface there, while a wrong
+//! one (a floor slid onto a floor, a wall onto a wall) leaves the other
 //! fragment's furniture and walls floating in that space.
 //!
-//! Each fragment keeps a spherical depth map of its surface as seen from its
-//! viewpoint (the fragment's first camera, its origin): 1° bins holding the
-//! nearest range, then a 3 × 3 minimum so that the gaps between a near
-//! surface's points do not show the surface behind it. A point of the
-//! other fragment violates free space when it falls in a covered bin more
-//! than `FREE_SPACE_MARGIN_M` in front of the range stored there.
+//! A fragment keeps a depth map per camera of its trajectory (every
+//! `CAMERA_STRIDE`-th frame and the last, from `fragment_K.log`; only the
+//! first camera, its origin, when that is all there is): the fused surface
+//! projected into the camera, 8 px bins holding the nearest depth, then a
+//! 3 × 3 minimum so that the gaps between a near surface's points do not
+//! show the surface behind it. A point of the other fragment violates free
+//! space when, in some camera's frustum, it lies more than
+//! `FREE_SPACE_MARGIN_M` in front of the depth stored there. Inside a
+//! camera's frustum, whatever lies in front of the nearest fused surface
+//! that camera would have seen itself; outside it, nobody may have looked.
+//! (One spherical map around the origin, the first version, counted the
+//! whole fragment as seen from there and rejected correct alignments:
+//! test-02 4↔10 and test-03 6↔11 at 1.6–1.8 %.)
 //!
-//! Cost: O(points) to build (64 800 bins), O(points) per test.
+//! Cost: O(cameras · points) to build and per test.
 
+use crate::geometry::pose::Pose;
 use nalgebra::{Isometry3, Point3, Vector3};
-use std::f64::consts::PI;
 
-/// Angular bin of the depth map (radians): 1°, about 1.7 cm at 1 m.
-const BIN_RAD: f64 = PI / 180.0;
 /// How far in front of the seen surface a point must be to violate free
 /// space: well above depth noise and the fragments' 1 cm grid.
 pub const FREE_SPACE_MARGIN_M: f64 = 0.1;
 /// Points tested per fragment: every `TEST_STRIDE`-th surface point.
 const TEST_STRIDE: usize = 8;
+/// Cameras kept per fragment: every `CAMERA_STRIDE`-th frame, and the last.
+pub const CAMERA_STRIDE: usize = 10;
+/// The assumed camera: a 525 px focal length at 640 × 480 (Kinect,
+/// PrimeSense, our synthetic camera; SUN3D's and TUM's are within a few
+/// pixels), camera looking along +z, x right, y down. A wider camera is
+/// tested only inside this frustum, which is sound; a much narrower one
+/// would count space it never saw.
+const FOCAL_PX: f64 = 525.0;
+const SIZE_PX: [f64; 2] = [640.0, 480.0];
+/// Depth-map bin (pixels): 8 px, about 0.9°, 1.5 cm at 1 m.
+const BIN_PX: f64 = 8.0;
+const BINS: [usize; 2] = [(SIZE_PX[0] / BIN_PX) as usize, (SIZE_PX[1] / BIN_PX) as usize];
 
-/// A spherical depth map of a surface around a viewpoint.
-pub struct DepthPanorama {
-    viewpoint: Vector3<f64>,
-    width: usize,
-    height: usize,
-    range: Vec<f32>,
+/// One camera's depth map of the fused surface.
+struct DepthView {
+    camera_from_fragment: Isometry3<f64>,
+    depth: Vec<f32>,
 }
 
-impl DepthPanorama {
-    /// The map of `points` as seen from `viewpoint`.
-    pub fn new(points: &[Vector3<f64>], viewpoint: Vector3<f64>) -> Self {
-        let width = (2.0 * PI / BIN_RAD).ceil() as usize;
-        let height = (PI / BIN_RAD).ceil() as usize;
-        let mut nearest = vec![f32::INFINITY; width * height];
-        let mut pano = DepthPanorama { viewpoint, width, height, range: Vec::new() };
-        for p in points {
-            if let Some((bin, r)) = pano.bin(p) {
-                nearest[bin] = nearest[bin].min(r as f32);
-            }
-        }
-        // 3 × 3 minimum, wrapping in azimuth.
-        let mut range = vec![f32::INFINITY; width * height];
-        for v in 0..height {
-            for u in 0..width {
-                let mut m = f32::INFINITY;
-                for vv in v.saturating_sub(1)..(v + 2).min(height) {
-                    for du in [width - 1, 0, 1] {
-                        m = m.min(nearest[vv * width + (u + du) % width]);
-                    }
-                }
-                range[v * width + u] = m;
-            }
-        }
-        pano.range = range;
-        pano
-    }
-
-    /// The bin of point `p` and its range from the viewpoint.
-    fn bin(&self, p: &Vector3<f64>) -> Option<(usize, f64)> {
-        let d = p - self.viewpoint;
-        let r = d.norm();
-        if r.is_nan() || r <= 1e-6 {
+impl DepthView {
+    /// Bin and depth of fragment point `p`; None outside the frustum.
+    fn project(&self, p: &Point3<f64>) -> Option<(usize, f64)> {
+        let c = self.camera_from_fragment * p;
+        if !(c.z > 1e-3) {
             return None;
         }
-        let azimuth = d.y.atan2(d.x) + PI;
-        let polar = (d.z / r).clamp(-1.0, 1.0).acos();
-        let u = ((azimuth / BIN_RAD) as usize).min(self.width - 1);
-        let v = ((polar / BIN_RAD) as usize).min(self.height - 1);
-        Some((v * self.width + u, r))
+        let u = FOCAL_PX * c.x / c.z + SIZE_PX[0] / 2.0;
+        let v = FOCAL_PX * c.y / c.z + SIZE_PX[1] / 2.0;
+        // Negated comparisons also refuse NaN.
+        if !(u >= 0.0 && u < SIZE_PX[0] && v >= 0.0 && v < SIZE_PX[1]) {
+            return None;
+        }
+        let (bu, bv) = (((u / BIN_PX) as usize).min(BINS[0] - 1), ((v / BIN_PX) as usize).min(BINS[1] - 1));
+        Some((bv * BINS[0] + bu, c.z))
+    }
+
+    fn new(points: &[Vector3<f64>], fragment_from_camera: &Pose) -> Self {
+        let mut view = DepthView { camera_from_fragment: fragment_from_camera.inverse(), depth: Vec::new() };
+        let mut nearest = vec![f32::INFINITY; BINS[0] * BINS[1]];
+        for p in points {
+            if let Some((bin, z)) = view.project(&Point3::from(*p)) {
+                nearest[bin] = nearest[bin].min(z as f32);
+            }
+        }
+        // 3 × 3 minimum.
+        let (w, h) = (BINS[0], BINS[1]);
+        let mut depth = vec![f32::INFINITY; w * h];
+        for v in 0..h {
+            for u in 0..w {
+                let mut m = f32::INFINITY;
+                for vv in v.saturating_sub(1)..(v + 2).min(h) {
+                    for uu in u.saturating_sub(1)..(u + 2).min(w) {
+                        m = m.min(nearest[vv * w + uu]);
+                    }
+                }
+                depth[v * w + u] = m;
+            }
+        }
+        view.depth = depth;
+        view
+    }
+}
+
+/// The depth maps of a fragment's cameras.
+pub struct FreeSpace {
+    views: Vec<DepthView>,
+}
+
+impl FreeSpace {
+    /// The maps of `points` (fragment coordinates) as seen by `cameras`
+    /// (fragment-from-camera poses, the fragment's trajectory; empty: the
+    /// origin alone). Every `CAMERA_STRIDE`-th camera and the last are kept.
+    pub fn new(points: &[Vector3<f64>], cameras: &[Pose]) -> Self {
+        let origin = [Pose::identity()];
+        let cams: &[Pose] = if cameras.is_empty() { &origin } else { cameras };
+        let mut keep: Vec<&Pose> = cams.iter().step_by(CAMERA_STRIDE).collect();
+        if (cams.len() - 1) % CAMERA_STRIDE != 0 {
+            keep.push(&cams[cams.len() - 1]);
+        }
+        FreeSpace { views: keep.into_iter().map(|c| DepthView::new(points, c)).collect() }
+    }
+
+    /// Cameras kept.
+    pub fn cameras(&self) -> usize {
+        self.views.len()
     }
 
     /// Fraction of `points` (every `TEST_STRIDE`-th, moved by `t` into this
-    /// map's frame) more than `FREE_SPACE_MARGIN_M` in front of the seen
-    /// surface, among those falling in covered bins (0 when none does).
+    /// fragment's frame) more than `FREE_SPACE_MARGIN_M` in front of the
+    /// surface some camera saw, among those inside some camera's covered
+    /// frustum (0 when none is).
     pub fn violation(&self, points: &[Vector3<f64>], t: &Isometry3<f64>) -> f64 {
         let (mut covered, mut inside) = (0usize, 0usize);
         for p in points.iter().step_by(TEST_STRIDE) {
-            let q = (t * Point3::from(*p)).coords;
-            let Some((bin, r)) = self.bin(&q) else { continue };
-            let seen = self.range[bin];
-            if seen.is_finite() {
-                covered += 1;
-                if r < seen as f64 - FREE_SPACE_MARGIN_M {
-                    inside += 1;
+            let q = t * Point3::from(*p);
+            let (mut seen, mut free) = (false, false);
+            for view in &self.views {
+                let Some((bin, z)) = view.project(&q) else { continue };
+                let d = view.depth[bin];
+                if d.is_finite() {
+                    seen = true;
+                    if z < d as f64 - FREE_SPACE_MARGIN_M {
+                        free = true;
+                        break;
+                    }
                 }
             }
+            covered += seen as usize;
+            inside += free as usize;
         }
         if covered == 0 {
             0.0
@@ -109,13 +156,17 @@ mod tests {
     fn room(half: f64) -> Vec<Vector3<f64>> {
         let mut pts = Vec::new();
         let n = (2.0 * half / 0.02) as i32;
-        for a in 0..=n {
-            for b in 0..=n {
-                let (x, y) = (-half + 0.02 * a as f64, -half + 0.02 * b as f64);
-                for s in [-half, half] {
-                    pts.push(Vector3::new(x, y, s));
-                    pts.push(Vector3::new(x, s, y));
-                    pts.push(Vector3::new(s, x, y));
+        // Wall by wall, so that every wall has points in the tested stride.
+        for face in 0..6 {
+            let s = if face % 2 == 0 { -half } else { half };
+            for a in 0..=n {
+                for b in 0..=n {
+                    let (x, y) = (-half + 0.02 * a as f64, -half + 0.02 * b as f64);
+                    pts.push(match face / 2 {
+                        0 => Vector3::new(x, y, s),
+                        1 => Vector3::new(x, s, y),
+                        _ => Vector3::new(s, x, y),
+                    });
                 }
             }
         }
@@ -125,16 +176,42 @@ mod tests {
     #[test]
     fn a_correct_alignment_is_free_space_consistent_and_a_shifted_one_is_not() {
         let pts = room(1.5);
-        let pano = DepthPanorama::new(&pts, Vector3::zeros());
+        let pano = FreeSpace::new(&pts, &[]);
         // The same surface in place: nothing in front of itself.
         assert!(pano.violation(&pts, &Isometry3::identity()) < 0.001);
-        // Slid 0.5 m along x (a floor onto the floor): the far wall comes
-        // into the room, in front of what the camera saw.
-        let shifted = Isometry3::from_parts(Translation3::new(0.5, 0.0, 0.0), UnitQuaternion::identity());
+        // Slid 0.5 m towards the camera (a wall onto the wall): the far
+        // wall comes into the room, in front of what the camera saw.
+        let shifted = Isometry3::from_parts(Translation3::new(0.0, 0.0, -0.5), UnitQuaternion::identity());
         let v = pano.violation(&pts, &shifted);
         assert!(v > 0.1, "violation {v}");
         // A surface beyond the seen walls is hidden, not a violation.
         let far: Vec<Vector3<f64>> = pts.iter().map(|p| p * 2.0).collect();
         assert_eq!(pano.violation(&far, &Isometry3::identity()), 0.0);
+    }
+
+    #[test]
+    fn only_the_cameras_frusta_count() {
+        // The x = ±1.5 walls and the back wall (z = -1.5) moved 0.5 m
+        // inwards: the origin's camera, looking along +z, never saw that
+        // space, so they are no violation for it.
+        let pts = room(1.5);
+        let side: Vec<Vector3<f64>> = pts.iter().filter(|p| p.x.abs() > 1.49 || p.z < -1.49).copied().collect();
+        let inwards: Vec<Vector3<f64>> =
+            side.iter().map(|p| Vector3::new(p.x * 0.66, p.y, if p.z < 0.0 { p.z * 0.66 } else { p.z })).collect();
+        let origin = FreeSpace::new(&pts, &[]);
+        assert_eq!(origin.cameras(), 1);
+        assert_eq!(origin.violation(&inwards, &Isometry3::identity()), 0.0);
+        // A trajectory that also turns to look along +x (camera z = world
+        // x, camera y = world y): that camera saw the x = 1.5 wall, so the
+        // same wall moved inwards is in its free space.
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+        let mut cams = vec![Pose::identity(); 2 * CAMERA_STRIDE];
+        cams[2 * CAMERA_STRIDE - 1] = Isometry3::from_parts(Translation3::identity(), turn);
+        let both = FreeSpace::new(&pts, &cams);
+        assert_eq!(both.cameras(), 3);
+        let v = both.violation(&inwards, &Isometry3::identity());
+        assert!(v > 0.1, "violation {v}");
+        // The room itself stays consistent with every camera.
+        assert!(both.violation(&pts, &Isometry3::identity()) < 0.001);
     }
 }
