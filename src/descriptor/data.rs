@@ -351,6 +351,29 @@ mod tests {
     }
 
     #[test]
+    fn a_fragments_cameras_come_from_the_log_beside_it() {
+        let tmp = tempfile::tempdir().unwrap();
+        let ply = tmp.path().join("cloud_bin_3.ply");
+        // No log beside it, or not a cloud_bin_K.ply: no cameras, no error.
+        assert!(fragment_cameras(&ply).unwrap().is_none());
+        let m = |x: f64| Pose::from_parts(Translation3::new(x, 0.0, 0.0), UnitQuaternion::identity()).to_homogeneous();
+        let entries: Vec<crate::io::trajectory::LogEntry> =
+            (0..3).map(|k| crate::io::trajectory::LogEntry { i: k, j: k, n: 3, matrix: m(0.1 * k as f64) }).collect();
+        let mut text = Vec::new();
+        crate::io::trajectory::write_log(&mut text, &entries).unwrap();
+        std::fs::write(tmp.path().join("fragment_3.log"), &text).unwrap();
+        let cams = fragment_cameras(&ply).unwrap().expect("cameras");
+        assert_eq!(cams.len(), 3);
+        assert!((cams[2].translation.vector.x - 0.2).abs() < 1e-12);
+        assert!(fragment_cameras(&tmp.path().join("cloud_bin_.ply")).unwrap().is_none());
+        assert!(fragment_cameras(&tmp.path().join("scan_3.ply")).unwrap().is_none());
+        // A broken log is an error naming it.
+        std::fs::write(tmp.path().join("fragment_3.log"), "0 0 1\n1 2 3\n").unwrap();
+        let e = fragment_cameras(&ply).unwrap_err().to_string();
+        assert!(e.contains("fragment_3.log"), "{e}");
+    }
+
+    #[test]
     fn offset_matches_are_surface_points_near_the_true_point() {
         let frags = vec![plane_fragment(0, 0.0, 0.0), plane_fragment(1, 0.3, 1.5)];
         let miner = Miner::new(&frags, 500, 1, 1.0).unwrap();

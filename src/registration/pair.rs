@@ -4,7 +4,7 @@
 //! matched 3-D positions (3-point samples, 0.05 m, up to 50 000 trials,
 //! confidence 0.99), then point-to-plane ICP refinement of the winner and
 //! the free-space check (`visibility`), which rejects alignments that put
-//! one fragment's surface where the other's camera saw empty space.
+//! one fragment's surface where the other's cameras saw empty space.
 //! A pair's transform `T` maps fragment B's points into fragment A's frame
 //! (`gt.log`'s `T_ij` with A = i, B = j).
 //!
