@@ -52,13 +52,14 @@ impl DepthView {
     /// Bin and depth of fragment point `p`; None outside the frustum.
     fn project(&self, p: &Point3<f64>) -> Option<(usize, f64)> {
         let c = self.camera_from_fragment * p;
-        if !(c.z > 1e-3) {
+        // `partial_cmp` refuses NaN as well as points behind the camera.
+        if c.z.partial_cmp(&1e-3) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
         let u = FOCAL_PX * c.x / c.z + SIZE_PX[0] / 2.0;
         let v = FOCAL_PX * c.y / c.z + SIZE_PX[1] / 2.0;
-        // Negated comparisons also refuse NaN.
-        if !(u >= 0.0 && u < SIZE_PX[0] && v >= 0.0 && v < SIZE_PX[1]) {
+        // `contains` is false for NaN too.
+        if !((0.0..SIZE_PX[0]).contains(&u) && (0.0..SIZE_PX[1]).contains(&v)) {
             return None;
         }
         let (bu, bv) = (((u / BIN_PX) as usize).min(BINS[0] - 1), ((v / BIN_PX) as usize).min(BINS[1] - 1));
@@ -105,7 +106,7 @@ impl FreeSpace {
         let origin = [Pose::identity()];
         let cams: &[Pose] = if cameras.is_empty() { &origin } else { cameras };
         let mut keep: Vec<&Pose> = cams.iter().step_by(CAMERA_STRIDE).collect();
-        if (cams.len() - 1) % CAMERA_STRIDE != 0 {
+        if !(cams.len() - 1).is_multiple_of(CAMERA_STRIDE) {
             keep.push(&cams[cams.len() - 1]);
         }
         FreeSpace { views: keep.into_iter().map(|c| DepthView::new(points, c)).collect() }
