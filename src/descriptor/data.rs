@@ -41,8 +41,6 @@ pub struct Fragment {
     /// Surface points in fragment coordinates (`cloud_bin_K.ply`).
     pub cloud: Vec<[f32; 3]>,
     pub world_from_fragment: Pose,
-    /// The fragment's middle camera centre (world).
-    pub camera_world: Vector3<f64>,
     /// The fragment's cameras (fragment-from-camera, `fragment_K.log`).
     pub cameras: Vec<Pose>,
     pub occupancy: Occupancy,
@@ -53,6 +51,12 @@ pub struct Fragment {
 }
 
 impl Fragment {
+    /// The fragment's middle camera centre (world).
+    pub fn camera_world(&self) -> Vector3<f64> {
+        let mid = self.cameras.get(self.cameras.len() / 2).copied().unwrap_or_else(Pose::identity);
+        (self.world_from_fragment * mid).translation.vector
+    }
+
     pub fn to_world(&self, p: &Vector3<f64>) -> Vector3<f64> {
         (self.world_from_fragment * Point3::from(*p)).coords
     }
@@ -130,8 +134,6 @@ pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
             let mesh = crate::io::ply::read_mesh(&bytes).map_err(|m| Error::input(&ply, m))?;
             let log = dir.join(format!("fragment_{k}.log"));
             let rel = log_to_trajectory(&read_log(&log)?, &log)?;
-            let mid = rel.get(rel.len() / 2).copied().unwrap_or_else(Pose::identity);
-            let camera_world = (bases[k] * mid).translation.vector;
             let world: Vec<[f32; 3]> = mesh
                 .vertices
                 .iter()
@@ -152,7 +154,6 @@ pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
                 index: k,
                 cloud: mesh.vertices,
                 world_from_fragment: bases[k],
-                camera_world,
                 cameras: rel,
                 occupancy,
                 frames,
@@ -207,6 +208,7 @@ impl Miner {
         if frags.len() < 2 {
             return Err(Error::Usage(format!("mining needs at least 2 fragments, got {}", frags.len())));
         }
+        let cameras: Vec<Vector3<f64>> = frags.iter().map(Fragment::camera_world).collect();
         let pool: Vec<(usize, Vector3<f64>, Vec<usize>)> = (0..frags.len())
             .into_par_iter()
             .flat_map_iter(|ia| {
@@ -221,7 +223,7 @@ impl Miner {
                         .filter(|&j| {
                             j != ia
                                 && same_scene(a, &frags[j])
-                                && (frags[j].camera_world - a.camera_world).norm() >= min_camera_m
+                                && (cameras[j] - cameras[ia]).norm() >= min_camera_m
                                 && frags[j].sees(&w)
                         })
                         .collect();
@@ -345,8 +347,8 @@ mod tests {
             tree_world: Tree::new_from_slice(&world).unwrap(),
             cloud,
             world_from_fragment: pose,
-            camera_world: Vector3::new(camera_x, 0.5, 0.0),
-            cameras: vec![Pose::identity()],
+            // One camera, at world (camera_x, 0.5, 0).
+            cameras: vec![pose.inverse() * Pose::translation(camera_x, 0.5, 0.0)],
         }
     }
 

@@ -46,7 +46,8 @@ impl Intrinsics {
     #[inline]
     pub fn pixel_index(&self, u: f64, v: f64) -> Option<usize> {
         let (ui, vi) = ((u + 0.5).floor(), (v + 0.5).floor());
-        if ui < 0.0 || vi < 0.0 || ui >= self.width as f64 || vi >= self.height as f64 {
+        // Written so that NaN (which `as usize` would turn into 0) is outside.
+        if !(ui >= 0.0 && vi >= 0.0 && ui < self.width as f64 && vi < self.height as f64) {
             return None;
         }
         Some(vi as usize * self.width as usize + ui as usize)
@@ -76,5 +77,6 @@ mod tests {
         assert_eq!(k.pixel_index(0.49, 0.0), Some(0));
         assert_eq!(k.pixel_index(-0.51, 0.0), None);
         assert_eq!(k.pixel_index(639.4, 479.4), Some(480 * 640 - 1));
+        assert_eq!(k.pixel_index(f64::NAN, 0.0), None);
     }
 }

@@ -22,6 +22,8 @@
 //! Cost: O(cameras · points) to build and per test.
 
 use crate::geometry::pose::Pose;
+use crate::geometry::Intrinsics;
+use crate::tracking::pyramid::half_intrinsics;
 use nalgebra::{Isometry3, Point3, Vector3};
 
 /// How far in front of the seen surface a point must be to violate free
@@ -31,16 +33,16 @@ pub const FREE_SPACE_MARGIN_M: f64 = 0.1;
 const TEST_STRIDE: usize = 8;
 /// Cameras kept per fragment: every `CAMERA_STRIDE`-th frame, and the last.
 pub const CAMERA_STRIDE: usize = 10;
-/// The assumed camera: a 525 px focal length at 640 × 480 (Kinect,
-/// PrimeSense, our synthetic camera; SUN3D's and TUM's are within a few
-/// pixels), camera looking along +z, x right, y down. A wider camera is
-/// tested only inside this frustum, which is sound; a much narrower one
-/// would count space it never saw.
-const FOCAL_PX: f64 = 525.0;
-const SIZE_PX: [f64; 2] = [640.0, 480.0];
-/// Depth-map bin (pixels): 8 px, about 0.9°, 1.5 cm at 1 m.
-const BIN_PX: f64 = 8.0;
-const BINS: [usize; 2] = [(SIZE_PX[0] / BIN_PX) as usize, (SIZE_PX[1] / BIN_PX) as usize];
+/// The assumed camera, `Intrinsics::PRIMESENSE` (525 px focal length at
+/// 640 × 480: Kinect, PrimeSense, our synthetic camera; SUN3D's and TUM's
+/// are within a few pixels), looking along +z, x right, y down. A wider
+/// camera is tested only inside this frustum, which is sound; a much
+/// narrower one would count space it never saw. The depth map's bins are
+/// its 8 × 8 pixel blocks (three halvings: 80 × 60 bins of about 0.9°,
+/// 1.5 cm at 1 m).
+fn bins() -> Intrinsics {
+    half_intrinsics(&half_intrinsics(&half_intrinsics(&Intrinsics::PRIMESENSE)))
+}
 
 /// One camera's depth map of the fused surface.
 struct DepthView {
@@ -49,33 +51,26 @@ struct DepthView {
 }
 
 impl DepthView {
-    /// Bin and depth of fragment point `p`; None outside the frustum.
-    fn project(&self, p: &Point3<f64>) -> Option<(usize, f64)> {
-        let c = self.camera_from_fragment * p;
+    /// Bin and depth of camera-frame point `c`; None outside the frustum.
+    fn project(k: &Intrinsics, c: &Point3<f64>) -> Option<(usize, f64)> {
         // `partial_cmp` refuses NaN as well as points behind the camera.
         if c.z.partial_cmp(&1e-3) != Some(std::cmp::Ordering::Greater) {
             return None;
         }
-        let u = FOCAL_PX * c.x / c.z + SIZE_PX[0] / 2.0;
-        let v = FOCAL_PX * c.y / c.z + SIZE_PX[1] / 2.0;
-        // `contains` is false for NaN too.
-        if !((0.0..SIZE_PX[0]).contains(&u) && (0.0..SIZE_PX[1]).contains(&v)) {
-            return None;
-        }
-        let (bu, bv) = (((u / BIN_PX) as usize).min(BINS[0] - 1), ((v / BIN_PX) as usize).min(BINS[1] - 1));
-        Some((bv * BINS[0] + bu, c.z))
+        let (u, v) = k.project(&c.coords)?;
+        Some((k.pixel_index(u, v)?, c.z))
     }
 
-    fn new(points: &[Vector3<f64>], fragment_from_camera: &Pose) -> Self {
-        let mut view = DepthView { camera_from_fragment: fragment_from_camera.inverse(), depth: Vec::new() };
-        let mut nearest = vec![f32::INFINITY; BINS[0] * BINS[1]];
+    fn new(points: &[Vector3<f64>], fragment_from_camera: &Pose, k: &Intrinsics) -> Self {
+        let camera_from_fragment = fragment_from_camera.inverse();
+        let mut nearest = vec![f32::INFINITY; (k.width * k.height) as usize];
         for p in points {
-            if let Some((bin, z)) = view.project(&Point3::from(*p)) {
+            if let Some((bin, z)) = Self::project(k, &(camera_from_fragment * Point3::from(*p))) {
                 nearest[bin] = nearest[bin].min(z as f32);
             }
         }
         // 3 × 3 minimum.
-        let (w, h) = (BINS[0], BINS[1]);
+        let (w, h) = (k.width as usize, k.height as usize);
         let mut depth = vec![f32::INFINITY; w * h];
         for v in 0..h {
             for u in 0..w {
@@ -88,14 +83,14 @@ impl DepthView {
                 depth[v * w + u] = m;
             }
         }
-        view.depth = depth;
-        view
+        DepthView { camera_from_fragment, depth }
     }
 }
 
 /// The depth maps of a fragment's cameras.
 pub struct FreeSpace {
     views: Vec<DepthView>,
+    bins: Intrinsics,
 }
 
 impl FreeSpace {
@@ -109,7 +104,8 @@ impl FreeSpace {
         if !(cams.len() - 1).is_multiple_of(CAMERA_STRIDE) {
             keep.push(&cams[cams.len() - 1]);
         }
-        FreeSpace { views: keep.into_iter().map(|c| DepthView::new(points, c)).collect() }
+        let bins = bins();
+        FreeSpace { views: keep.into_iter().map(|c| DepthView::new(points, c, &bins)).collect(), bins }
     }
 
     /// Cameras kept.
@@ -123,11 +119,13 @@ impl FreeSpace {
     /// frustum (0 when none is).
     pub fn violation(&self, points: &[Vector3<f64>], t: &Isometry3<f64>) -> f64 {
         let (mut covered, mut inside) = (0usize, 0usize);
+        // Each camera's transform composed with `t` once, not per point.
+        let to_camera: Vec<Isometry3<f64>> = self.views.iter().map(|view| view.camera_from_fragment * t).collect();
         for p in points.iter().step_by(TEST_STRIDE) {
-            let q = t * Point3::from(*p);
+            let p = Point3::from(*p);
             let (mut seen, mut free) = (false, false);
-            for view in &self.views {
-                let Some((bin, z)) = view.project(&q) else { continue };
+            for (view, m) in self.views.iter().zip(&to_camera) {
+                let Some((bin, z)) = DepthView::project(&self.bins, &(m * p)) else { continue };
                 let d = view.depth[bin];
                 if d.is_finite() {
                     seen = true;
