@@ -166,6 +166,10 @@ enum Command {
         /// Indices of A and B in the --truth trajectory
         #[arg(long, default_value = "0,1", value_delimiter = ',')]
         pair: Vec<usize>,
+        /// The depth sensor both fragments were fused from, fx,fy,cx,cy,width,height (default: the
+        /// camera.txt beside each cloud, else the narrowest common sensor, 585,585,320,240,640,480)
+        #[arg(long)]
+        camera: Option<String>,
     },
     /// Train the 3DMatch descriptor network (self-supervised, from training scenes' fragments)
     Train {
@@ -224,11 +228,39 @@ enum BenchCommand {
         name: String,
     },
     /// Geometric registration (Choi et al. protocol): with --eval, score NAME.log in each scene folder;
-    /// otherwise build each scene's fragments, register all pairs per descriptor and score them
+    /// with --benchmark, register the listed pairs of the real 3DMatch benchmark's clouds; otherwise
+    /// build each scene's fragments, register all pairs per descriptor and score them
     Registration {
-        /// Scene folders holding gt.log, gt.info and the result log (with --eval), or scene files (YAML)
+        /// Scene folders holding gt.log, gt.info and the result log (with --eval), folders of benchmark
+        /// clouds (with --benchmark), or scene files (YAML)
         #[arg(required = true)]
         inputs: Vec<PathBuf>,
+        /// The inputs are 3DMatch benchmark clouds (cloud_bin_K.ply per scene folder)
+        #[arg(long, conflicts_with = "eval")]
+        benchmark: bool,
+        /// With --benchmark: the ground-truth root (<scene>-evaluation/gt.log, 3DLoMatch/<scene>/gt.log;
+        /// default: 3dmatch-benchmark-gt beside the clouds' root)
+        #[arg(long, requires = "benchmark")]
+        gt: Option<PathBuf>,
+        /// With --benchmark: register every fragment pair, so the paper's precision counts the
+        /// non-overlapping pairs too
+        #[arg(long, requires = "benchmark")]
+        all_pairs: bool,
+        /// With --benchmark: the sensor of the clouds, fx,fy,cx,cy,width,height (default: each scene
+        /// folder's camera.txt, else 585,585,320,240,640,480)
+        #[arg(long, requires = "benchmark")]
+        camera: Option<String>,
+        /// With --benchmark: how a transform is estimated from the matches: ransac (the paper's) or
+        /// sc2 (second-order spatial compatibility)
+        #[arg(long, default_value = "ransac", requires = "benchmark")]
+        estimator: String,
+        /// With --benchmark: only judge the ground truth's own alignments with the verifier (its
+        /// calibration), registering nothing
+        #[arg(long, requires = "benchmark")]
+        truth_only: bool,
+        /// With --benchmark: output folder (result logs, per-pair CSV, report.json)
+        #[arg(long, default_value = "out/bench-3dmatch", requires = "benchmark")]
+        out: PathBuf,
         /// Result log file name inside each folder (e.g. 3dmatch.log)
         #[arg(long)]
         eval: Option<String>,
@@ -563,7 +595,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             });
             println!("{v}");
         }
-        Command::Register { a, b, descriptor, keypoints, seed, weights, out, truth, pair: ab, sampling } => {
+        Command::Register { a, b, descriptor, keypoints, seed, weights, out, truth, pair: ab, sampling, camera } => {
             use matchfuse::registration::pair;
             let method = matchfuse::descriptor::Method::parse(&descriptor)
                 .ok_or_else(|| Error::Usage(format!("--descriptor {descriptor}: expected 3dmatch, fpfh or spin")))?;
@@ -571,14 +603,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 return Err(Error::Usage("--keypoints must be >= 3".into()).into());
             }
             let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
-            let read = |p: &PathBuf| -> Result<Vec<[f32; 3]>, Error> {
-                let bytes = std::fs::read(p).map_err(|e| Error::io(p, e))?;
-                let m = matchfuse::io::ply::read_mesh(&bytes).map_err(|e| Error::input(p, e))?;
-                if m.vertices.len() < 3 {
-                    return Err(Error::input(p, format!("{} points: a fragment needs at least 3", m.vertices.len())));
-                }
-                Ok(m.vertices)
-            };
+            let camera =
+                camera.as_deref().map(matchfuse::io::camera::parse_camera_flag).transpose().map_err(Error::Usage)?;
             if ab.len() != 2 {
                 return Err(Error::Usage(format!("--pair: expected two indices like 0,1, got {ab:?}")).into());
             }
@@ -601,18 +627,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
             };
             let t0 = std::time::Instant::now();
-            let (ca, cb) = (read(&a)?, read(&b)?);
+            let (ca, cb) = (pair::read_cloud(&a)?, pair::read_cloud(&b)?);
             let sampling = pair::KeypointSampling::parse(&sampling)
                 .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
-            // The free-space check uses each fragment's cameras when its
-            // fragment_K.log lies beside it, else its first camera alone.
-            let cams = |p: &std::path::Path| -> anyhow::Result<Vec<matchfuse::geometry::pose::Pose>> {
-                Ok(matchfuse::descriptor::data::fragment_cameras(p)?.unwrap_or_default())
-            };
-            let (sa, sb) = (pair::Surface::with_cameras(&ca, &cams(&a)?), pair::Surface::with_cameras(&cb, &cams(&b)?));
+            let (sa, sb) = (pair::Surface::of_file(&ca, &a, camera)?, pair::Surface::of_file(&cb, &b, camera)?);
             let fa = pair::describe(&ca, pair::keypoints(&ca, &sa, keypoints, sampling, seed), method, &net);
             let fb = pair::describe(&cb, pair::keypoints(&cb, &sb, keypoints, sampling, seed + 1), method, &net);
-            let r = pair::register(&fa, &fb, &sa, &sb, seed);
+            let params = pair::RegisterParams { seed, ..Default::default() };
+            let verify_params = params.verify;
+            let r = pair::register(&fa, &fb, &sa, &sb, &params);
             let m = r.transform.to_homogeneous();
             for row in 0..4 {
                 println!("{:>12.6} {:>12.6} {:>12.6} {:>12.6}", m[(row, 0)], m[(row, 1)], m[(row, 2)], m[(row, 3)]);
@@ -622,21 +645,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 matchfuse::io::trajectory::write_log(w, &[entry]).map_err(|e| Error::io(&out, e))
             })?;
             println!(
-                "register {} ({} keypoints each): {}; {} mutual matches ({:.3} s), {} inliers after {} RANSAC trials ({:.3} s), overlap {:.1}%, {:.1}% in free space; describe {:.2} + {:.2} s, {:.2} s in all -> {}",
+                "register {} ({} keypoints each): {}; {} mutual matches ({:.3} s), {} inliers after {} RANSAC trials ({:.3} s), overlap {:.1}% (inlier RMSE {:.2} cm), {:.1}% in free space ({:.3} s); describe {:.2} + {:.2} s, {:.2} s in all -> {}",
                 method.name(),
                 keypoints,
-                match (r.success, r.registered()) {
-                    (false, _) => "FAILED (no consistent transform)",
-                    (true, false) => "REJECTED (the alignment puts surface in the other fragment's free space)",
-                    (true, true) => "registered",
+                match r.verification.verdict {
+                    matchfuse::registration::verify::Verdict::Accepted => "registered".to_string(),
+                    matchfuse::registration::verify::Verdict::NoTransform => "FAILED (no consistent transform)".to_string(),
+                    v => format!("REJECTED ({})", v.reason()),
                 },
                 r.matches,
                 r.matching_seconds,
                 r.inliers,
                 r.trials,
                 r.ransac_seconds,
-                100.0 * r.overlap,
-                100.0 * r.free_space_violation,
+                100.0 * r.verification.overlap,
+                100.0 * r.verification.inlier_rmse_m,
+                100.0 * r.verification.free_space,
+                r.verify_seconds,
                 fa.seconds,
                 fb.seconds,
                 t0.elapsed().as_secs_f64(),
@@ -650,10 +675,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     r.matches,
                     100.0 * e.supported_matches as f64 / r.matches.max(1) as f64
                 );
+                let v = matchfuse::registration::verify::verify(&sa, &sb, &t, &verify_params);
                 println!(
-                    "the truth's alignment: overlap {:.1}%, {:.1}% in free space",
-                    100.0 * pair::pair_overlap(&sa, &sb, &t),
-                    100.0 * pair::free_space_violation(&sa, &sb, &t)
+                    "the truth's alignment: overlap {:.1}%, {:.1}% in free space, verdict: {}",
+                    100.0 * v.overlap,
+                    100.0 * v.free_space,
+                    v.verdict.reason()
                 );
                 println!(
                     "error against the truth: rotation {:.2} deg, translation {:.2} cm, RMS over B's points {:.2} cm",
@@ -676,8 +703,54 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
         }
         Command::Bench { what } => match what {
-            BenchCommand::Registration { inputs, eval, methods, keypoints, sampling, seed, weights, json } => {
+            BenchCommand::Registration {
+                inputs,
+                benchmark,
+                gt,
+                all_pairs,
+                camera,
+                truth_only,
+                estimator,
+                out,
+                eval,
+                methods,
+                keypoints,
+                sampling,
+                seed,
+                weights,
+                json,
+            } => {
                 use matchfuse::registration::eval as ev;
+                if benchmark {
+                    let methods = if truth_only { Vec::new() } else { matchfuse::descriptor::parse_methods(&methods)? };
+                    let camera = camera
+                        .as_deref()
+                        .map(matchfuse::io::camera::parse_camera_flag)
+                        .transpose()
+                        .map_err(Error::Usage)?;
+                    let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
+                    let run = matchfuse::bench::benchmark::BenchmarkRun {
+                        methods: &methods,
+                        net: &net,
+                        keypoints,
+                        seed,
+                        estimator: matchfuse::registration::pair::PairEstimator::parse(&estimator)
+                            .ok_or_else(|| Error::Usage(format!("--estimator {estimator}: expected ransac or sc2")))?,
+                        camera,
+                        verify: Default::default(),
+                        all_pairs,
+                        out: out.clone(),
+                    };
+                    let report = matchfuse::bench::benchmark::run(&inputs, gt.as_deref(), &run)?;
+                    if json {
+                        println!("{}", serde_json::to_string(&report)?);
+                    } else {
+                        for line in matchfuse::bench::benchmark::table(&report) {
+                            println!("{line}");
+                        }
+                    }
+                    return Ok(());
+                }
                 if let Some(eval) = eval {
                     let scores = inputs.iter().map(|d| ev::score_dir(d, &eval)).collect::<Result<Vec<_>, _>>()?;
                     let (r, p) = ev::mean(&scores);

@@ -1,5 +1,6 @@
 //! Benchmarks that are part of the product (`matchfuse bench …`).
 
+pub mod benchmark;
 pub mod convnet;
 pub mod keypoints;
 pub mod registration;

@@ -14,7 +14,9 @@ use crate::io::trajectory::{write_log, LogEntry};
 use crate::nn::Network;
 use crate::registration::eval::{score, write_info, InfoEntry, SceneScore};
 use crate::registration::groundtruth::ground_truth;
-use crate::registration::pair::{describe, keypoints as pair_keypoints, register, KeypointSampling, Surface};
+use crate::registration::pair::{
+    describe, keypoints as pair_keypoints, register, KeypointSampling, RegisterParams, Surface,
+};
 use crate::util::atomic::write_file;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -86,7 +88,9 @@ pub fn run_scene(
     save_log(&dir.join("gt-lo.log"), &gtlo)?;
     save_info(&dir.join("gt-lo.info"), &infolo)?;
     let n = frags.len();
-    let surfaces: Vec<Surface> = frags.iter().map(|f| Surface::with_cameras(&f.cloud, &f.cameras)).collect();
+    let surfaces: Vec<Surface> =
+        frags.iter().map(|f| Surface::with_cameras(&f.cloud, &f.cameras, &f.intrinsics)).collect();
+    let params = RegisterParams { seed, ..Default::default() };
     let mut out = Vec::new();
     for &m in methods {
         let feats: Vec<_> = clouds
@@ -104,15 +108,16 @@ pub fn run_scene(
         let mut csv = String::from("i,j,matches,inliers,trials,overlap,free_space_violation,registered,reported\n");
         for i in 0..n {
             for j in i + 1..n {
-                let r = register(&feats[i], &feats[j], &surfaces[i], &surfaces[j], seed);
+                let r = register(&feats[i], &feats[j], &surfaces[i], &surfaces[j], &params);
                 ransac_s += r.ransac_seconds;
                 matching_s += r.matching_seconds;
                 pairs += 1;
                 let ok = r.registered();
-                let report = ok && r.overlap > REPORT_OVERLAP;
+                let v = &r.verification;
+                let report = ok && v.overlap > REPORT_OVERLAP;
                 csv += &format!(
                     "{i},{j},{},{},{},{:.4},{:.4},{},{}\n",
-                    r.matches, r.inliers, r.trials, r.overlap, r.free_space_violation, ok as u8, report as u8
+                    r.matches, r.inliers, r.trials, v.overlap, v.free_space, ok as u8, report as u8
                 );
                 if ok {
                     let entry = LogEntry { i, j, n, matrix: r.transform.to_homogeneous() };

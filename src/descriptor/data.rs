@@ -14,7 +14,7 @@ use super::tdf::{Occupancy, PatchScratch};
 use crate::config::pipeline::FragmentPoses;
 use crate::config::{Scene, Source};
 use crate::error::{Error, Result};
-use crate::geometry::Pose;
+use crate::geometry::{Intrinsics, Pose};
 use crate::io::trajectory::{log_to_trajectory, read_log};
 use crate::util::rng::Rng;
 use kiddo::ImmutableKdTree;
@@ -43,6 +43,8 @@ pub struct Fragment {
     pub world_from_fragment: Pose,
     /// The fragment's cameras (fragment-from-camera, `fragment_K.log`).
     pub cameras: Vec<Pose>,
+    /// Their sensor (the folder's `camera.txt`; `Intrinsics::KINECT_V1` when unknown).
+    pub intrinsics: Intrinsics,
     pub occupancy: Occupancy,
     /// `cloud` indexed for local frames and frame-aligned patches.
     pub frames: FrameIndex,
@@ -126,6 +128,8 @@ pub fn gt_fragments(scene: &Scene) -> Result<Vec<Fragment>> {
 /// `cloud_bin_K.ply`, `fragment_K.log`).
 pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
     let bases = log_to_trajectory(&read_log(&dir.join("fragments.log"))?, &dir.join("fragments.log"))?;
+    let camera = dir.join(crate::io::camera::CAMERA_FILE);
+    let intrinsics = if camera.is_file() { crate::io::camera::read_camera(&camera)? } else { Intrinsics::KINECT_V1 };
     (0..bases.len())
         .into_par_iter()
         .map(|k| {
@@ -155,6 +159,7 @@ pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
                 cloud: mesh.vertices,
                 world_from_fragment: bases[k],
                 cameras: rel,
+                intrinsics,
                 occupancy,
                 frames,
                 tree_world,
@@ -349,6 +354,7 @@ mod tests {
             world_from_fragment: pose,
             // One camera, at world (camera_x, 0.5, 0).
             cameras: vec![pose.inverse() * Pose::translation(camera_x, 0.5, 0.0)],
+            intrinsics: Intrinsics::KINECT_V1,
         }
     }
 

@@ -19,6 +19,13 @@ impl Intrinsics {
     pub const PRIMESENSE: Intrinsics =
         Intrinsics { width: 640, height: 480, fx: 525.0, fy: 525.0, cx: 319.5, cy: 239.5 };
 
+    /// Kinect v1 as 7-Scenes calibrates it (585 px): the narrowest frustum
+    /// among the sensors of the RGB-D datasets we read (PrimeSense 525,
+    /// SUN3D's Xtion 570), so a fragment whose camera is unknown is judged
+    /// only where any of them would have looked.
+    pub const KINECT_V1: Intrinsics =
+        Intrinsics { width: 640, height: 480, fx: 585.0, fy: 585.0, cx: 320.0, cy: 240.0 };
+
     pub fn from_matrix(width: u32, height: u32, k: &Matrix3<f64>) -> Self {
         Intrinsics { width, height, fx: k[(0, 0)], fy: k[(1, 1)], cx: k[(0, 2)], cy: k[(1, 2)] }
     }
@@ -57,6 +64,19 @@ impl Intrinsics {
         self.width = width;
         self.height = height;
         self
+    }
+
+    /// The camera of the image downsampled 2× (each pixel the mean of a 2×2
+    /// block: pixel centres move to (u + ½)/2 − ½).
+    pub fn halved(&self) -> Intrinsics {
+        Intrinsics {
+            width: self.width / 2,
+            height: self.height / 2,
+            fx: self.fx / 2.0,
+            fy: self.fy / 2.0,
+            cx: (self.cx + 0.5) / 2.0 - 0.5,
+            cy: (self.cy + 0.5) / 2.0 - 0.5,
+        }
     }
 
     pub fn as_array(&self) -> [f64; 4] {

@@ -2,6 +2,7 @@
 //! depth/colour images, trajectories (`.log`, TUM) and PLY meshes.
 //! Readers take `impl Read`/`&str`, with path wrappers for errors.
 
+pub mod camera;
 pub mod images;
 pub mod obj;
 pub mod ply;

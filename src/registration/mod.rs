@@ -1,8 +1,10 @@
 //! Geometric registration of fragment pairs and its evaluation.
 
+pub mod consensus;
 pub mod eval;
 pub mod groundtruth;
 pub mod matching;
 pub mod pair;
 pub mod ransac;
+pub mod verify;
 pub mod visibility;

@@ -3,8 +3,9 @@
 //! images), mutual nearest neighbours by GEMM distances, RANSAC over the
 //! matched 3-D positions (3-point samples, 0.05 m, up to 50 000 trials,
 //! confidence 0.99), then point-to-plane ICP refinement of the winner and
-//! the free-space check (`visibility`), which rejects alignments that put
-//! one fragment's surface where the other's cameras saw empty space.
+//! the verifier (`verify`: overlap and the free-space check, which rejects
+//! alignments that put one fragment's surface where the other's cameras saw
+//! empty space).
 //! A pair's transform `T` maps fragment B's points into fragment A's frame
 //! (`gt.log`'s `T_ij` with A = i, B = j).
 //!
@@ -12,15 +13,18 @@
 //! fragment and reused for all its pairs); matching O(k²·d); RANSAC
 //! O(trials · matches); ICP O(iterations · points · log points).
 
-use super::groundtruth::OVERLAP_DISTANCE_M;
+use super::consensus::{register_consensus, ConsensusParams};
 use super::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
+use super::verify::{verify, Verification, VerifyParams};
 use super::visibility::FreeSpace;
 use crate::descriptor::data::TDF_VOXEL_M;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
 use crate::descriptor::lrf::{FrameIndex, PatchFrame};
 use crate::descriptor::tdf::{Occupancy, PatchScratch, PATCH_VOXELS};
 use crate::descriptor::Method;
+use crate::geometry::pose::Pose;
+use crate::geometry::Intrinsics;
 use crate::nn::Network;
 use crate::util::rng::Rng;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
@@ -153,15 +157,18 @@ fn cell_of(p: &Vector3<f64>) -> (i32, i32, i32) {
 
 impl Surface {
     /// A fragment whose cameras are unknown: the free-space check uses its
-    /// first camera (its origin) alone.
+    /// first camera (its origin, the 3DMatch convention) alone, as the
+    /// narrowest common sensor (`Intrinsics::KINECT_V1`) would see.
     pub fn new(cloud: &[[f32; 3]]) -> Self {
-        Self::with_cameras(cloud, &[])
+        Self::with_cameras(cloud, &[], &Intrinsics::KINECT_V1)
     }
 
     /// A fragment with its trajectory (fragment-from-camera poses,
-    /// `fragment_K.log`).
-    pub fn with_cameras(cloud: &[[f32; 3]], cameras: &[crate::geometry::pose::Pose]) -> Self {
-        let points = voxel_downsample(cloud, 0.01);
+    /// `fragment_K.log`; empty: the origin alone) and its sensor. Points that
+    /// are not finite are left out.
+    pub fn with_cameras(cloud: &[[f32; 3]], cameras: &[Pose], intrinsics: &Intrinsics) -> Self {
+        let finite: Vec<[f32; 3]> = cloud.iter().filter(|p| p.iter().all(|v| v.is_finite())).copied().collect();
+        let points = voxel_downsample(&finite, 0.01);
         let pts: Vec<[f32; 3]> = points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
         let tree: ImmutableKdTree<f32, 3> = ImmutableKdTree::new_from_slice(&pts).expect("finite points");
         let (normals, variation): (Vec<Vector3<f64>>, Vec<f32>) = points
@@ -192,7 +199,7 @@ impl Surface {
         for (i, p) in points.iter().enumerate() {
             cells.entry(cell_of(p)).or_default().push(i as u32);
         }
-        let view = FreeSpace::new(&points, cameras);
+        let view = FreeSpace::new(&points, point_spacing(&tree, &pts), cameras, intrinsics);
         Surface { points, normals, variation, view, cells }
     }
 
@@ -218,17 +225,71 @@ impl Surface {
         best
     }
 
-    /// Fraction of `other`'s points (moved by `t`) within `dist` of this surface.
-    pub fn overlap(&self, other: &Surface, t: &Isometry3<f64>, dist: f64) -> f64 {
+    /// Fraction of `other`'s points (moved by `t`) within `dist` of this
+    /// surface, and the RMS distance of those closest-point pairs.
+    pub fn overlap_stats(&self, other: &Surface, t: &Isometry3<f64>, dist: f64) -> (f64, f64) {
         if other.points.is_empty() {
-            return 0.0;
+            return (0.0, 0.0);
         }
         // Every 4th point estimates the fraction to well under a percent.
         let pts: Vec<&Vector3<f64>> = other.points.iter().step_by(4).collect();
-        let close =
-            pts.par_iter().filter(|p| self.nearest_within(&(t * Point3::from(***p)).coords, dist).is_some()).count();
-        close as f64 / pts.len() as f64
+        let (close, sq) = pts
+            .par_iter()
+            .filter_map(|p| self.nearest_within(&(t * Point3::from(**p)).coords, dist))
+            .map(|(_, d2)| (1usize, d2))
+            .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+        (close as f64 / pts.len() as f64, if close > 0 { (sq / close as f64).sqrt() } else { 0.0 })
     }
+}
+
+/// A fragment cloud from any PLY file (vertices only: colour, normals and
+/// faces are ignored): its finite points, at least 3.
+pub fn read_cloud(path: &std::path::Path) -> crate::Result<Vec<[f32; 3]>> {
+    let bytes = std::fs::read(path).map_err(|e| crate::Error::io(path, e))?;
+    let m = crate::io::ply::read_mesh(&bytes).map_err(|e| crate::Error::input(path, e))?;
+    let total = m.vertices.len();
+    let finite: Vec<[f32; 3]> = m.vertices.into_iter().filter(|p| p.iter().all(|v| v.is_finite())).collect();
+    if finite.len() < 3 {
+        return Err(crate::Error::input(
+            path,
+            format!("{} finite points of {total}: a fragment needs at least 3", finite.len()),
+        ));
+    }
+    Ok(finite)
+}
+
+impl Surface {
+    /// The surface of the cloud read from `path`, with the cameras of its
+    /// `fragment_K.log` (if beside it) and its sensor: `camera` when given,
+    /// else the folder's `camera.txt`, else `Intrinsics::KINECT_V1`.
+    pub fn of_file(cloud: &[[f32; 3]], path: &std::path::Path, camera: Option<Intrinsics>) -> crate::Result<Self> {
+        let cameras = crate::descriptor::data::fragment_cameras(path)?.unwrap_or_default();
+        let intrinsics = match camera {
+            Some(k) => k,
+            None => crate::io::camera::camera_beside(path)?.unwrap_or(Intrinsics::KINECT_V1),
+        };
+        Ok(Self::with_cameras(cloud, &cameras, &intrinsics))
+    }
+}
+
+/// Median distance from a point of the cloud to its nearest neighbour, over
+/// every 16th point (at least 5 mm): the spacing a point stands for.
+fn point_spacing(tree: &ImmutableKdTree<f32, 3>, pts: &[[f32; 3]]) -> f64 {
+    let mut d: Vec<f32> = pts
+        .iter()
+        .step_by(16)
+        .filter_map(|q| {
+            let nn =
+                tree.query(q).nearest_n::<SquaredEuclidean<f32>>(std::num::NonZeroUsize::new(2).unwrap()).execute();
+            nn.get(1).map(|h| h.distance.sqrt())
+        })
+        .collect();
+    if d.is_empty() {
+        return 0.01;
+    }
+    let mid = d.len() / 2;
+    d.select_nth_unstable_by(mid, f32::total_cmp);
+    (d[mid] as f64).max(0.005)
 }
 
 /// Point-to-plane ICP of `src` onto `dst` from `init` (Gauss-Newton on the
@@ -278,96 +339,112 @@ pub fn icp(dst: &Surface, src: &Surface, init: Isometry3<f64>, max_dist: f64, it
 
 #[derive(Debug, Clone)]
 pub struct PairResult {
-    pub success: bool,
-    /// Maps B into A.
+    /// Maps B into A (the identity when RANSAC found nothing).
     pub transform: Isometry3<f64>,
     pub matches: usize,
     /// The mutual matches' positions: (in B, in A).
     pub matched: Vec<(Vector3<f64>, Vector3<f64>)>,
     pub inliers: usize,
     pub trials: usize,
-    /// Fraction of A's points within 0.03 m of the aligned B (the rule
-    /// that decides whether a ground-truth pair exists).
-    pub overlap: f64,
-    /// Fraction of either fragment's points the alignment puts in the
-    /// other's observed free space (the larger of the two; see `visibility`).
-    pub free_space_violation: f64,
+    /// The verifier's report on `transform`.
+    pub verification: Verification,
     /// Descriptor matching (GEMM distances, mutual nearest neighbours).
     pub matching_seconds: f64,
     pub ransac_seconds: f64,
+    /// ICP refinement and verification.
+    pub verify_seconds: f64,
     pub seconds: f64,
 }
 
-/// Register B onto A.
-pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, seed: u64) -> PairResult {
+impl PairResult {
+    /// RANSAC found a transform and the verifier accepted it.
+    pub fn registered(&self) -> bool {
+        self.verification.accepted()
+    }
+}
+
+/// How a transform is estimated from the mutual matches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PairEstimator {
+    /// 3-point RANSAC (the paper's: 0.05 m, 50 000 trials, 0.99).
+    Ransac,
+    /// Second-order spatial compatibility (`consensus`, SC²-PCR).
+    Consensus,
+}
+
+impl PairEstimator {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "ransac" => Some(Self::Ransac),
+            "sc2" => Some(Self::Consensus),
+            _ => None,
+        }
+    }
+}
+
+/// How a pair is registered.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RegisterParams {
+    pub seed: u64,
+    pub estimator: PairEstimator,
+    pub verify: VerifyParams,
+}
+
+impl Default for RegisterParams {
+    fn default() -> Self {
+        RegisterParams { seed: 1, estimator: PairEstimator::Ransac, verify: VerifyParams::default() }
+    }
+}
+
+/// Register B onto A and verify the result.
+pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &RegisterParams) -> PairResult {
     let t0 = Instant::now();
     let nn = nearest(&b.descriptors, &a.descriptors, b.dim);
     let m = mutual_matches(&nn, None);
     let matching_seconds = t0.elapsed().as_secs_f64();
     let src: Vec<Vector3<f64>> = m.iter().map(|&(i, _)| b.keypoints[i]).collect();
     let dst: Vec<Vector3<f64>> = m.iter().map(|&(_, j)| a.keypoints[j]).collect();
-    let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
-    let r = ransac(&e, &RansacParams { seed, ..Default::default() });
+    let r = match p.estimator {
+        PairEstimator::Ransac => {
+            let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
+            ransac(&e, &RansacParams { seed: p.seed, ..Default::default() })
+        }
+        PairEstimator::Consensus => {
+            // The most distinctive matches first (the estimator keeps a bounded number).
+            let mut order: Vec<usize> = (0..m.len()).collect();
+            let ratio = |k: usize| {
+                let (_, d1, d2) = nn.a_to_b[m[k].0];
+                d1 / d2.max(f32::MIN_POSITIVE)
+            };
+            order.sort_by(|&x, &y| ratio(x).total_cmp(&ratio(y)).then(x.cmp(&y)));
+            let s: Vec<Vector3<f64>> = order.iter().map(|&k| src[k]).collect();
+            let d: Vec<Vector3<f64>> = order.iter().map(|&k| dst[k]).collect();
+            register_consensus(&s, &d, &ConsensusParams::default())
+        }
+    };
     let ransac_seconds = r.seconds;
     let matched: Vec<(Vector3<f64>, Vector3<f64>)> = src.into_iter().zip(dst).collect();
-    let Some(model) = r.model.filter(|_| r.success) else {
-        return PairResult {
-            success: false,
-            transform: Isometry3::identity(),
-            matches: m.len(),
-            matched,
-            inliers: r.inliers.len(),
-            trials: r.trials,
-            overlap: 0.0,
-            free_space_violation: 0.0,
-            matching_seconds,
-            ransac_seconds,
-            seconds: t0.elapsed().as_secs_f64(),
-        };
+    let t1 = Instant::now();
+    let (transform, verification) = match r.model.filter(|_| r.success) {
+        None => (Isometry3::identity(), Verification::NO_TRANSFORM),
+        Some(model) => {
+            let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 10), 0.02, 10);
+            (refined, verify(sa, sb, &refined, &p.verify))
+        }
     };
-    let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 10), 0.02, 10);
-    let overlap = pair_overlap(sa, sb, &refined);
-    let free_space_violation = free_space_violation(sa, sb, &refined);
     PairResult {
-        success: true,
-        transform: refined,
+        transform,
         matches: m.len(),
         matched,
         inliers: r.inliers.len(),
         trials: r.trials,
-        overlap,
-        free_space_violation,
+        verification,
         matching_seconds,
         ransac_seconds,
+        verify_seconds: t1.elapsed().as_secs_f64(),
         seconds: t0.elapsed().as_secs_f64(),
     }
-}
-
-/// Alignments putting more than this fraction of a fragment's points in the
-/// other's free space are rejected. On test-01's pairs (a one-off probe),
-/// correct alignments stayed at or below 0.5 %, while 90 % of the wrong
-/// ones with over 30 % overlap exceeded 1 %.
-pub const MAX_FREE_SPACE_VIOLATION: f64 = 0.01;
-
-impl PairResult {
-    /// RANSAC found a transform and it is consistent with what both
-    /// cameras saw: the pair is registered.
-    pub fn registered(&self) -> bool {
-        self.success && self.free_space_violation <= MAX_FREE_SPACE_VIOLATION
-    }
-}
-
-/// The larger of B's fraction in A's free space and A's in B's, under `t`
-/// (B into A).
-pub fn free_space_violation(sa: &Surface, sb: &Surface, t: &Isometry3<f64>) -> f64 {
-    sa.view.violation(&sb.points, t).max(sb.view.violation(&sa.points, &t.inverse()))
-}
-
-/// The ground truth's own overlap rule: the fraction of A's points with a
-/// point of B (moved into A by `t`) within 3 cm. (B's fraction instead
-/// under-reports pairs where B sees more than A.)
-pub fn pair_overlap(sa: &Surface, sb: &Surface, t: &Isometry3<f64>) -> f64 {
-    sb.overlap(sa, &t.inverse(), OVERLAP_DISTANCE_M)
 }
 
 /// How far a registration is from the truth: rotation error (radians),
@@ -446,10 +523,11 @@ mod tests {
             .collect();
         let (sa, sb) = (Surface::new(&a), Surface::new(&b));
         let half = a.iter().filter(|p| p[0] < 0.0).count() as f64 / a.len() as f64;
-        let o = pair_overlap(&sa, &sb, &t);
+        let p = VerifyParams::default();
+        let o = verify(&sa, &sb, &t, &p).overlap;
         assert!((o - half).abs() < 0.05, "overlap {o}, A's fraction in B {half}");
         // B's fraction in A would be 1; a wrong motion sees far less.
-        assert!(pair_overlap(&sa, &sb, &Isometry3::identity()) < 0.5 * o);
+        assert!(verify(&sa, &sb, &Isometry3::identity(), &p).overlap < 0.5 * o);
     }
 
     #[test]
@@ -472,12 +550,13 @@ mod tests {
         let fa = describe(&a, sample_keypoints(&a, 1500, 1), Method::Fpfh, &net);
         let fb = describe(&b, sample_keypoints(&b, 1500, 2), Method::Fpfh, &net);
         let (sa, sb) = (Surface::new(&a), Surface::new(&b));
-        let r = register(&fa, &fb, &sa, &sb, 1);
-        assert!(r.success, "{r:?}");
+        let r = register(&fa, &fb, &sa, &sb, &RegisterParams::default());
+        assert!(r.registered(), "{r:?}");
         let err = r.transform.inverse() * truth;
         assert!(err.translation.vector.norm() < 0.01, "translation error {}", err.translation.vector.norm());
         assert!(err.rotation.angle() < 0.01, "rotation error {}", err.rotation.angle());
-        assert!(r.overlap > 0.9, "overlap {}", r.overlap);
+        assert!(r.verification.overlap > 0.9, "{:?}", r.verification);
+        assert!(r.verification.inlier_rmse_m < 0.005, "{:?}", r.verification);
         let e = pose_error(&r, &truth, &sb);
         assert!(e.rms_m < 0.01 && e.rotation_rad < 0.01 && e.translation_m < 0.01, "{e:?}");
         let off = Isometry3::from_parts(Translation3::new(0.1, 0.0, 0.0), UnitQuaternion::identity()) * truth;

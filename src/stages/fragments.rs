@@ -230,6 +230,9 @@ pub fn run(scene: &Scene, ds: &Dataset) -> Result<FragmentsReport> {
             bases.iter().enumerate().map(|(k, p)| LogEntry { i: k, j: k, n, matrix: p.to_homogeneous() }).collect();
         let p = tmp.join("fragments.log");
         write_file(&p, |w| write_log(w, &entries).map_err(|e| Error::io(&p, e)))?;
+        // The sensor travels with the fragments (the verifier's free-space check).
+        let c = tmp.join(crate::io::camera::CAMERA_FILE);
+        write_file(&c, |w| crate::io::camera::write_camera(w, &ds.intrinsics).map_err(|e| Error::io(&c, e)))?;
         let summaries: Vec<&FragmentSummary> = built.iter().map(|b| &b.summary).collect();
         write_bytes(&tmp.join("fragments.json"), serde_json::to_string_pretty(&summaries).expect("json").as_bytes())?;
         Ok(built)

@@ -14,17 +14,6 @@ pub struct Level {
     pub intensity: Vec<f32>,
 }
 
-pub fn half_intrinsics(k: &Intrinsics) -> Intrinsics {
-    Intrinsics {
-        width: k.width / 2,
-        height: k.height / 2,
-        fx: k.fx / 2.0,
-        fy: k.fy / 2.0,
-        cx: (k.cx + 0.5) / 2.0 - 0.5,
-        cy: (k.cy + 0.5) / 2.0 - 0.5,
-    }
-}
-
 pub fn intensity_of(rgb: &[u8]) -> Vec<f32> {
     rgb.chunks_exact(3).map(|c| (0.299 * c[0] as f32 + 0.587 * c[1] as f32 + 0.114 * c[2] as f32) / 255.0).collect()
 }
@@ -34,7 +23,7 @@ pub fn build(k: &Intrinsics, depth: &[f32], intensity: Vec<f32>, levels: usize) 
     for _ in 1..levels {
         let prev = out.last().unwrap();
         let (w, h) = (prev.k.width as usize, prev.k.height as usize);
-        let k2 = half_intrinsics(&prev.k);
+        let k2 = prev.k.halved();
         let (w2, h2) = (k2.width as usize, k2.height as usize);
         let mut d2 = vec![0f32; w2 * h2];
         let mut i2 = vec![0f32; if prev.intensity.is_empty() { 0 } else { w2 * h2 }];

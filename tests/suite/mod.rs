@@ -1,3 +1,4 @@
+mod benchmark;
 mod cli;
 mod common;
 mod config;
