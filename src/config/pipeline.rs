@@ -126,7 +126,8 @@ pub struct MatchingConfig {
     pub min_inliers: usize,
     /// ... and this fraction of its matches. Default 0.
     pub min_inlier_ratio: f64,
-    /// Fraction of the second fragment within 5 cm of the first after alignment a verified pair needs. Default 0.2.
+    /// Overlap a verified pair needs: the larger of either fragment's fraction of points within 3 cm
+    /// of the other after alignment (the verifier's rule, which also checks free space). Default 0.2.
     pub min_overlap: f64,
     /// RANSAC inlier threshold for geometric matches (3DMatch: 0.05 m). Default 0.05.
     pub geometry_threshold_m: f64,

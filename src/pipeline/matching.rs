@@ -2,7 +2,8 @@
 //! retrieval, then per pair geometric matches (mutual nearest neighbours of
 //! the fragment descriptors) and colour matches (SIFT ratio test between
 //! every keyframe pair of the two fragments), each verified on its own by
-//! RANSAC over 3-D positions and an overlap check; verified modalities whose
+//! RANSAC over 3-D positions and the one verifier (`registration::verify`:
+//! overlap and free space, with the fragments' cameras); verified modalities whose
 //! models agree are merged, otherwise the stronger one is kept. The inlier
 //! correspondences, tagged by source, are the bundle adjuster's input.
 //!
@@ -14,7 +15,9 @@
 use super::features::FragmentFeatures;
 use crate::config::pipeline::{MatchingConfig, MatchingMode};
 use crate::registration::matching::{mutual_matches, nearest};
+use crate::registration::pair::Surface;
 use crate::registration::ransac::{ransac, RansacParams, RigidEstimator};
+use crate::registration::verify::{Verification, VerifyParams};
 use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -80,7 +83,9 @@ pub struct ModalityResult {
     pub matches: usize,
     pub inliers: usize,
     pub trials: usize,
-    pub overlap: f64,
+    /// The verifier's report on the RANSAC model.
+    pub verification: Verification,
+    /// Enough inliers and accepted by the verifier.
     pub verified: bool,
     /// Maps B into A (4×4 row-major).
     pub transform: [f64; 16],
@@ -127,9 +132,8 @@ pub fn from_array(a: &[f64; 16]) -> Isometry3<f64> {
 pub struct FragmentInput {
     pub geometry: Option<FragmentFeatures>,
     pub colour: Option<FragmentFeatures>,
-    pub grid: OverlapGrid,
-    /// The fragment's surface for ICP (matching `both` only).
-    pub surface: Option<crate::registration::pair::Surface>,
+    /// The fragment's surface with its cameras, for the verifier and ICP.
+    pub surface: Surface,
 }
 
 /// Mutual matches with a ratio test between two descriptor sets.
@@ -197,26 +201,30 @@ pub fn candidates(frags: &[FragmentInput], cfg: &MatchingConfig, ratio: f32) -> 
     out
 }
 
-/// RANSAC over matched 3-D positions: B's points onto A's.
+/// RANSAC over matched 3-D positions (B's points onto A's), its model judged by the verifier.
 fn verify(
     pa: &[Vector3<f64>],
     pb: &[Vector3<f64>],
     threshold: f64,
     cfg: &MatchingConfig,
-    ga: &OverlapGrid,
-    gb: &OverlapGrid,
+    sa: &Surface,
+    sb: &Surface,
     seed: u64,
 ) -> ModalityResult {
     let e = RigidEstimator { src: pb, dst: pa, edge_similarity: 0.9 };
     let r = ransac(&e, &RansacParams { threshold, seed, ..Default::default() });
-    let model = r.model.filter(|_| r.success).unwrap_or_else(Isometry3::identity);
-    let overlap = if r.success { ga.overlap(gb, &model) } else { 0.0 };
     let inliers = r.inliers.len();
-    let verified = r.success
+    let (model, verification) = match r.model.filter(|_| r.success) {
+        Some(m) => {
+            let p = VerifyParams { min_overlap: cfg.min_overlap, ..VerifyParams::default() };
+            (m, crate::registration::verify::verify(sa, sb, &m, &p))
+        }
+        None => (Isometry3::identity(), Verification::NO_TRANSFORM),
+    };
+    let verified = verification.accepted()
         && inliers >= cfg.min_inliers
-        && inliers as f64 >= cfg.min_inlier_ratio * pa.len() as f64
-        && overlap >= cfg.min_overlap;
-    ModalityResult { matches: pa.len(), inliers, trials: r.trials, overlap, verified, transform: to_array(&model) }
+        && inliers as f64 >= cfg.min_inlier_ratio * pa.len() as f64;
+    ModalityResult { matches: pa.len(), inliers, trials: r.trials, verification, verified, transform: to_array(&model) }
 }
 
 /// The matches `(i, j)` with `‖a_i − T b_j‖ ≤ threshold`.
@@ -257,7 +265,7 @@ pub fn register_pair(
             let m = ratio_mutual(&ga.descriptors, &gb.descriptors, ga.dim, None);
             let pa: Vec<Vector3<f64>> = m.iter().map(|&(i, _)| ga.point(i)).collect();
             let pb: Vec<Vector3<f64>> = m.iter().map(|&(_, j)| gb.point(j)).collect();
-            let res = verify(&pa, &pb, cfg.geometry_threshold_m, cfg, &fa.grid, &fb.grid, seed);
+            let res = verify(&pa, &pb, cfg.geometry_threshold_m, cfg, &fa.surface, &fb.surface, seed);
             let pairs: Vec<(u32, u32)> = m.iter().map(|&(i, j)| (i as u32, j as u32)).collect();
             geo = Some((res, pairs));
         }
@@ -289,7 +297,7 @@ pub fn register_pair(
             }
             let pa: Vec<Vector3<f64>> = pairs.iter().map(|&(i, _)| ca.point(i as usize)).collect();
             let pb: Vec<Vector3<f64>> = pairs.iter().map(|&(_, j)| cb.point(j as usize)).collect();
-            let res = verify(&pa, &pb, cfg.colour_threshold_m, cfg, &fa.grid, &fb.grid, seed ^ 0x5eed);
+            let res = verify(&pa, &pb, cfg.colour_threshold_m, cfg, &fa.surface, &fb.surface, seed ^ 0x5eed);
             col = Some((res, pairs));
         }
     }
@@ -328,10 +336,10 @@ pub fn register_pair(
     let verified = gv || cv;
     // Two independent modalities agreeing make the pair trustworthy enough
     // for a dense refinement (a wrong pair would pull the map the harder).
-    let refined = match (kept.as_str(), &fa.surface, &fb.surface) {
-        ("both", Some(sa), Some(sb)) => {
-            let coarse = crate::registration::pair::icp(sa, sb, transform, 0.05, 15);
-            let fine = crate::registration::pair::icp(sa, sb, coarse, 0.02, 15);
+    let refined = match kept.as_str() {
+        "both" => {
+            let coarse = crate::registration::pair::icp(&fa.surface, &fb.surface, transform, 0.05, 15);
+            let fine = crate::registration::pair::icp(&fa.surface, &fb.surface, coarse, 0.02, 15);
             agree(&transform, &fine, cfg).then(|| to_array(&fine))
         }
         _ => None,

@@ -34,7 +34,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Bumped when a stage's output format or algorithm changes.
-const VERSION: &str = "matchfuse-stages-4";
+const VERSION: &str = "matchfuse-stages-5";
 
 /// FNV-1a over the parts, as hex.
 pub fn stage_key(parts: &[&str]) -> String {
@@ -318,9 +318,9 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                     .map(|k| {
                         let (g, c) = load(k)?;
                         let cloud = features::read_cloud(&frag_dir, k)?;
-                        let surface =
-                            (mode.geometry() && mode.colour()).then(|| crate::registration::pair::Surface::new(&cloud));
-                        Ok(FragmentInput { geometry: g, colour: c, grid: OverlapGrid::new(&cloud), surface })
+                        let path = frag_dir.join(format!("cloud_bin_{k}.ply"));
+                        let surface = crate::registration::pair::Surface::of_file(&cloud, &path, None)?;
+                        Ok(FragmentInput { geometry: g, colour: c, surface })
                     })
                     .collect::<Result<_>>()?;
                 let t_ret = Instant::now();

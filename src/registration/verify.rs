@@ -3,8 +3,10 @@
 //! two prepared surfaces and a transform (B into A) it measures
 //!
 //! * **overlap**: the fraction of A's points with a point of the aligned B
-//!   within 3 cm (the ground truth's own rule, Choi et al. 2015), and the
-//!   RMS distance of those closest-point pairs (**inlier RMSE**);
+//!   within 3 cm (the ground truth's own rule, Choi et al. 2015), the RMS
+//!   distance of those closest-point pairs (**inlier RMSE**), and the same
+//!   fraction of B's points; the larger of the two must reach the minimum
+//!   (a small fragment inside a large one overlaps fully, whichever is A);
 //! * **free-space share**: the larger of B's fraction that A's cameras saw
 //!   as empty space and A's fraction in B's (`visibility`), with a margin
 //!   that follows the sensor's depth noise;
@@ -25,9 +27,9 @@ use nalgebra::Isometry3;
 pub struct VerifyParams {
     /// Largest accepted free-space share.
     pub max_free_space: f64,
-    /// Smallest accepted overlap: below 3DLoMatch's 10 % lower bound, since
-    /// the benchmark's 2.5 cm clouds measure its pairs as low as 7.8 % by
-    /// our 3 cm rule.
+    /// Smallest accepted `overlap_either`: below 3DLoMatch's 10 % lower
+    /// bound, since the benchmark's 2.5 cm clouds measure its pairs as low
+    /// as 7.8 % by our 3 cm rule.
     pub min_overlap: f64,
     pub margin: FreeSpaceMargin,
 }
@@ -46,7 +48,7 @@ impl Default for VerifyParams {
 pub const MAX_FREE_SPACE: f64 = 0.10;
 
 /// The verdict on an alignment.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Verdict {
     Accepted,
@@ -71,10 +73,12 @@ impl Verdict {
 }
 
 /// The verifier's report on one alignment.
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Verification {
     /// Fraction of A's points within 3 cm of the aligned B.
     pub overlap: f64,
+    /// The larger of that and B's fraction within 3 cm of A (what `min_overlap` bounds).
+    pub overlap_either: f64,
     /// RMS distance of those closest-point pairs (m; 0 when none).
     pub inlier_rmse_m: f64,
     /// The larger of the two fragments' shares in the other's free space.
@@ -84,8 +88,13 @@ pub struct Verification {
 
 impl Verification {
     /// The report when there is no transform to judge.
-    pub const NO_TRANSFORM: Verification =
-        Verification { overlap: 0.0, inlier_rmse_m: 0.0, free_space: 0.0, verdict: Verdict::NoTransform };
+    pub const NO_TRANSFORM: Verification = Verification {
+        overlap: 0.0,
+        overlap_either: 0.0,
+        inlier_rmse_m: 0.0,
+        free_space: 0.0,
+        verdict: Verdict::NoTransform,
+    };
 
     pub fn accepted(&self) -> bool {
         self.verdict == Verdict::Accepted
@@ -95,15 +104,16 @@ impl Verification {
 /// Judge `t` (B into A).
 pub fn verify(sa: &Surface, sb: &Surface, t: &Isometry3<f64>, p: &VerifyParams) -> Verification {
     let (overlap, inlier_rmse_m) = sb.overlap_stats(sa, &t.inverse(), OVERLAP_DISTANCE_M);
+    let overlap_either = overlap.max(sa.overlap_stats(sb, t, OVERLAP_DISTANCE_M).0);
     let free_space = free_space_share(sa, sb, t, &p.margin);
-    let verdict = if overlap < p.min_overlap {
+    let verdict = if overlap_either < p.min_overlap {
         Verdict::LowOverlap
     } else if free_space > p.max_free_space {
         Verdict::FreeSpace
     } else {
         Verdict::Accepted
     };
-    Verification { overlap, inlier_rmse_m, free_space, verdict }
+    Verification { overlap, overlap_either, inlier_rmse_m, free_space, verdict }
 }
 
 /// The larger of B's share in A's free space and A's in B's, under `t` (B into A).
