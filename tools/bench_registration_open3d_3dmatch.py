@@ -1,8 +1,10 @@
 """Open3D peer for `matchfuse bench registration --benchmark`: Open3D 0.19's
-FPFH + RANSAC with the reconstruction system's defaults (voxel 0.05 m,
+FPFH + RANSAC with the reconstruction system's settings (voxel 0.05 m,
 normals over 2 voxels / 30 neighbours, FPFH radius 5 voxels / 100
-neighbours, mutual filter off, RANSAC distance 1.4 voxels, 1 000 000
-iterations / 0.999 confidence, edge-length 0.9 and distance checkers), then
+neighbours, mutual filter off, RANSAC distance 1.4 voxels, edge-length 0.9
+and distance checkers, confidence 0.999) and Open3D's default iteration
+budget, 100 000 (O3D_ITERATIONS; the reconstruction system uses 1 000 000),
+then
 point-to-plane ICP on the clouds as given (1.4 × voxel/4, 30 iterations), on
 every pair listed in a scene's gt.log and 3DLoMatch gt.log. Every estimate
 is written (the registration-recall protocol reports every pair):
@@ -24,6 +26,7 @@ import open3d as o3d
 
 VOXEL = 0.05
 FINE = VOXEL / 4
+ITERATIONS = int(os.environ.get("O3D_ITERATIONS", "100000"))
 
 
 def pairs_of(log):
@@ -49,7 +52,7 @@ def register(a, b):
         o3d.pipelines.registration.TransformationEstimationPointToPoint(False), 3,
         [o3d.pipelines.registration.CorrespondenceCheckerBasedOnEdgeLength(0.9),
          o3d.pipelines.registration.CorrespondenceCheckerBasedOnDistance(dist)],
-        o3d.pipelines.registration.RANSACConvergenceCriteria(1000000, 0.999))
+        o3d.pipelines.registration.RANSACConvergenceCriteria(ITERATIONS, 0.999))
     icp = o3d.pipelines.registration.registration_icp(
         xj, xi, 1.4 * FINE, r.transformation, o3d.pipelines.registration.TransformationEstimationPointToPlane(),
         o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30))
@@ -87,7 +90,7 @@ def main(d, gt_root, out):
                 f.write(f"{i}\t{j}\t{n}\n")
                 for r in t:
                     f.write(" ".join(f"{v:.10e}" for v in r) + "\n")
-    print(json.dumps({"scene": scene, "pairs": n_pairs, "s_per_pair": t_pairs / max(n_pairs, 1),
+    print(json.dumps({"scene": scene, "iterations": ITERATIONS, "pairs": n_pairs, "s_per_pair": t_pairs / max(n_pairs, 1),
                       "describe_s_per_fragment": t_describe / max(len(frags), 1)}))
 
 
