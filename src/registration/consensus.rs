@@ -12,8 +12,11 @@
 //! eigenvector of SC², by power iteration) after spatial non-maximum
 //! suppression; each seed grows a consensus set of its `k` most SC²-linked
 //! partners, which gives a hypothesis by least squares (Kabsch), refined
-//! twice on its own inliers. The hypothesis with the highest truncated
-//! inlier score `Σ max(0, 1 − r²/τ²)` wins.
+//! twice on its own inliers. Hypotheses are ranked by their truncated
+//! inlier score `Σ max(0, 1 − r²/τ²)`; `consensus_hypotheses` returns the
+//! distinct ones best first (a caller may verify them in turn: the second
+//! best is often right where the best leaves surface in free space), and
+//! `register_consensus` the best.
 //!
 //! Cost: `C` as bit rows, O(n²) to build and O(n³/64) for SC² (n ≤
 //! `MAX_CORRESPONDENCES`: 2 000 matches take ~0.1 s on 2 cores); O(seeds · n)
@@ -117,23 +120,29 @@ fn inliers_of(t: &Isometry3<f64>, src: &[Vector3<f64>], dst: &[Vector3<f64>], th
     (0..src.len()).filter(|&i| (t * Point3::from(src[i]) - Point3::from(dst[i])).norm_squared() < thr2).collect()
 }
 
-/// Estimate the motion mapping `src[i]` onto `dst[i]` (the first
-/// `MAX_CORRESPONDENCES` are used). `trials` in the report counts the seeds.
-pub fn register_consensus(
+/// One hypothesis: the motion, its truncated inlier score and inlier count.
+#[derive(Debug, Clone, Copy)]
+pub struct Hypothesis {
+    pub model: Isometry3<f64>,
+    pub score: f64,
+    pub inliers: usize,
+}
+
+/// Hypotheses closer than this to a better one are the same one.
+const SAME_ROTATION_RAD: f64 = 0.087; // 5°
+const SAME_TRANSLATION_M: f64 = 0.1;
+
+/// The distinct hypotheses for the motion mapping `src[i]` onto `dst[i]`
+/// (the first `MAX_CORRESPONDENCES` are used), best first, and the number
+/// of seeds tried.
+pub fn consensus_hypotheses(
     src: &[Vector3<f64>],
     dst: &[Vector3<f64>],
     p: &ConsensusParams,
-) -> RansacReport<Isometry3<f64>> {
-    let t0 = Instant::now();
+) -> (Vec<Hypothesis>, usize) {
     let n = src.len().min(dst.len()).min(MAX_CORRESPONDENCES);
     let (src, dst) = (&src[..n], &dst[..n]);
-    let fail = |trials| RansacReport {
-        success: false,
-        trials,
-        inliers: Vec::new(),
-        model: None,
-        seconds: t0.elapsed().as_secs_f64(),
-    };
+    let fail = |trials| (Vec::new(), trials);
     if n < 3 {
         return fail(0);
     }
@@ -218,21 +227,65 @@ pub fn register_consensus(
             Some((sc, cnt, t))
         })
         .collect();
-    // The best score; ties go to the earlier seed (deterministic).
-    let Some(best) =
-        hypotheses.iter().enumerate().max_by(|a, b| a.1 .0.total_cmp(&b.1 .0).then(b.0.cmp(&a.0))).map(|x| x.1)
-    else {
-        return fail(seeds.len());
-    };
-    let model = best.2;
-    let inliers = inliers_of(&model, src, dst, thr2);
+    // Best score first; ties go to the earlier seed (deterministic).
+    let mut order: Vec<usize> = (0..hypotheses.len()).collect();
+    order.sort_by(|&a, &b| hypotheses[b].0.total_cmp(&hypotheses[a].0).then(a.cmp(&b)));
+    let mut distinct: Vec<Hypothesis> = Vec::new();
+    for k in order {
+        let (score, inliers, model) = hypotheses[k];
+        let same = |h: &Hypothesis| {
+            let d = h.model.inverse() * model;
+            d.rotation.angle() < SAME_ROTATION_RAD && d.translation.vector.norm() < SAME_TRANSLATION_M
+        };
+        if !distinct.iter().any(same) {
+            distinct.push(Hypothesis { model, score, inliers });
+        }
+    }
+    (distinct, seeds.len())
+}
+
+/// The best hypothesis as a report (`trials` counts the seeds).
+pub fn register_consensus(
+    src: &[Vector3<f64>],
+    dst: &[Vector3<f64>],
+    p: &ConsensusParams,
+) -> RansacReport<Isometry3<f64>> {
+    let t0 = Instant::now();
+    let (hyps, trials) = consensus_hypotheses(src, dst, p);
+    report_of(hyps.first().map(|h| h.model), trials, src, dst, p, t0)
+}
+
+/// A report for `model`: its inliers among the used correspondences.
+fn report_of(
+    model: Option<Isometry3<f64>>,
+    trials: usize,
+    src: &[Vector3<f64>],
+    dst: &[Vector3<f64>],
+    p: &ConsensusParams,
+    t0: Instant,
+) -> RansacReport<Isometry3<f64>> {
+    let n = src.len().min(dst.len()).min(MAX_CORRESPONDENCES);
+    let thr2 = p.threshold_m * p.threshold_m;
+    let inliers = model.map(|m| inliers_of(&m, &src[..n], &dst[..n], thr2)).unwrap_or_default();
     RansacReport {
         success: inliers.len() >= p.min_inliers.max(3),
-        trials: seeds.len(),
+        trials,
         inliers,
-        model: Some(model),
+        model,
         seconds: t0.elapsed().as_secs_f64(),
     }
+}
+
+/// The distinct hypotheses and the best one's report, from one estimation.
+pub fn consensus_with_report(
+    src: &[Vector3<f64>],
+    dst: &[Vector3<f64>],
+    p: &ConsensusParams,
+) -> (Vec<Hypothesis>, RansacReport<Isometry3<f64>>) {
+    let t0 = Instant::now();
+    let (hyps, trials) = consensus_hypotheses(src, dst, p);
+    let r = report_of(hyps.first().map(|h| h.model), trials, src, dst, p, t0);
+    (hyps, r)
 }
 
 #[cfg(test)]

@@ -13,7 +13,7 @@
 //! fragment and reused for all its pairs); matching O(k²·d); RANSAC
 //! O(trials · matches); ICP O(iterations · points · log points).
 
-use super::consensus::{register_consensus, ConsensusParams};
+use super::consensus::{consensus_with_report, ConsensusParams};
 use super::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
 use super::verify::{verify, Verification, VerifyParams};
@@ -363,6 +363,10 @@ impl PairResult {
     }
 }
 
+/// Runners-up of the consensus estimator tried, in order, when the verifier
+/// rejects its best hypothesis.
+const VERIFIED_ALTERNATIVES: usize = 4;
+
 /// How a transform is estimated from the mutual matches.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -405,10 +409,10 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &Regi
     let matching_seconds = t0.elapsed().as_secs_f64();
     let src: Vec<Vector3<f64>> = m.iter().map(|&(i, _)| b.keypoints[i]).collect();
     let dst: Vec<Vector3<f64>> = m.iter().map(|&(_, j)| a.keypoints[j]).collect();
-    let r = match p.estimator {
+    let (r, alternatives) = match p.estimator {
         PairEstimator::Ransac => {
             let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
-            ransac(&e, &RansacParams { seed: p.seed, ..Default::default() })
+            (ransac(&e, &RansacParams { seed: p.seed, ..Default::default() }), Vec::new())
         }
         PairEstimator::Consensus => {
             // The most distinctive matches first (the estimator keeps a bounded number).
@@ -420,19 +424,53 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &Regi
             order.sort_by(|&x, &y| ratio(x).total_cmp(&ratio(y)).then(x.cmp(&y)));
             let s: Vec<Vector3<f64>> = order.iter().map(|&k| src[k]).collect();
             let d: Vec<Vector3<f64>> = order.iter().map(|&k| dst[k]).collect();
-            register_consensus(&s, &d, &ConsensusParams::default())
+            let cp = ConsensusParams::default();
+            let (hyps, r) = consensus_with_report(&s, &d, &cp);
+            let alt: Vec<Isometry3<f64>> = hyps.iter().skip(1).take(VERIFIED_ALTERNATIVES).map(|h| h.model).collect();
+            (r, alt)
         }
     };
-    let ransac_seconds = r.seconds;
-    let matched: Vec<(Vector3<f64>, Vector3<f64>)> = src.into_iter().zip(dst).collect();
+    let mut ransac_seconds = r.seconds;
     let t1 = Instant::now();
+    let judge = |model: Isometry3<f64>| {
+        let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 10), 0.02, 10);
+        (refined, verify(sa, sb, &refined, &p.verify))
+    };
     let (transform, verification) = match r.model.filter(|_| r.success) {
         None => (Isometry3::identity(), Verification::NO_TRANSFORM),
         Some(model) => {
-            let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 10), 0.02, 10);
-            (refined, verify(sa, sb, &refined, &p.verify))
+            // The best hypothesis, unless the verifier rejects it and a
+            // runner-up passes.
+            let best = judge(model);
+            if best.1.accepted() {
+                best
+            } else if p.estimator == PairEstimator::Consensus {
+                alternatives.into_iter().map(judge).find(|(_, v)| v.accepted()).unwrap_or(best)
+            } else {
+                // RANSAC again without the rejected model's inliers
+                // (sequential RANSAC), a few times.
+                let mut left: Vec<usize> = (0..src.len()).filter(|i| !r.inliers.contains(i)).collect();
+                let mut found = None;
+                for round in 0..VERIFIED_ALTERNATIVES {
+                    let (s, d): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = left.iter().map(|&i| (src[i], dst[i])).unzip();
+                    let e = RigidEstimator { src: &s, dst: &d, edge_similarity: 0.9 };
+                    let seed = p.seed.wrapping_add(1 + round as u64);
+                    let r2 = ransac(&e, &RansacParams { seed, ..Default::default() });
+                    ransac_seconds += r2.seconds;
+                    let Some(m2) = r2.model.filter(|_| r2.success) else { break };
+                    let j = judge(m2);
+                    if j.1.accepted() {
+                        found = Some(j);
+                        break;
+                    }
+                    let drop: std::collections::HashSet<usize> = r2.inliers.iter().map(|&k| left[k]).collect();
+                    left.retain(|i| !drop.contains(i));
+                }
+                found.unwrap_or(best)
+            }
         }
     };
+    let matched: Vec<(Vector3<f64>, Vector3<f64>)> = src.into_iter().zip(dst).collect();
     PairResult {
         transform,
         matches: m.len(),
