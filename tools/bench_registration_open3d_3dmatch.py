@@ -5,11 +5,13 @@ neighbours, mutual filter off, RANSAC distance 1.4 voxels, edge-length 0.9
 and distance checkers, confidence 0.999) and Open3D's default iteration
 budget, 100 000 (O3D_ITERATIONS; the reconstruction system uses 1 000 000),
 then
-point-to-plane ICP on the clouds as given (1.4 × voxel/4, 30 iterations), on
+point-to-plane ICP as bench_registration_open3d.py does (clouds at voxel/4,
+1.4 × voxel/4, 30 iterations), on
 every pair listed in a scene's gt.log and 3DLoMatch gt.log. Every estimate
 is written (the registration-recall protocol reports every pair):
 OUT/<scene>/open3d_ransac.log beside a copy of gt.log / gt.info, and the
-same for 3DLoMatch in OUT/<scene>-3dlomatch/, so that
+same for 3DLoMatch in OUT/<scene>-3dlomatch/ (unless O3D_SKIP_3DLOMATCH is
+set), so that
 `matchfuse bench registration --eval open3d_ransac.log` scores them (its
 recall is then the registration recall).
 
@@ -21,27 +23,17 @@ import shutil
 import sys
 import time
 
-import numpy as np
 import open3d as o3d
 
-VOXEL = 0.05
-FINE = VOXEL / 4
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from bench_registration_open3d import VOXEL, load, refine  # noqa: E402
+
 ITERATIONS = int(os.environ.get("O3D_ITERATIONS", "100000"))
 
 
 def pairs_of(log):
     rows = [l.split() for l in open(log) if l.strip()]
     return [(int(rows[k][0]), int(rows[k][1]), int(rows[k][2])) for k in range(0, len(rows), 5)]
-
-
-def load(d, k):
-    pcd = o3d.io.read_point_cloud(os.path.join(d, f"cloud_bin_{k}.ply"))
-    down = pcd.voxel_down_sample(VOXEL)
-    down.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * VOXEL, max_nn=30))
-    fpfh = o3d.pipelines.registration.compute_fpfh_feature(
-        down, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * VOXEL, max_nn=100))
-    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=0.05, max_nn=30))
-    return down, fpfh, pcd
 
 
 def register(a, b):
@@ -53,10 +45,7 @@ def register(a, b):
         [o3d.pipelines.registration.CorrespondenceCheckerBasedOnEdgeLength(0.9),
          o3d.pipelines.registration.CorrespondenceCheckerBasedOnDistance(dist)],
         o3d.pipelines.registration.RANSACConvergenceCriteria(ITERATIONS, 0.999))
-    icp = o3d.pipelines.registration.registration_icp(
-        xj, xi, 1.4 * FINE, r.transformation, o3d.pipelines.registration.TransformationEstimationPointToPlane(),
-        o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=30))
-    return icp.transformation
+    return refine(xi, xj, r.transformation)
 
 
 def main(d, gt_root, out):
@@ -64,7 +53,7 @@ def main(d, gt_root, out):
     scene = os.path.basename(os.path.normpath(d))
     sets = [(os.path.join(gt_root, f"{scene}-evaluation"), os.path.join(out, scene))]
     lo = os.path.join(gt_root, "3DLoMatch", scene)
-    if os.path.isfile(os.path.join(lo, "gt.log")):
+    if os.path.isfile(os.path.join(lo, "gt.log")) and not os.environ.get("O3D_SKIP_3DLOMATCH"):
         sets.append((lo, os.path.join(out, f"{scene}-3dlomatch")))
     frags = {}
     t_describe = 0.0

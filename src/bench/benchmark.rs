@@ -268,16 +268,6 @@ pub struct BenchmarkRun<'a> {
     pub out: PathBuf,
 }
 
-fn to_array(m: &Matrix4<f64>) -> [f64; 16] {
-    let mut a = [0.0; 16];
-    for r in 0..4 {
-        for c in 0..4 {
-            a[4 * r + c] = m[(r, c)];
-        }
-    }
-    a
-}
-
 /// Score one protocol's outcomes.
 fn protocol_score(outcomes: &[&PairOutcome]) -> ProtocolScore {
     let counted: Vec<&&PairOutcome> = outcomes.iter().filter(|o| o.j > o.i + 1).collect();
@@ -401,7 +391,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
                 matching_seconds: r.matching_seconds,
                 ransac_seconds: r.ransac_seconds,
                 verify_seconds: r.verify_seconds,
-                transform: to_array(&est),
+                transform: crate::pipeline::matching::to_array(&r.transform),
             });
             pb.inc(1);
         }
