@@ -254,6 +254,11 @@ enum BenchCommand {
         /// sc2 (second-order spatial compatibility)
         #[arg(long, default_value = "ransac", requires = "benchmark")]
         estimator: String,
+        /// The verifier's free-space limit: the largest share of a fragment's tested points an accepted
+        /// alignment may put in the other's free space (calibrated on real scans; clean synthetic depth
+        /// allows far less, e.g. 0.01)
+        #[arg(long, default_value_t = matchfuse::registration::verify::MAX_FREE_SPACE)]
+        max_free_space: f64,
         /// With --benchmark: only judge the ground truth's own alignments with the verifier (its
         /// calibration), registering nothing
         #[arg(long, requires = "benchmark")]
@@ -710,6 +715,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 all_pairs,
                 camera,
                 truth_only,
+                max_free_space,
                 estimator,
                 out,
                 eval,
@@ -721,6 +727,13 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 json,
             } => {
                 use matchfuse::registration::eval as ev;
+                if !(0.0..=1.0).contains(&max_free_space) {
+                    return Err(Error::Usage(format!(
+                        "--max-free-space {max_free_space}: expected a share from 0 to 1"
+                    ))
+                    .into());
+                }
+                let verify = matchfuse::registration::verify::VerifyParams { max_free_space, ..Default::default() };
                 if benchmark {
                     let methods = if truth_only { Vec::new() } else { matchfuse::descriptor::parse_methods(&methods)? };
                     let camera = camera
@@ -737,7 +750,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         estimator: matchfuse::registration::pair::PairEstimator::parse(&estimator)
                             .ok_or_else(|| Error::Usage(format!("--estimator {estimator}: expected ransac or sc2")))?,
                         camera,
-                        verify: Default::default(),
+                        verify,
                         all_pairs,
                         out: out.clone(),
                     };
@@ -782,7 +795,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
                 let mut reports = Vec::new();
                 for s in &inputs {
-                    let r = matchfuse::bench::registration::run_scene(s, &methods, &net, keypoints, sampling, seed)?;
+                    let r = matchfuse::bench::registration::run_scene(
+                        s, &methods, &net, keypoints, sampling, seed, &verify,
+                    )?;
                     if !json {
                         for m in &r.methods {
                             println!(

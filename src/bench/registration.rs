@@ -17,6 +17,7 @@ use crate::registration::groundtruth::ground_truth;
 use crate::registration::pair::{
     describe, keypoints as pair_keypoints, register, KeypointSampling, RegisterParams, Surface,
 };
+use crate::registration::verify::VerifyParams;
 use crate::util::atomic::write_file;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -65,6 +66,7 @@ pub fn run_scene(
     keypoints: usize,
     sampling: KeypointSampling,
     seed: u64,
+    verify: &VerifyParams,
 ) -> Result<SceneReport> {
     let scene = crate::config::load_scene(scene_file)?;
     let frags = gt_fragments(&scene)?;
@@ -90,7 +92,7 @@ pub fn run_scene(
     let n = frags.len();
     let surfaces: Vec<Surface> =
         frags.iter().map(|f| Surface::with_cameras(&f.cloud, &f.cameras, &f.intrinsics)).collect();
-    let params = RegisterParams { seed, ..Default::default() };
+    let params = RegisterParams { seed, verify: *verify, ..Default::default() };
     let mut out = Vec::new();
     for &m in methods {
         let feats: Vec<_> = clouds

@@ -436,6 +436,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &Regi
         let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 10), 0.02, 10);
         (refined, verify(sa, sb, &refined, &p.verify))
     };
+    let mut inliers = r.inliers.len();
     let (transform, verification) = match r.model.filter(|_| r.success) {
         None => (Isometry3::identity(), Verification::NO_TRANSFORM),
         Some(model) => {
@@ -447,42 +448,63 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &Regi
             } else if p.estimator == PairEstimator::Consensus {
                 alternatives.into_iter().map(judge).find(|(_, v)| v.accepted()).unwrap_or(best)
             } else {
-                // RANSAC again without the rejected model's inliers
-                // (sequential RANSAC), a few times.
-                let mut left: Vec<usize> = (0..src.len()).filter(|i| !r.inliers.contains(i)).collect();
-                let mut found = None;
-                for round in 0..VERIFIED_ALTERNATIVES {
-                    let (s, d): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = left.iter().map(|&i| (src[i], dst[i])).unzip();
-                    let e = RigidEstimator { src: &s, dst: &d, edge_similarity: 0.9 };
-                    let seed = p.seed.wrapping_add(1 + round as u64);
-                    let r2 = ransac(&e, &RansacParams { seed, ..Default::default() });
-                    ransac_seconds += r2.seconds;
-                    let Some(m2) = r2.model.filter(|_| r2.success) else { break };
-                    let j = judge(m2);
-                    if j.1.accepted() {
-                        found = Some(j);
-                        break;
+                match sequential_ransac(&src, &dst, &r.inliers, p.seed, &judge) {
+                    (Some((t, v, n)), seconds) => {
+                        ransac_seconds += seconds;
+                        inliers = n;
+                        (t, v)
                     }
-                    let drop: std::collections::HashSet<usize> = r2.inliers.iter().map(|&k| left[k]).collect();
-                    left.retain(|i| !drop.contains(i));
+                    (None, seconds) => {
+                        ransac_seconds += seconds;
+                        best
+                    }
                 }
-                found.unwrap_or(best)
             }
         }
     };
+    let verify_seconds = t1.elapsed().as_secs_f64() - (ransac_seconds - r.seconds);
     let matched: Vec<(Vector3<f64>, Vector3<f64>)> = src.into_iter().zip(dst).collect();
     PairResult {
         transform,
         matches: m.len(),
         matched,
-        inliers: r.inliers.len(),
+        inliers,
         trials: r.trials,
         verification,
         matching_seconds,
         ransac_seconds,
-        verify_seconds: t1.elapsed().as_secs_f64(),
+        verify_seconds,
         seconds: t0.elapsed().as_secs_f64(),
     }
+}
+
+/// RANSAC again without the inliers of each rejected model (sequential
+/// RANSAC), up to `VERIFIED_ALTERNATIVES` times: the first model `judge`
+/// accepts, with its verification and inlier count, and the RANSAC seconds.
+fn sequential_ransac(
+    src: &[Vector3<f64>],
+    dst: &[Vector3<f64>],
+    rejected_inliers: &[usize],
+    seed: u64,
+    judge: &dyn Fn(Isometry3<f64>) -> (Isometry3<f64>, Verification),
+) -> (Option<(Isometry3<f64>, Verification, usize)>, f64) {
+    let drop: std::collections::HashSet<usize> = rejected_inliers.iter().copied().collect();
+    let mut left: Vec<usize> = (0..src.len()).filter(|i| !drop.contains(i)).collect();
+    let mut seconds = 0.0;
+    for round in 0..VERIFIED_ALTERNATIVES {
+        let (s, d): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = left.iter().map(|&i| (src[i], dst[i])).unzip();
+        let e = RigidEstimator { src: &s, dst: &d, edge_similarity: 0.9 };
+        let r = ransac(&e, &RansacParams { seed: seed.wrapping_add(1 + round as u64), ..Default::default() });
+        seconds += r.seconds;
+        let Some(model) = r.model.filter(|_| r.success) else { break };
+        let (t, v) = judge(model);
+        if v.accepted() {
+            return (Some((t, v, r.inliers.len())), seconds);
+        }
+        let drop: std::collections::HashSet<usize> = r.inliers.iter().map(|&k| left[k]).collect();
+        left.retain(|i| !drop.contains(i));
+    }
+    (None, seconds)
 }
 
 /// How far a registration is from the truth: rotation error (radians),
