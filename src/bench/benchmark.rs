@@ -306,24 +306,13 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
     }
     pairs.sort_unstable();
     let used: BTreeSet<usize> = pairs.iter().flat_map(|&(i, j)| [i, j]).collect();
-    let camera = match run.camera {
-        Some(k) => Some(k),
-        None => {
-            let p = scene.dir.join(crate::io::camera::CAMERA_FILE);
-            if p.is_file() {
-                Some(crate::io::camera::read_camera(&p)?)
-            } else {
-                None
-            }
-        }
-    };
     let pb = crate::synth::progress_bar(used.len() as u64, "surfaces");
     let mut clouds: HashMap<usize, Vec<[f32; 3]>> = HashMap::new();
     let mut surfaces: HashMap<usize, Surface> = HashMap::new();
     for &k in &used {
         let path = scene.dir.join(format!("cloud_bin_{k}.ply"));
         let cloud = read_cloud(&path)?;
-        surfaces.insert(k, Surface::of_file(&cloud, &path, camera)?);
+        surfaces.insert(k, Surface::of_file(&cloud, &path, run.camera)?);
         clouds.insert(k, cloud);
         pb.inc(1);
     }

@@ -250,9 +250,7 @@ pub fn register_consensus(
     dst: &[Vector3<f64>],
     p: &ConsensusParams,
 ) -> RansacReport<Isometry3<f64>> {
-    let t0 = Instant::now();
-    let (hyps, trials) = consensus_hypotheses(src, dst, p);
-    report_of(hyps.first().map(|h| h.model), trials, src, dst, p, t0)
+    consensus_with_report(src, dst, p).1
 }
 
 /// A report for `model`: its inliers among the used correspondences.
