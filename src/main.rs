@@ -291,6 +291,9 @@ enum BenchCommand {
     Keypoints {
         /// Scenes to mine patch pairs from (default: the held-out test scenes)
         scenes: Vec<PathBuf>,
+        /// Also mine from this real fragment set (3DMatch layout: cloud_bin_K.ply with cloud_bin_K.info.txt); repeatable
+        #[arg(long = "fragment-set")]
+        fragment_sets: Vec<PathBuf>,
         /// Patches (pairs × 2), 1:1 matches and non-matches
         #[arg(long, default_value_t = 30000)]
         patches: usize,
@@ -323,6 +326,12 @@ enum BenchCommand {
         /// Width multiplier (1.0 = the paper's 64…512 channels); ignored with --weights
         #[arg(long, default_value_t = 0.25)]
         width: f64,
+        /// Output channels of each conv instead of the paper's × width (with --pools); ignored with --weights
+        #[arg(long, value_delimiter = ',')]
+        channels: Vec<usize>,
+        /// Convs (0-based) followed by a 2³ max-pool (default: the paper's 1)
+        #[arg(long, value_delimiter = ',')]
+        pools: Vec<usize>,
         /// Patches per batch (1 = one patch at a time, threads inside the GEMMs)
         #[arg(long, default_value_t = 64)]
         batch: usize,
@@ -835,6 +844,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             }
             BenchCommand::Keypoints {
                 scenes,
+                fragment_sets,
                 patches,
                 seed,
                 methods,
@@ -854,7 +864,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     return Ok(());
                 }
                 let methods = matchfuse::descriptor::parse_methods(&methods)?;
-                let scenes = if scenes.is_empty() {
+                let scenes = if scenes.is_empty() && fragment_sets.is_empty() {
                     (1..=3).map(|i| PathBuf::from(format!("scenes/test/test-0{i}.yaml"))).collect()
                 } else {
                     scenes
@@ -862,6 +872,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
                 let b = kp::KeypointBench {
                     scenes,
+                    fragment_sets,
                     patches,
                     seed,
                     methods,
@@ -924,9 +935,22 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     s.pairs, s.keypoints_per_image, s.matches, 100.0 * s.precision, 100.0 * s.recall, s.correct, s.repeatable, s.ms_per_image
                 );
             }
-            BenchCommand::Convnet { width, batch, patches, runs, weights, save_weights, input, output, json } => {
+            BenchCommand::Convnet {
+                width,
+                channels,
+                pools,
+                batch,
+                patches,
+                runs,
+                weights,
+                save_weights,
+                input,
+                output,
+                json,
+            } => {
                 let b = matchfuse::bench::convnet::ConvnetBench {
                     width,
+                    layers: (!channels.is_empty() || !pools.is_empty()).then_some((channels, pools)),
                     batch,
                     patches,
                     runs,

@@ -12,6 +12,8 @@ use std::time::Instant;
 #[derive(Debug, Clone)]
 pub struct ConvnetBench {
     pub width: f64,
+    /// Channels per conv and pools (instead of the paper's layout at `width`).
+    pub layers: Option<(Vec<usize>, Vec<usize>)>,
     pub batch: usize,
     pub patches: usize,
     pub runs: usize,
@@ -66,7 +68,15 @@ pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
     }
     let net = match &b.weights {
         Some(p) => weights::load(p)?,
-        None => Network::new(b.width, 1),
+        None => match &b.layers {
+            None => Network::new(b.width, 1),
+            Some((ch, pools)) => {
+                let ch = if ch.is_empty() { crate::nn::channels(b.width).to_vec() } else { ch.clone() };
+                let pools = if pools.is_empty() { crate::nn::PAPER_POOLS.to_vec() } else { pools.clone() };
+                Network::build(&ch, &pools, 1)
+                    .map_err(|e| Error::Usage(format!("--channels {ch:?} --pools {pools:?}: {e}")))?
+            }
+        },
     };
     if let Some(p) = &b.save_weights {
         weights::save(&net, p)?;

@@ -6,11 +6,11 @@
 //! 95 % recall with the toolbox's protocol. Writes each method's distances
 //! and the labels in the 3DMatch log format.
 
-use crate::descriptor::data::{Fragment, Miner, PairSample};
+use crate::descriptor::data::{Fragment, Miner, PairSample, PatchPlan};
 use crate::descriptor::handcrafted::{FpfhIndex, HandcraftedParams, SpinIndex};
 use crate::descriptor::metric::{fpr_at_95, fpr_at_95_any, write_values};
 use crate::error::{Error, Result};
-use crate::nn::train::{load_scenes, pair_distances};
+use crate::nn::train::{load_scenes, load_sets, pair_distances};
 use crate::nn::Network;
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -33,6 +33,7 @@ pub struct MethodResult {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct KeypointReport {
     pub scenes: Vec<PathBuf>,
+    pub fragment_sets: Vec<PathBuf>,
     pub pairs: usize,
     pub matches: usize,
     pub fragments: usize,
@@ -81,6 +82,8 @@ fn handcrafted_distances(frags: &[Fragment], pairs: &[PairSample], method: Metho
 
 pub struct KeypointBench<'a> {
     pub scenes: Vec<PathBuf>,
+    /// Real fragment sets (3DMatch layout) mined besides the scenes.
+    pub fragment_sets: Vec<PathBuf>,
     pub patches: usize,
     pub seed: u64,
     pub methods: Vec<Method>,
@@ -94,7 +97,9 @@ pub fn run(b: &KeypointBench) -> Result<KeypointReport> {
     if b.patches < 4 {
         return Err(Error::Usage("--patches must be >= 4".into()));
     }
-    let frags = load_scenes(&b.scenes)?;
+    let plan = PatchPlan::of(b.net);
+    let mut frags = load_scenes(&b.scenes, &plan)?;
+    frags.extend(load_sets(&b.fragment_sets, &plan)?);
     let miner = Miner::new(&frags, 20000, b.seed, b.min_camera_m)?;
     let pairs = miner.pairs(&frags, b.patches / 2, b.seed ^ 0xbe7c);
     let labels: Vec<bool> = pairs.iter().map(|p| p.is_match).collect();
@@ -121,6 +126,7 @@ pub fn run(b: &KeypointBench) -> Result<KeypointReport> {
     }
     Ok(KeypointReport {
         scenes: b.scenes.clone(),
+        fragment_sets: b.fragment_sets.clone(),
         pairs: pairs.len(),
         matches: labels.iter().filter(|&&m| m).count(),
         fragments: frags.len(),

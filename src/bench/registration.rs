@@ -7,7 +7,7 @@
 //! with the evaluator; pairs whose true overlap is 10–30 % (the 3DLoMatch
 //! range) are scored separately.
 
-use crate::descriptor::data::{gt_fragment_dir, gt_fragments};
+use crate::descriptor::data::{gt_fragment_dir, gt_fragments, PatchPlan};
 use crate::descriptor::Method;
 use crate::error::{Error, Result};
 use crate::io::trajectory::{write_log, LogEntry};
@@ -69,7 +69,7 @@ pub fn run_scene(
     verify: &VerifyParams,
 ) -> Result<SceneReport> {
     let scene = crate::config::load_scene(scene_file)?;
-    let frags = gt_fragments(&scene)?;
+    let frags = gt_fragments(&scene, &PatchPlan::of(net))?;
     let dir = gt_fragment_dir(&scene);
     let clouds: Vec<Vec<[f32; 3]>> = frags.iter().map(|f| f.cloud.clone()).collect();
     let poses: Vec<_> = frags.iter().map(|f| f.world_from_fragment).collect();

@@ -1,15 +1,18 @@
 //! Ground-truth fragments and correspondence mining (3DMatch §3): patches
-//! come from fragments fused with the dataset's own poses; a match is one
-//! world point seen in two fragments whose cameras are ≥ 1 m apart (the
-//! point lies on both fragments' fused surfaces, so it was inside both
-//! frustums and not occluded); a non-match is two surface points ≥ 0.1 m
-//! apart. Mining is seeded and balanced 1:1.
+//! come from fragments placed by known world poses — our scenes fused
+//! with the dataset's own poses, or real fragment sets such as the 3DMatch
+//! benchmark's (`cloud_bin_K.ply` with `cloud_bin_K.info.txt`); a match
+//! is a surface point of one fragment and its nearest neighbour on another
+//! whose cameras are ≥ 1 m away (the point lies on both surfaces, so it was
+//! inside both frustums and not occluded); a non-match is two surface
+//! points ≥ 0.1 m apart. Mining is seeded and balanced 1:1.
 //!
 //! Cost: loading is O(points) per fragment (PLY read, a k-d tree in world
-//! coordinates, a 1 cm occupancy bitset); mining a pair is a few k-d tree
+//! coordinates, the model's patch source); mining a pair is a few k-d tree
 //! queries; a patch is a 40³ exact distance transform (≈ 0.3 ms).
 
-use super::lrf::{FrameIndex, PatchFrame};
+use super::lrf::PatchFrame;
+use super::patch::{PatchSource, PatchSpec};
 use super::tdf::{Occupancy, PatchScratch};
 use crate::config::pipeline::FragmentPoses;
 use crate::config::{Scene, Source};
@@ -22,14 +25,14 @@ use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 
-/// TDF voxel size (3DMatch: 0.01 m).
-pub const TDF_VOXEL_M: f64 = 0.01;
 /// Minimum distance between the cameras of a match (3DMatch: 1 m).
 pub const MATCH_CAMERA_DISTANCE_M: f64 = 1.0;
 /// Minimum distance between the points of a non-match (3DMatch: 0.1 m).
 pub const NONMATCH_DISTANCE_M: f64 = 0.1;
-/// A world point counts as seen by a fragment when its fused surface has a
-/// point about this close (its nearest 1 cm grid point is occupied).
+/// A world point counts as seen by a fragment when its surface has a point
+/// this close, or within 1.5 times the cloud's median point spacing when
+/// that is wider (a 2.5 cm voxel downsample: median spacing ≈ 1.3 cm, its
+/// nearest point to a shared surface point up to ~2 cm away).
 pub const SEEN_DISTANCE_M: f64 = 0.01;
 
 pub type Tree = ImmutableKdTree<f32, 3>;
@@ -45,11 +48,27 @@ pub struct Fragment {
     pub cameras: Vec<Pose>,
     /// Their sensor (the folder's `camera.txt`; `Intrinsics::KINECT_V1` when unknown).
     pub intrinsics: Intrinsics,
-    pub occupancy: Occupancy,
-    /// `cloud` indexed for local frames and frame-aligned patches.
-    pub frames: FrameIndex,
+    /// `cloud` prepared for the model's patches.
+    pub patches: PatchSource,
     /// `cloud` in world coordinates.
     pub tree_world: Tree,
+    /// A world point within this distance of the surface is seen (metres).
+    pub seen_m: f64,
+    /// `cloud` snapped to a `seen_m` grid, for the O(1) test of `sees`.
+    seen: Occupancy,
+}
+
+/// How the fragments' patches are built: the model's construction and orientation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PatchPlan {
+    pub spec: PatchSpec,
+    pub frame: PatchFrame,
+}
+
+impl PatchPlan {
+    pub fn of(net: &crate::nn::Network) -> Self {
+        PatchPlan { spec: net.patch, frame: net.frame }
+    }
 }
 
 impl Fragment {
@@ -71,25 +90,67 @@ impl Fragment {
     /// `frame`. `spin` turns a local-frame patch about its normal, by at
     /// most `spin.1` radians where the frame is upright and by any angle
     /// elsewhere (training augmentation; see `lrf`).
-    pub fn patch(
-        &self,
-        center: &Vector3<f64>,
-        frame: PatchFrame,
-        spin: Option<(&mut Rng, f64)>,
-        s: &mut PatchScratch,
-        out: &mut [f32],
-    ) {
-        match frame {
-            PatchFrame::Camera => self.occupancy.patch(center, s, out),
-            PatchFrame::Local => self.frames.local_patch(center, spin, s, out),
-        }
+    pub fn patch(&self, center: &Vector3<f64>, augment: Option<(&mut Rng, f64)>, s: &mut PatchScratch, out: &mut [f32]) {
+        self.patches.patch(center, augment, s, out)
     }
 
-    /// Whether world point `w` lies on this fragment's fused surface: its
-    /// nearest 1 cm grid point is occupied (≈ `SEEN_DISTANCE_M`), an O(1)
-    /// test on the TDF occupancy.
+    /// Whether world point `w` lies on this fragment's surface: its nearest
+    /// grid point of the `seen_m` grid is occupied (O(1), for mining;
+    /// `partner` then finds the point).
     pub fn sees(&self, w: &Vector3<f64>) -> bool {
-        self.occupancy.is_occupied(self.occupancy.grid_of(&self.to_fragment(w)))
+        self.seen.is_occupied(self.seen.grid_of(&self.to_fragment(w)))
+    }
+
+    /// The surface point of this fragment nearest to world point `w`
+    /// (fragment coordinates), when it is within `seen_m`.
+    pub fn partner(&self, w: &Vector3<f64>) -> Option<Vector3<f64>> {
+        let q = [w.x as f32, w.y as f32, w.z as f32];
+        let nn = self.tree_world.query(&q).nearest_one::<kiddo::SquaredEuclidean<f32>>().execute();
+        if (nn.distance as f64).sqrt() > self.seen_m {
+            return None;
+        }
+        let p = self.cloud[nn.item as usize];
+        Some(Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+    }
+
+    /// Place `cloud` (fragment coordinates, finite points) in the world and
+    /// prepare it for patches.
+    pub fn new(
+        scene: &str,
+        index: usize,
+        cloud: Vec<[f32; 3]>,
+        world_from_fragment: Pose,
+        cameras: Vec<Pose>,
+        intrinsics: Intrinsics,
+        plan: &PatchPlan,
+        source: &Path,
+    ) -> Result<Self> {
+        let world: Vec<[f32; 3]> = cloud
+            .iter()
+            .map(|p| {
+                let w = world_from_fragment * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+                [w.x as f32, w.y as f32, w.z as f32]
+            })
+            .collect();
+        if world.len() < 3 {
+            return Err(Error::input(source, "the fragment has fewer than 3 surface points"));
+        }
+        let tree_world = Tree::new_from_slice(&world).map_err(|e| Error::input(source, format!("k-d tree: {e:?}")))?;
+        let seen_m = SEEN_DISTANCE_M.max(1.5 * crate::descriptor::handcrafted::spacing_of(&tree_world, &world, 1000));
+        let patches = PatchSource::new(&cloud, &plan.spec, plan.frame);
+        let seen = Occupancy::from_points(&cloud, seen_m);
+        Ok(Fragment {
+            seen,
+            scene: scene.to_string(),
+            index,
+            cloud,
+            world_from_fragment,
+            cameras,
+            intrinsics,
+            patches,
+            tree_world,
+            seen_m,
+        })
     }
 }
 
@@ -100,7 +161,7 @@ pub fn gt_fragment_dir(scene: &Scene) -> PathBuf {
 
 /// Build (if missing) and load the fragments of `scene` fused with its own
 /// poses, synthesising a synthetic scene first when needed.
-pub fn gt_fragments(scene: &Scene) -> Result<Vec<Fragment>> {
+pub fn gt_fragments(scene: &Scene, plan: &PatchPlan) -> Result<Vec<Fragment>> {
     let dir = gt_fragment_dir(scene);
     // The fragments are rebuilt whenever what they are made of changes (the
     // scene's source, frames, intrinsics or fragment config).
@@ -121,12 +182,12 @@ pub fn gt_fragments(scene: &Scene) -> Result<Vec<Fragment>> {
             std::io::Write::write_all(w, stamp.as_bytes()).map_err(|e| Error::io(&stamp_path, e))
         })?;
     }
-    load_fragments(&dir, &scene.name)
+    load_fragments(&dir, &scene.name, plan)
 }
 
 /// Load the fragments of a fragment folder (`fragments.log`,
 /// `cloud_bin_K.ply`, `fragment_K.log`).
-pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
+pub fn load_fragments(dir: &Path, scene: &str, plan: &PatchPlan) -> Result<Vec<Fragment>> {
     let bases = log_to_trajectory(&read_log(&dir.join("fragments.log"))?, &dir.join("fragments.log"))?;
     let camera = dir.join(crate::io::camera::CAMERA_FILE);
     let intrinsics = if camera.is_file() { crate::io::camera::read_camera(&camera)? } else { Intrinsics::KINECT_V1 };
@@ -134,38 +195,73 @@ pub fn load_fragments(dir: &Path, scene: &str) -> Result<Vec<Fragment>> {
         .into_par_iter()
         .map(|k| {
             let ply = dir.join(format!("cloud_bin_{k}.ply"));
-            let bytes = std::fs::read(&ply).map_err(|e| Error::io(&ply, e))?;
-            let mesh = crate::io::ply::read_mesh(&bytes).map_err(|m| Error::input(&ply, m))?;
             let log = dir.join(format!("fragment_{k}.log"));
             let rel = log_to_trajectory(&read_log(&log)?, &log)?;
-            let world: Vec<[f32; 3]> = mesh
-                .vertices
-                .iter()
-                .map(|p| {
-                    let w = bases[k] * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                    [w.x as f32, w.y as f32, w.z as f32]
-                })
-                .collect();
-            if world.is_empty() {
-                return Err(Error::input(&ply, "the fragment has no surface points"));
-            }
-            let tree_world =
-                Tree::new_from_slice(&world).map_err(|e| Error::input(&ply, format!("k-d tree: {e:?}")))?;
-            let occupancy = Occupancy::from_points(&mesh.vertices, TDF_VOXEL_M);
-            let frames = FrameIndex::new(&mesh.vertices, TDF_VOXEL_M);
-            Ok(Fragment {
-                scene: scene.to_string(),
-                index: k,
-                cloud: mesh.vertices,
-                world_from_fragment: bases[k],
-                cameras: rel,
-                intrinsics,
-                occupancy,
-                frames,
-                tree_world,
-            })
+            Fragment::new(scene, k, read_points(&ply)?, bases[k], rel, intrinsics, plan, &ply)
         })
         .collect()
+}
+
+/// The finite vertices of the PLY at `path`.
+fn read_points(path: &Path) -> Result<Vec<[f32; 3]>> {
+    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    let mesh = crate::io::ply::read_mesh(&bytes).map_err(|m| Error::input(path, m))?;
+    Ok(mesh.vertices.into_iter().filter(|p| p.iter().all(|v| v.is_finite())).collect())
+}
+
+/// Load a real fragment set in the 3DMatch benchmark's layout: every
+/// `cloud_bin_K.ply` of `dir` with its `cloud_bin_K.info.txt` (a line
+/// `scene  sequence  first  last`, then the fragment's 4×4 world pose).
+/// Each fragment's only known camera is its first, at its origin (the
+/// benchmark's convention), with `Intrinsics::KINECT_V1`. The scene is
+/// the folder's name.
+pub fn load_fragment_set(dir: &Path, plan: &PatchPlan) -> Result<Vec<Fragment>> {
+    let scene = dir.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| dir.display().to_string());
+    let entries = std::fs::read_dir(dir).map_err(|e| Error::io(dir, e))?;
+    let mut ks: Vec<usize> = Vec::new();
+    for e in entries {
+        let e = e.map_err(|e| Error::io(dir, e))?;
+        let name = e.file_name().to_string_lossy().to_string();
+        if let Some(k) = name.strip_prefix("cloud_bin_").and_then(|n| n.strip_suffix(".ply")).and_then(|k| k.parse().ok()) {
+            ks.push(k);
+        }
+    }
+    ks.sort_unstable();
+    if ks.len() < 2 {
+        return Err(Error::input(dir, format!("{} cloud_bin_K.ply files: a fragment set needs at least 2", ks.len())));
+    }
+    ks.into_par_iter()
+        .map(|k| {
+            let ply = dir.join(format!("cloud_bin_{k}.ply"));
+            let info = dir.join(format!("cloud_bin_{k}.info.txt"));
+            let pose = read_info_pose(&info)?;
+            Fragment::new(&scene, k, read_points(&ply)?, pose, vec![Pose::identity()], Intrinsics::KINECT_V1, plan, &ply)
+        })
+        .collect()
+}
+
+/// The world pose of a `cloud_bin_K.info.txt`: the 16 numbers after its
+/// first line, row-major, a rigid motion.
+pub fn read_info_pose(path: &Path) -> Result<Pose> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    let mut lines = text.lines();
+    if lines.next().is_none() {
+        return Err(Error::input(path, "empty: expected a header line, then a 4×4 world pose"));
+    }
+    let mut v = Vec::with_capacity(16);
+    for (n, line) in lines.enumerate() {
+        for tok in line.split_whitespace() {
+            let x: f64 = tok
+                .parse()
+                .map_err(|_| Error::input(path, format!("line {}: `{tok}` is not a number (expected the 4×4 pose)", n + 2)))?;
+            v.push(x);
+        }
+    }
+    if v.len() != 16 {
+        return Err(Error::input(path, format!("{} numbers after the header line, expected 16 (a 4×4 pose)", v.len())));
+    }
+    let m = nalgebra::Matrix4::from_row_slice(&v);
+    crate::geometry::pose::pose_from_matrix(&m).map_err(|e| Error::input(path, format!("the 4×4 world pose: {e}")))
 }
 
 /// The cameras of the fragment `ply` (`cloud_bin_K.ply`) from the
@@ -203,6 +299,8 @@ pub struct PairSample {
 /// seen only from nearby cameras, so drawing blindly wastes most tries.)
 pub struct Miner {
     pool: Vec<(usize, Vector3<f64>, Vec<usize>)>,
+    /// The fragments pairs are drawn from.
+    range: std::ops::Range<usize>,
     pub sampled: usize,
 }
 
@@ -210,11 +308,24 @@ impl Miner {
     /// `min_camera_m`: the cameras of a match are at least this far apart
     /// (3DMatch: `MATCH_CAMERA_DISTANCE_M`).
     pub fn new(frags: &[Fragment], samples: usize, seed: u64, min_camera_m: f64) -> Result<Self> {
-        if frags.len() < 2 {
-            return Err(Error::Usage(format!("mining needs at least 2 fragments, got {}", frags.len())));
+        Self::over(frags, 0..frags.len(), samples, seed, min_camera_m)
+    }
+
+    /// As `new`, drawing pairs from the fragments `range` of `frags` only
+    /// (one group of a mixed training set).
+    pub fn over(
+        frags: &[Fragment],
+        range: std::ops::Range<usize>,
+        samples: usize,
+        seed: u64,
+        min_camera_m: f64,
+    ) -> Result<Self> {
+        if range.len() < 2 || range.end > frags.len() {
+            return Err(Error::Usage(format!("mining needs at least 2 fragments, got {}", range.len())));
         }
         let cameras: Vec<Vector3<f64>> = frags.iter().map(Fragment::camera_world).collect();
-        let pool: Vec<(usize, Vector3<f64>, Vec<usize>)> = (0..frags.len())
+        let pool: Vec<(usize, Vector3<f64>, Vec<usize>)> = range
+            .clone()
             .into_par_iter()
             .flat_map_iter(|ia| {
                 let a = &frags[ia];
@@ -224,7 +335,8 @@ impl Miner {
                     let p = a.cloud[rng.below(a.cloud.len())];
                     let pa = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
                     let w = a.to_world(&pa);
-                    let c: Vec<usize> = (0..frags.len())
+                    let c: Vec<usize> = range
+                        .clone()
                         .filter(|&j| {
                             j != ia
                                 && same_scene(a, &frags[j])
@@ -242,15 +354,20 @@ impl Miner {
         if pool.is_empty() {
             return Err(Error::Usage(format!(
                 "no point of {} fragments is seen from cameras ≥ {min_camera_m} m apart: no matches to mine",
-                frags.len()
+                range.len()
             )));
         }
-        Ok(Miner { pool, sampled: samples * frags.len() })
+        Ok(Miner { pool, sampled: samples * range.len(), range })
     }
 
     /// Matchable points found.
     pub fn matchable(&self) -> usize {
         self.pool.len()
+    }
+
+    /// `n` matches only (for the hardest-contrastive loss), from sub-streams of `seed`.
+    pub fn matches(&self, frags: &[Fragment], n: usize, seed: u64, offset_m: f64) -> Vec<PairSample> {
+        (0..n).into_par_iter().map(|i| self.one_match(frags, &mut Rng::substream(seed, i as u64), offset_m)).collect()
     }
 
     /// `n` pairs, alternating match / non-match (1:1), from sub-streams of `seed`.
@@ -269,34 +386,35 @@ impl Miner {
             .map(|i| {
                 let mut rng = Rng::substream(seed, i as u64);
                 if i % 2 == 0 {
-                    let (ia, pa, c) = &self.pool[rng.below(self.pool.len())];
-                    let ib = c[rng.below(c.len())];
-                    let w = frags[*ia].to_world(pa);
-                    let b = &frags[ib];
-                    let mut center = b.to_fragment(&w);
-                    if offset_m > 0.0 {
-                        let q = [w.x as f32, w.y as f32, w.z as f32];
-                        let near = b
-                            .tree_world
-                            .query(&q)
-                            .within::<kiddo::SquaredEuclidean<f32>>((offset_m * offset_m) as f32)
-                            .unsorted()
-                            .execute();
-                        if !near.is_empty() {
-                            let p = b.cloud[near[rng.below(near.len())].item as usize];
-                            center = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                        }
-                    }
-                    PairSample {
-                        a: PatchRef { fragment: *ia, center: *pa },
-                        b: PatchRef { fragment: ib, center },
-                        is_match: true,
-                    }
+                    self.one_match(frags, &mut rng, offset_m)
                 } else {
-                    mine_nonmatch(frags, &mut rng)
+                    mine_nonmatch(frags, self.range.clone(), &mut rng)
                 }
             })
             .collect()
+    }
+
+    fn one_match(&self, frags: &[Fragment], rng: &mut Rng, offset_m: f64) -> PairSample {
+        let (ia, pa, c) = &self.pool[rng.below(self.pool.len())];
+        let ib = c[rng.below(c.len())];
+        let w = frags[*ia].to_world(pa);
+        let b = &frags[ib];
+        // The paper's rule: the partner is B's surface point nearest to w.
+        let mut center = b.partner(&w).unwrap_or_else(|| b.to_fragment(&w));
+        if offset_m > 0.0 {
+            let q = [w.x as f32, w.y as f32, w.z as f32];
+            let near = b
+                .tree_world
+                .query(&q)
+                .within::<kiddo::SquaredEuclidean<f32>>((offset_m * offset_m) as f32)
+                .unsorted()
+                .execute();
+            if !near.is_empty() {
+                let p = b.cloud[near[rng.below(near.len())].item as usize];
+                center = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            }
+        }
+        PairSample { a: PatchRef { fragment: *ia, center: *pa }, b: PatchRef { fragment: ib, center }, is_match: true }
     }
 }
 
@@ -306,14 +424,14 @@ fn same_scene(a: &Fragment, b: &Fragment) -> bool {
 
 /// A non-match: two surface points of different fragments ≥ 0.1 m apart
 /// (any two points of different scenes qualify).
-fn mine_nonmatch(frags: &[Fragment], rng: &mut Rng) -> PairSample {
+fn mine_nonmatch(frags: &[Fragment], range: std::ops::Range<usize>, rng: &mut Rng) -> PairSample {
     loop {
-        let ia = rng.below(frags.len());
+        let ia = range.start + rng.below(range.len());
         let a = &frags[ia];
         let p = a.cloud[rng.below(a.cloud.len())];
         let pa = Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64);
         let w = a.to_world(&pa);
-        let ib = rng.below(frags.len());
+        let ib = range.start + rng.below(range.len());
         if ib == ia {
             continue;
         }
@@ -344,18 +462,11 @@ mod tests {
             .flat_map(|i| (0..200).map(move |j| [(i as f64 * 0.005 + shift) as f32, (j as f64 * 0.005) as f32, 2.0]))
             .collect();
         let world: Vec<[f32; 3]> = cloud.iter().map(|p| [(p[0] as f64 - shift) as f32, p[1], p[2]]).collect();
-        Fragment {
-            scene: "plane".into(),
-            index,
-            occupancy: Occupancy::from_points(&cloud, TDF_VOXEL_M),
-            frames: FrameIndex::new(&cloud, TDF_VOXEL_M),
-            tree_world: Tree::new_from_slice(&world).unwrap(),
-            cloud,
-            world_from_fragment: pose,
-            // One camera, at world (camera_x, 0.5, 0).
-            cameras: vec![pose.inverse() * Pose::translation(camera_x, 0.5, 0.0)],
-            intrinsics: Intrinsics::KINECT_V1,
-        }
+        let _ = world;
+        // One camera, at world (camera_x, 0.5, 0).
+        let cameras = vec![pose.inverse() * Pose::translation(camera_x, 0.5, 0.0)];
+        let plan = PatchPlan { spec: PatchSpec::default(), frame: PatchFrame::Local };
+        Fragment::new("plane", index, cloud, pose, cameras, Intrinsics::KINECT_V1, &plan, Path::new("plane.ply")).unwrap()
     }
 
     #[test]

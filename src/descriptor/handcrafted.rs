@@ -72,6 +72,26 @@ pub fn voxel_downsample(points: &[[f32; 3]], voxel: f64) -> Vec<Vector3<f64>> {
     out.into_iter().map(|(_, p)| p).collect()
 }
 
+/// Median distance to the nearest other point, over up to `samples`
+/// evenly spread points of `pts` (indexed by `tree`); 0 for fewer than 2.
+pub fn spacing_of(tree: &ImmutableKdTree<f32, 3>, pts: &[[f32; 3]], samples: usize) -> f64 {
+    if pts.len() < 2 {
+        return 0.0;
+    }
+    let step = (pts.len() / samples.max(1)).max(1);
+    let two = std::num::NonZeroUsize::new(2).expect("2 > 0");
+    let mut d: Vec<f32> = pts
+        .iter()
+        .step_by(step)
+        .map(|q| {
+            let nn = tree.query(q).nearest_n::<SquaredEuclidean<f32>>(two).execute();
+            nn.get(1).map(|h| h.distance.sqrt()).unwrap_or(0.0)
+        })
+        .collect();
+    d.sort_by(|a, b| a.total_cmp(b));
+    d[d.len() / 2] as f64
+}
+
 fn tree_of(points: &[Vector3<f64>]) -> ImmutableKdTree<f32, 3> {
     let pts: Vec<[f32; 3]> = points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
     ImmutableKdTree::new_from_slice(&pts).expect("k-d tree over finite points")

@@ -5,6 +5,7 @@ pub mod data;
 pub mod handcrafted;
 pub mod lrf;
 pub mod metric;
+pub mod patch;
 pub mod tdf;
 
 /// A local descriptor method.

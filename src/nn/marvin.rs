@@ -183,5 +183,12 @@ pub fn from_bytes(bytes: &[u8], source: &Path) -> Result<Network> {
         note: "imported from the Marvin tensor format".into(),
         ..Default::default()
     };
-    Ok(Network { width, frame: super::PatchFrame::Camera, convs, provenance })
+    Ok(Network {
+        width,
+        frame: super::PatchFrame::Camera,
+        pools: super::PAPER_POOLS.to_vec(),
+        patch: super::PatchSpec::default(),
+        convs,
+        provenance,
+    })
 }

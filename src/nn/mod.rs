@@ -9,7 +9,16 @@
 //! every conv 3³, stride 1, no padding, ReLU after all but the last, no
 //! normalisation. The channel counts are the paper's times a width
 //! multiplier (1.0 = the paper; the descriptor has `512 · width`
-//! dimensions). One patch's forward runs single-threaded (`Par::Seq`
+//! dimensions). A network may also have other channel counts and 2³
+//! max-pools after other convs (`Network::build`), as long as the volume
+//! shrinks to 1³: the compact model pools three times,
+//!
+//! ```text
+//! 1×30³ → conv(8) → pool → conv(16) → pool → conv(64) → conv(64) → pool → 64-d
+//!   30      28      14      12        6       4          2        1
+//! ```
+//!
+//! 25× fewer multiply-adds than the paper's at width 0.125. One patch's forward runs single-threaded (`Par::Seq`
 //! GEMMs); batches are parallel across patches (rayon), which beat batching
 //! patches into one GEMM on this machine (CRATES.md).
 
@@ -22,11 +31,12 @@ use layers::{conv_backward, conv_forward, conv_out, maxpool_backward, maxpool_fo
 use rayon::prelude::*;
 
 pub use crate::descriptor::lrf::PatchFrame;
+pub use crate::descriptor::patch::PatchSpec;
 pub use crate::descriptor::tdf::{PATCH, PATCH_VOXELS};
 /// The paper's channel counts.
 pub const BASE_CHANNELS: [usize; 8] = [64, 64, 128, 128, 256, 256, 512, 512];
-/// The max-pool follows this conv (0-based).
-const POOL_AFTER: usize = 1;
+/// The paper's max-pool follows this conv (0-based).
+pub const PAPER_POOLS: [usize; 1] = [1];
 
 /// The shipped model's weights (trained by `matchfuse train configs/train.yaml`;
 /// its header records width, data, iterations and seed).
@@ -68,18 +78,56 @@ pub struct Network {
     pub width: f64,
     /// How its input patches are oriented (camera axes or local frames).
     pub frame: PatchFrame,
+    /// The convs (0-based) followed by a 2³ max-pool.
+    pub pools: Vec<usize>,
+    /// How its input patches are built (density, TDF voxel).
+    pub patch: PatchSpec,
     pub convs: Vec<Conv3>,
     pub provenance: Provenance,
+}
+
+/// The side of the volume after conv `i` and its pool, for every conv, or
+/// why `convs` 3³ convs with max-pools after `pools` do not take a 30³
+/// patch to 1³.
+pub fn layer_sides(convs: usize, pools: &[usize]) -> std::result::Result<Vec<usize>, String> {
+    if convs == 0 {
+        return Err("no convolutions".into());
+    }
+    if let Some(p) = pools.iter().find(|&&p| p >= convs) {
+        return Err(format!("a pool after conv {p}, but there are {convs} convs"));
+    }
+    let mut d = PATCH;
+    let mut sides = Vec::with_capacity(convs);
+    for i in 0..convs {
+        if d < 3 {
+            return Err(format!("conv {i} gets a {d}³ volume, smaller than its 3³ kernel"));
+        }
+        d -= 2;
+        if pools.contains(&i) {
+            if d % 2 != 0 {
+                return Err(format!("the pool after conv {i} gets an odd {d}³ volume"));
+            }
+            d /= 2;
+        }
+        sides.push(d);
+    }
+    if d != 1 {
+        return Err(format!("the last layer leaves a {d}³ volume, not 1³"));
+    }
+    Ok(sides)
 }
 
 /// Per-thread buffers for one patch's forward and backward pass.
 #[derive(Default)]
 pub struct Workspace {
-    /// Input patch then every layer's output (after ReLU; after pooling for
-    /// the pool slot): `acts[0]` input, `acts[i+1]` conv i, `pooled` the pool.
+    /// Input patch then every conv's output (after ReLU but the last):
+    /// `acts[0]` input, `acts[i+1]` conv i.
     acts: Vec<Vec<f32>>,
-    pooled: Vec<f32>,
-    arg: Vec<u32>,
+    /// Conv i's pooled output and the pool's winners (convs with a pool).
+    pooled: Vec<Vec<f32>>,
+    arg: Vec<Vec<u32>>,
+    /// The last conv is pooled: the descriptor is `pooled.last()`.
+    last_pooled: bool,
     col: Vec<f32>,
     g: Vec<f32>,
     g2: Vec<f32>,
@@ -89,11 +137,23 @@ impl Network {
     /// Xavier/Glorot-uniform initialisation (`U(±sqrt(6 / (fan_in + fan_out)))`,
     /// fans counting the 27 taps), zero biases, seeded.
     pub fn new(width: f64, seed: u64) -> Self {
-        let ch = channels(width);
+        let mut net = Self::build(&channels(width), &PAPER_POOLS, seed).expect("the paper's layers chain");
+        net.width = width;
+        net
+    }
+
+    /// A network with these output channels per 3³ conv and 2³ max-pools
+    /// after the convs `pools`, initialised as `new`; its width is the
+    /// last conv's channels over the paper's 512.
+    pub fn build(channels: &[usize], pools: &[usize], seed: u64) -> std::result::Result<Self, String> {
+        layer_sides(channels.len(), pools)?;
+        if channels.contains(&0) {
+            return Err(format!("channels {channels:?}: every count must be positive"));
+        }
         let mut rng = crate::util::rng::Rng::new(seed);
-        let mut convs = Vec::with_capacity(8);
+        let mut convs = Vec::with_capacity(channels.len());
         let mut cin = 1;
-        for &cout in &ch {
+        for &cout in channels {
             let mut c = Conv3::zeros(cin, cout);
             let a = (6.0 / (27.0 * (cin + cout) as f64)).sqrt();
             for w in &mut c.w {
@@ -102,7 +162,21 @@ impl Network {
             convs.push(c);
             cin = cout;
         }
-        Network { width, frame: PatchFrame::Camera, convs, provenance: Provenance::default() }
+        let mut pools = pools.to_vec();
+        pools.sort_unstable();
+        pools.dedup();
+        Ok(Network {
+            width: *channels.last().expect("checked") as f64 / BASE_CHANNELS[7] as f64,
+            frame: PatchFrame::Camera,
+            pools,
+            patch: PatchSpec::default(),
+            convs,
+            provenance: Provenance::default(),
+        })
+    }
+
+    fn pooled(&self, i: usize) -> bool {
+        self.pools.contains(&i)
     }
 
     pub fn descriptor_dim(&self) -> usize {
@@ -120,7 +194,7 @@ impl Network {
         for (i, c) in self.convs.iter().enumerate() {
             let o = conv_out(d);
             total += (o * o * o * c.k() * c.cout) as u64;
-            d = if i == POOL_AFTER { o / 2 } else { o };
+            d = if self.pooled(i) { o / 2 } else { o };
         }
         total
     }
@@ -142,6 +216,8 @@ impl Network {
         assert_eq!(patch.len(), PATCH_VOXELS, "a 3DMatch patch is 30³ voxels");
         let n = self.convs.len();
         ws.acts.resize_with(n + 1, Vec::new);
+        ws.pooled.resize_with(n, Vec::new);
+        ws.arg.resize_with(n, Vec::new);
         ws.acts[0].clear();
         ws.acts[0].extend_from_slice(patch);
         let mut d = PATCH;
@@ -149,18 +225,19 @@ impl Network {
             let c = &self.convs[i];
             let o = conv_out(d);
             let (before, after) = ws.acts.split_at_mut(i + 1);
-            let input: &[f32] = if i == POOL_AFTER + 1 { &ws.pooled } else { &before[i] };
+            let input: &[f32] = if i > 0 && self.pooled(i - 1) { &ws.pooled[i - 1] } else { &before[i] };
             let out = &mut after[0];
             out.resize(o * o * o * c.cout, 0.0);
             conv_forward(c, input, d, &mut ws.col, out, i + 1 < n, par);
             d = o;
-            if i == POOL_AFTER {
+            if self.pooled(i) {
                 let p = d / 2;
-                ws.pooled.resize(p * p * p * c.cout, 0.0);
-                maxpool_forward(&ws.acts[i + 1], d, c.cout, &mut ws.pooled, &mut ws.arg, par);
+                ws.pooled[i].resize(p * p * p * c.cout, 0.0);
+                maxpool_forward(&ws.acts[i + 1], d, c.cout, &mut ws.pooled[i], &mut ws.arg[i], par);
                 d = p;
             }
         }
+        ws.last_pooled = self.pooled(n - 1);
     }
 
     /// Backward from ∂L/∂descriptor after a `forward` with the same
@@ -168,12 +245,12 @@ impl Network {
     pub fn backward(&self, grad_out: &[f32], ws: &mut Workspace, grads: &mut [Conv3]) {
         let n = self.convs.len();
         // Input side of every conv.
-        let mut sides = [0usize; 8];
+        let mut sides = Vec::with_capacity(n);
         let mut d = PATCH;
-        for (i, side) in sides.iter_mut().enumerate().take(n) {
-            *side = d;
+        for i in 0..n {
+            sides.push(d);
             d = conv_out(d);
-            if i == POOL_AFTER {
+            if self.pooled(i) {
                 d /= 2;
             }
         }
@@ -181,6 +258,12 @@ impl Network {
         ws.g.extend_from_slice(grad_out);
         for i in (0..n).rev() {
             let c = &self.convs[i];
+            if self.pooled(i) {
+                // Through the pool to the full-resolution conv output.
+                ws.g2.resize(ws.acts[i + 1].len(), 0.0);
+                maxpool_backward(&ws.g, &ws.arg[i], &mut ws.g2);
+                std::mem::swap(&mut ws.g, &mut ws.g2);
+            }
             // ReLU: the gradient passes where the output was positive.
             if i + 1 < n {
                 for (g, &a) in ws.g.iter_mut().zip(&ws.acts[i + 1]) {
@@ -190,21 +273,14 @@ impl Network {
                 }
             }
             let d = sides[i];
-            let input: &[f32] = if i == POOL_AFTER + 1 { &ws.pooled } else { &ws.acts[i] };
+            let input: &[f32] = if i > 0 && self.pooled(i - 1) { &ws.pooled[i - 1] } else { &ws.acts[i] };
             if i == 0 {
                 conv_backward(c, input, d, &ws.g, &mut ws.col, &mut grads[i], None);
                 break;
             }
             ws.g2.resize(d * d * d * c.cin, 0.0);
             conv_backward(c, input, d, &ws.g, &mut ws.col, &mut grads[i], Some(&mut ws.g2));
-            if i == POOL_AFTER + 1 {
-                // Through the pool to the full-resolution conv output.
-                let full = ws.acts[i].len();
-                ws.g.resize(full, 0.0);
-                maxpool_backward(&ws.g2, &ws.arg, &mut ws.g);
-            } else {
-                std::mem::swap(&mut ws.g, &mut ws.g2);
-            }
+            std::mem::swap(&mut ws.g, &mut ws.g2);
         }
     }
 
@@ -238,7 +314,8 @@ pub fn with_workspace<R>(f: impl FnOnce(&mut Workspace) -> R) -> R {
 impl Workspace {
     /// The descriptor of the last forward pass.
     pub fn output(&self) -> &[f32] {
-        self.acts.last().map(|v| v.as_slice()).unwrap_or(&[])
+        let last = if self.last_pooled { self.pooled.last() } else { self.acts.last() };
+        last.map(|v| v.as_slice()).unwrap_or(&[])
     }
 }
 
@@ -355,7 +432,10 @@ mod tests {
     }
 
     fn tiny() -> Network {
-        let mut net = Network::new(1.0 / 32.0, 3);
+        with_biases(Network::new(1.0 / 32.0, 3))
+    }
+
+    fn with_biases(mut net: Network) -> Network {
         // Non-zero biases so ReLUs are not all on one side.
         let mut rng = Rng::new(4);
         for c in &mut net.convs {
@@ -368,7 +448,59 @@ mod tests {
 
     #[test]
     fn network_gradients_match_finite_differences() {
-        let net = tiny();
+        check_network_gradients(&tiny(), 48, 1e-3);
+    }
+
+    #[test]
+    fn compact_network_gradients_match_finite_differences() {
+        // Three pools, the last after the descriptor conv; 8 input-side
+        // channels so the first layer takes the direct path.
+        let net = with_biases(Network::build(&[8, 3, 4, 5], &[0, 1, 3], 6).unwrap());
+        assert_eq!(net.descriptor_dim(), 5);
+        check_network_gradients(&net, 24, 2e-4);
+    }
+
+    #[test]
+    fn layouts_that_do_not_reach_one_voxel_are_refused() {
+        assert!(layer_sides(8, &[1]).is_ok());
+        assert!(layer_sides(4, &[0, 1, 3]).is_ok());
+        assert!(layer_sides(4, &[0, 1]).unwrap_err().contains("2³"));
+        assert!(layer_sides(5, &[0, 2, 4]).unwrap_err().contains("odd"));
+        assert!(layer_sides(3, &[5]).is_err());
+        assert!(Network::build(&[8, 0, 4, 5], &[0, 1, 3], 1).is_err());
+    }
+
+    #[test]
+    fn the_direct_first_layer_equals_the_gemm() {
+        let mut rng = Rng::new(21);
+        for cout in [8, 16, 32] {
+            let mut conv = Conv3::zeros(1, cout);
+            conv.w = random(conv.w.len(), &mut rng);
+            conv.b = random(cout, &mut rng);
+            // A TDF-like input: zeros with a band of values.
+            let input: Vec<f32> =
+                (0..PATCH_VOXELS).map(|i| if (i / 30) % 7 < 3 { rng.uniform() as f32 } else { 0.0 }).collect();
+            let o = conv_out(PATCH);
+            let mut direct = vec![0.0; o * o * o * cout];
+            conv_forward(&conv, &input, PATCH, &mut Vec::new(), &mut direct, true, Par::Seq);
+            // The GEMM path: im2col and a plain product.
+            let mut col = vec![0.0; o * o * o * 27];
+            im2col(&input, PATCH, 1, &mut col);
+            for n in (0..o * o * o).step_by(97) {
+                for co in 0..cout {
+                    let mut want = conv.b[co];
+                    for t in 0..27 {
+                        want += conv.w[t * cout + co] * col[n * 27 + t];
+                    }
+                    let got = direct[n * cout + co];
+                    assert!((got - want.max(0.0)).abs() < 1e-4, "cout {cout} voxel {n} channel {co}: {got} vs {want}");
+                }
+            }
+        }
+    }
+
+    fn check_network_gradients(net: &Network, expect_checked: usize, eps: f32) {
+        let net = net.clone();
         let mut rng = Rng::new(5);
         let pa: Vec<f32> = (0..PATCH_VOXELS).map(|_| rng.uniform() as f32).collect();
         let pb: Vec<f32> = (0..PATCH_VOXELS).map(|_| rng.uniform() as f32).collect();
@@ -402,7 +534,7 @@ mod tests {
             for s in 0..6 {
                 let i = (s * 7919 + layer * 31) % len;
                 let mut w = net.convs[layer].w.clone();
-                let n = numeric(&mut w, i, 1e-3, &mut |w| {
+                let n = numeric(&mut w, i, eps, &mut |w| {
                     let mut nn = net.clone();
                     nn.convs[layer].w.copy_from_slice(w);
                     loss(&nn)
@@ -421,7 +553,7 @@ mod tests {
             let bscale = grads[layer].b.iter().map(|v| v.abs() as f64).fold(scale, f64::max);
             assert!((an - n).abs() <= 2e-2 * bscale, "layer {layer} b[0]: {an} vs {n}");
         }
-        assert_eq!(checked, 48);
+        assert_eq!(checked, expect_checked);
     }
 
     #[test]

@@ -1,20 +1,35 @@
 //! `matchfuse train configs/train.yaml`: self-supervised training of the
 //! descriptor network (3DMatch §4): correspondences mined on the fly from
-//! ground-truth fragments of the training scenes (never the test scenes),
-//! balanced 1:1, the contrastive loss with margin 1, SGD with momentum and
-//! weight decay, seeded. Every batch's pairs come from the sub-stream
-//! (seed, iteration), so a resumed run continues exactly where it stopped.
-//! Checkpoints (weights + momentum) every `checkpoint_every` iterations;
-//! the FPR at 95 % recall on a fixed validation set every `validate_every`.
+//! fragments with known world poses — synthetic or real scenes fused with
+//! their own poses (`scenes`) and real fragment sets such as the 3DMatch
+//! benchmark's SUN3D scenes (`fragment_sets`), mixed in every batch by
+//! `real_fraction` — never from the test scenes. Two losses:
+//!
+//! * `contrastive` (the paper's): pairs balanced 1:1 between matches and
+//!   random non-matches, `½d²` / `½max(0, m − d)²` with margin m;
+//! * `hardest` (FCGF's hardest-contrastive, Choy et al. 2019): the batch is
+//!   `batch` matches; each anchor's non-match is the hardest (nearest in
+//!   descriptor space) of the other matches' patches that lies ≥ 0.1 m away
+//!   in the world, in both directions, so the network learns to separate
+//!   the look-alikes that mutual nearest-neighbour matching confuses.
+//!
+//! SGD with momentum and weight decay, seeded. Every batch's pairs come
+//! from the sub-stream (seed, iteration), so a resumed run continues
+//! exactly where it stopped. Checkpoints (weights + momentum) every
+//! `checkpoint_every` iterations; every `validate_every`, the FPR at 95 %
+//! recall on a fixed validation set and, with validation fragment sets,
+//! the feature-match recall of up to 12 of their overlapping pairs.
 //!
 //! Cost per iteration: `batch` pairs × (2 patches' distance transforms +
-//! 2 forward + 2 backward passes), parallel over pairs.
+//! 2 forward + 2 backward passes), parallel over pairs (`hardest`: one more
+//! forward per patch, to find the negatives before the backward pass).
 
 use super::layers::{contrastive, Conv3};
 use super::{weights, Network, PatchFrame, Provenance, Workspace, PATCH_VOXELS};
 use crate::config::validate::Checker;
 use crate::descriptor::data::{
-    gt_fragments, Fragment, Miner, PairSample, MATCH_CAMERA_DISTANCE_M, NONMATCH_DISTANCE_M,
+    gt_fragments, load_fragment_set, Fragment, Miner, PairSample, PatchPlan, MATCH_CAMERA_DISTANCE_M,
+    NONMATCH_DISTANCE_M,
 };
 use crate::descriptor::metric::fpr_at_95_any;
 use crate::descriptor::tdf::PatchScratch;
@@ -26,15 +41,50 @@ use std::cell::RefCell;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// The training loss (see the module's notes).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
+pub enum Loss {
+    #[default]
+    #[serde(rename = "contrastive")]
+    Contrastive,
+    #[serde(rename = "hardest")]
+    Hardest,
+}
+
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainConfig {
     /// Training scenes (YAML, relative to this file).
+    #[serde(default)]
     pub scenes: Vec<PathBuf>,
     /// Scenes of the fixed validation set (held out from training).
+    #[serde(default)]
     pub validation_scenes: Vec<PathBuf>,
-    /// Width multiplier (1.0 = the paper).
+    /// Real fragment sets with world poses (3DMatch benchmark layout:
+    /// `cloud_bin_K.ply` + `cloud_bin_K.info.txt`), relative to this file.
+    #[serde(default)]
+    pub fragment_sets: Vec<PathBuf>,
+    /// Held-out fragment sets for validation.
+    #[serde(default)]
+    pub validation_fragment_sets: Vec<PathBuf>,
+    /// Share of each batch's pairs mined from `fragment_sets` (the rest from
+    /// `scenes`); default: 1 with fragment sets alone, 0 with scenes alone.
+    #[serde(default)]
+    pub real_fraction: Option<f64>,
+    /// Width multiplier (1.0 = the paper) of the paper's layer layout.
+    #[serde(default = "one")]
     pub width: f64,
+    /// Output channels of each 3³ conv (instead of the paper's × width).
+    #[serde(default)]
+    pub channels: Option<Vec<usize>>,
+    /// Convs (0-based) followed by a 2³ max-pool (default: the paper's [1]).
+    #[serde(default)]
+    pub pools: Option<Vec<usize>>,
+    /// Patch construction (TDF voxel, input density); default the paper's.
+    #[serde(default)]
+    pub patch: crate::descriptor::patch::PatchSpec,
+    #[serde(default)]
+    pub loss: Loss,
     pub iterations: u64,
     /// Pairs per batch (half matches).
     pub batch: usize,
@@ -96,10 +146,54 @@ fn default_spin() -> f64 {
 }
 
 impl TrainConfig {
+    /// The share of real pairs per batch.
+    pub fn real_share(&self) -> f64 {
+        self.real_fraction.unwrap_or(if self.fragment_sets.is_empty() { 0.0 } else { 1.0 })
+    }
+
+    /// A fresh network of the configured layers.
+    pub fn network(&self) -> std::result::Result<Network, String> {
+        let mut net = match (&self.channels, &self.pools) {
+            (None, None) => Network::new(self.width, self.seed),
+            (ch, pools) => {
+                let ch = ch.clone().unwrap_or_else(|| super::channels(self.width).to_vec());
+                Network::build(&ch, pools.as_deref().unwrap_or(&super::PAPER_POOLS), self.seed)?
+            }
+        };
+        net.frame = self.patch_frame;
+        net.patch = self.patch;
+        Ok(net)
+    }
+
     fn check(&self, c: &mut Checker) {
-        c.rule(!self.scenes.is_empty(), "scenes", "[]", "at least one training scene");
-        c.rule(!self.validation_scenes.is_empty(), "validation_scenes", "[]", "at least one validation scene");
+        c.rule(
+            !self.scenes.is_empty() || !self.fragment_sets.is_empty(),
+            "scenes",
+            "[]",
+            "at least one training scene or fragment set",
+        );
+        c.rule(
+            !self.validation_scenes.is_empty() || !self.validation_fragment_sets.is_empty(),
+            "validation_scenes",
+            "[]",
+            "at least one validation scene or fragment set",
+        );
         c.rule(self.width > 0.0 && self.width <= 1.0, "width", self.width, "in (0, 1]");
+        if let Some(f) = self.real_fraction {
+            c.in_range("real_fraction", f, 0.0, 1.0);
+            c.rule(
+                f == 0.0 || !self.fragment_sets.is_empty(),
+                "real_fraction",
+                f,
+                "0 without fragment_sets to draw real pairs from",
+            );
+            c.rule(f == 1.0 || !self.scenes.is_empty(), "real_fraction", f, "1 without scenes to draw the rest from");
+        }
+        if let Err(e) = self.network() {
+            c.rule(false, "channels", format!("{:?} pools {:?}", self.channels, self.pools), &e);
+        }
+        c.positive("patch.voxel_m", self.patch.voxel_m);
+        c.in_range("patch.density_m", self.patch.density_m, 0.0, 0.1);
         c.at_least("iterations", self.iterations, 1);
         c.at_least("batch", self.batch, 2);
         c.positive("learning_rate", self.learning_rate);
@@ -140,16 +234,27 @@ pub fn load_config(path: &Path) -> Result<TrainConfig> {
     let fix = |p: &PathBuf| crate::config::normalize(&base.join(p));
     cfg.scenes = cfg.scenes.iter().map(fix).collect();
     cfg.validation_scenes = cfg.validation_scenes.iter().map(fix).collect();
+    cfg.fragment_sets = cfg.fragment_sets.iter().map(fix).collect();
+    cfg.validation_fragment_sets = cfg.validation_fragment_sets.iter().map(fix).collect();
     cfg.output = fix(&cfg.output);
     Ok(cfg)
 }
 
 /// Load every scene's ground-truth fragments (building them when missing).
-pub fn load_scenes(paths: &[PathBuf]) -> Result<Vec<Fragment>> {
+pub fn load_scenes(paths: &[PathBuf], plan: &PatchPlan) -> Result<Vec<Fragment>> {
     let mut all = Vec::new();
     for p in paths {
         let scene = crate::config::load_scene(p)?;
-        all.extend(gt_fragments(&scene)?);
+        all.extend(gt_fragments(&scene, plan)?);
+    }
+    Ok(all)
+}
+
+/// Load every real fragment set.
+pub fn load_sets(paths: &[PathBuf], plan: &PatchPlan) -> Result<Vec<Fragment>> {
+    let mut all = Vec::new();
+    for p in paths {
+        all.extend(load_fragment_set(p, plan)?);
     }
     Ok(all)
 }
@@ -169,8 +274,8 @@ pub fn pair_distances(net: &Network, frags: &[Fragment], pairs: &[PairSample]) -
         .map(|p| {
             PAIR.with(|cell| {
                 let (wa, wb, s, pa, pb) = &mut *cell.borrow_mut();
-                frags[p.a.fragment].patch(&p.a.center, net.frame, None, s, pa);
-                frags[p.b.fragment].patch(&p.b.center, net.frame, None, s, pb);
+                frags[p.a.fragment].patch(&p.a.center, None, s, pa);
+                frags[p.b.fragment].patch(&p.b.center, None, s, pb);
                 net.forward(pa, wa);
                 net.forward(pb, wb);
                 wa.output().iter().zip(wb.output()).map(|(x, y)| ((x - y) * (x - y)) as f64).sum::<f64>().sqrt()
@@ -190,33 +295,120 @@ fn batch_gradients(
 ) -> (f64, Vec<Conv3>) {
     pair_gradients(net, pairs.len(), margin, |i, s, pa, pb| {
         let p = &pairs[i];
-        match (augment, net.frame) {
-            (None, frame) => {
-                frags[p.a.fragment].patch(&p.a.center, frame, None, s, pa);
-                frags[p.b.fragment].patch(&p.b.center, frame, None, s, pb);
-            }
-            (Some(seed), PatchFrame::Local) => {
-                let mut rng = crate::util::rng::Rng::substream(seed, i as u64);
-                let max = spin_deg.to_radians();
-                frags[p.a.fragment].patch(&p.a.center, PatchFrame::Local, Some((&mut rng, max)), s, pa);
-                frags[p.b.fragment].patch(&p.b.center, PatchFrame::Local, Some((&mut rng, max)), s, pb);
-            }
-            (Some(seed), PatchFrame::Camera) => {
-                let mut rng = crate::util::rng::Rng::substream(seed, i as u64);
-                let ya = nalgebra::Rotation3::from_axis_angle(
-                    &nalgebra::Vector3::y_axis(),
-                    rng.range(0.0, std::f64::consts::TAU),
-                );
-                let yb = nalgebra::Rotation3::from_axis_angle(
-                    &nalgebra::Vector3::y_axis(),
-                    rng.range(0.0, std::f64::consts::TAU),
-                );
-                frags[p.a.fragment].occupancy.patch_rotated(&p.a.center, &ya, s, pa);
-                frags[p.b.fragment].occupancy.patch_rotated(&p.b.center, &yb, s, pb);
-            }
-        }
+        fill_pair(frags, p, augment.map(|seed| (seed, i as u64)), spin_deg, s, pa, pb);
         p.is_match
     })
+}
+
+/// Write pair `p`'s two patches; with `augment = (seed, i)` each turned at
+/// random (`PatchSource::patch`) from the sub-stream (seed, i).
+fn fill_pair(
+    frags: &[Fragment],
+    p: &PairSample,
+    augment: Option<(u64, u64)>,
+    spin_deg: f64,
+    s: &mut PatchScratch,
+    pa: &mut [f32],
+    pb: &mut [f32],
+) {
+    match augment {
+        None => {
+            frags[p.a.fragment].patch(&p.a.center, None, s, pa);
+            frags[p.b.fragment].patch(&p.b.center, None, s, pb);
+        }
+        Some((seed, i)) => {
+            let mut rng = crate::util::rng::Rng::substream(seed, i);
+            let max = spin_deg.to_radians();
+            frags[p.a.fragment].patch(&p.a.center, Some((&mut rng, max)), s, pa);
+            frags[p.b.fragment].patch(&p.b.center, Some((&mut rng, max)), s, pb);
+        }
+    }
+}
+
+/// The hardest-contrastive loss of a batch of matches and its summed
+/// gradients: each pair's `½d²`, plus for each of its two patches
+/// `½max(0, m − d)²` to the nearest (in descriptor space) patch of the
+/// other side among the pairs whose point lies ≥ `NONMATCH_DISTANCE_M`
+/// away (or in another scene). Three passes: patches and descriptors; the
+/// loss and ∂L/∂descriptor; forward again and backward, per patch.
+fn hardest_gradients(
+    net: &Network,
+    frags: &[Fragment],
+    pairs: &[PairSample],
+    margin: f32,
+    augment: Option<u64>,
+    spin_deg: f64,
+) -> (f64, Vec<Conv3>) {
+    let n = pairs.len();
+    let dim = net.descriptor_dim();
+    // Pass 1: the 2n patches (a_i at 2i, b_i at 2i + 1) and descriptors.
+    let mut patches = vec![0f32; 2 * n * PATCH_VOXELS];
+    patches.par_chunks_mut(2 * PATCH_VOXELS).enumerate().for_each(|(i, two)| {
+        let (pa, pb) = two.split_at_mut(PATCH_VOXELS);
+        PAIR.with(|cell| {
+            let s = &mut cell.borrow_mut().2;
+            fill_pair(frags, &pairs[i], augment.map(|seed| (seed, i as u64)), spin_deg, s, pa, pb);
+        });
+    });
+    let desc = net.describe(&patches);
+    let world: Vec<(usize, nalgebra::Vector3<f64>)> =
+        pairs.iter().map(|p| (p.a.fragment, frags[p.a.fragment].to_world(&p.a.center))).collect();
+    let far = |i: usize, j: usize| {
+        frags[world[i].0].scene != frags[world[j].0].scene
+            || (world[i].1 - world[j].1).norm() >= NONMATCH_DISTANCE_M
+    };
+    let d = |x: usize, y: usize| -> f32 {
+        desc[x * dim..(x + 1) * dim].iter().zip(&desc[y * dim..(y + 1) * dim]).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt()
+    };
+    // Pass 2: loss and ∂L/∂descriptor of every patch.
+    let mut grad = vec![0f32; 2 * n * dim];
+    let mut loss = 0.0f64;
+    let mut g = vec![0f32; dim];
+    for i in 0..n {
+        let (a, b) = (2 * i, 2 * i + 1);
+        loss += contrastive(&desc[a * dim..(a + 1) * dim], &desc[b * dim..(b + 1) * dim], true, margin, &mut g) as f64;
+        for k in 0..dim {
+            grad[a * dim + k] += g[k];
+            grad[b * dim + k] -= g[k];
+        }
+        // a_i against the other pairs' b, and b_i against their a.
+        for (x, side) in [(a, 1usize), (b, 0usize)] {
+            let Some(y) = (0..n).filter(|&j| j != i && far(i, j)).map(|j| 2 * j + side).min_by(|&p, &q| d(x, p).total_cmp(&d(x, q)))
+            else {
+                continue;
+            };
+            let l = contrastive(&desc[x * dim..(x + 1) * dim], &desc[y * dim..(y + 1) * dim], false, margin, &mut g);
+            loss += 0.5 * l as f64;
+            for k in 0..dim {
+                grad[x * dim + k] += 0.5 * g[k];
+                grad[y * dim + k] -= 0.5 * g[k];
+            }
+        }
+    }
+    // Pass 3: backward every patch with its gradient.
+    let grads = (0..2 * n)
+        .into_par_iter()
+        .fold(
+            || net.zeros_like(),
+            |mut grads, x| {
+                PAIR.with(|cell| {
+                    let wa = &mut cell.borrow_mut().0;
+                    net.forward(&patches[x * PATCH_VOXELS..(x + 1) * PATCH_VOXELS], wa);
+                    net.backward(&grad[x * dim..(x + 1) * dim], wa, &mut grads);
+                });
+                grads
+            },
+        )
+        .reduce(|| net.zeros_like(), add_grads);
+    (loss, grads)
+}
+
+fn add_grads(mut ga: Vec<Conv3>, gb: Vec<Conv3>) -> Vec<Conv3> {
+    for (a, b) in ga.iter_mut().zip(&gb) {
+        a.w.iter_mut().zip(&b.w).for_each(|(x, y)| *x += y);
+        a.b.iter_mut().zip(&b.b).for_each(|(x, y)| *x += y);
+    }
+    ga
 }
 
 /// Loss and summed gradients of `n` pairs; `fill(i, scratch, a, b)` writes
@@ -245,16 +437,7 @@ where
                 (loss + l as f64, grads)
             },
         )
-        .reduce(
-            || (0.0, net.zeros_like()),
-            |(la, mut ga), (lb, gb)| {
-                for (a, b) in ga.iter_mut().zip(&gb) {
-                    a.w.iter_mut().zip(&b.w).for_each(|(x, y)| *x += y);
-                    a.b.iter_mut().zip(&b.b).for_each(|(x, y)| *x += y);
-                }
-                (la + lb, ga)
-            },
-        )
+        .reduce(|| (0.0, net.zeros_like()), |(la, ga), (lb, gb)| (la + lb, add_grads(ga, gb)))
 }
 
 /// SGD with momentum and weight decay (Caffe/Marvin form):
@@ -278,9 +461,149 @@ pub struct TrainSummary {
     pub iterations: u64,
     pub final_loss: f64,
     pub validation_fpr95: Option<f64>,
+    /// Feature-match recall of the validation fragment sets' pairs.
+    pub validation_fmr: Option<f64>,
     pub seconds: f64,
     pub model: PathBuf,
     pub params: usize,
+}
+
+/// The training fragments: synthetic/scene fragments first, then the real
+/// fragment sets, with a miner for each group.
+struct TrainingData {
+    frags: Vec<Fragment>,
+    scenes: Option<Miner>,
+    real: Option<Miner>,
+    real_share: f64,
+}
+
+impl TrainingData {
+    fn load(cfg: &TrainConfig, plan: &PatchPlan) -> Result<Self> {
+        let mut frags = load_scenes(&cfg.scenes, plan)?;
+        let n_scene = frags.len();
+        frags.extend(load_sets(&cfg.fragment_sets, plan)?);
+        let scenes = (n_scene > 0).then(|| Miner::over(&frags, 0..n_scene, 20000, cfg.seed, MATCH_CAMERA_DISTANCE_M));
+        // Real sets have several times more fragments per scene.
+        let real = (frags.len() > n_scene)
+            .then(|| Miner::over(&frags, n_scene..frags.len(), 5000, cfg.seed ^ 0x5e7, MATCH_CAMERA_DISTANCE_M));
+        Ok(TrainingData { scenes: scenes.transpose()?, real: real.transpose()?, real_share: cfg.real_share(), frags })
+    }
+
+    /// Batch `it`'s pairs: each slot real with probability `real_share`,
+    /// from the sub-stream (seed, it). `matches_only`: every slot a match.
+    fn batch(&self, cfg: &TrainConfig, it: u64, matches_only: bool) -> Vec<PairSample> {
+        let seed = cfg.seed.wrapping_mul(1_000_003).wrapping_add(it);
+        let mut rng = crate::util::rng::Rng::substream(seed, u64::MAX);
+        let real = (0..cfg.batch).filter(|_| rng.uniform() < self.real_share).count();
+        let mut out = Vec::with_capacity(cfg.batch);
+        for (miner, n, sub) in [(&self.real, real, 1u64), (&self.scenes, cfg.batch - real, 2)] {
+            let (Some(m), true) = (miner, n > 0) else { continue };
+            let s = seed.wrapping_mul(31).wrapping_add(sub);
+            if matches_only {
+                out.extend(m.matches(&self.frags, n, s, cfg.positive_offset_m));
+            } else {
+                out.extend(m.pairs_offset(&self.frags, n, s, cfg.positive_offset_m));
+            }
+        }
+        out
+    }
+}
+
+/// Fixed validation data: labelled pairs (FPR@95) and, from the validation
+/// fragment sets, overlapping fragment pairs (feature-match recall).
+struct Validation {
+    frags: Vec<Fragment>,
+    pairs: Vec<PairSample>,
+    labels: Vec<bool>,
+    fmr_pairs: Vec<(usize, usize)>,
+}
+
+/// Keypoints per fragment of the validation feature-match recall.
+const VALIDATION_KEYPOINTS: usize = 1000;
+/// Overlapping pairs of the validation feature-match recall.
+const VALIDATION_FMR_PAIRS: usize = 12;
+
+impl Validation {
+    fn load(cfg: &TrainConfig, plan: &PatchPlan) -> Result<Self> {
+        let mut frags = load_scenes(&cfg.validation_scenes, plan)?;
+        let n_scene = frags.len();
+        frags.extend(load_sets(&cfg.validation_fragment_sets, plan)?);
+        let miner = Miner::new(&frags, 2000, cfg.seed ^ 0x7a11, MATCH_CAMERA_DISTANCE_M)?;
+        let pairs = miner.pairs(&frags, cfg.validation_pairs, cfg.seed ^ 0x5eed);
+        let labels = pairs.iter().map(|p| p.is_match).collect();
+        let fmr_pairs = overlapping_pairs(&frags[n_scene..], 0.2, VALIDATION_FMR_PAIRS)
+            .into_iter()
+            .map(|(i, j)| (i + n_scene, j + n_scene))
+            .collect();
+        Ok(Validation { frags, pairs, labels, fmr_pairs })
+    }
+
+    /// FPR at 95 % recall, and the feature-match recall and mean inlier
+    /// ratio of the overlapping pairs (None without them).
+    fn score(&self, net: &Network, seed: u64) -> (Option<f64>, Option<(f64, f64)>) {
+        let d = pair_distances(net, &self.frags, &self.pairs);
+        let fpr = fpr_at_95_any(&d, &self.labels);
+        if self.fmr_pairs.is_empty() {
+            return (fpr, None);
+        }
+        let ratios: Vec<f64> = self
+            .fmr_pairs
+            .iter()
+            .map(|&(i, j)| feature_match_inlier_ratio(net, &self.frags[i], &self.frags[j], VALIDATION_KEYPOINTS, seed))
+            .collect();
+        let fmr = ratios.iter().filter(|&&r| r >= crate::bench::benchmark::FMR_INLIER_RATIO).count() as f64 / ratios.len() as f64;
+        (fpr, Some((fmr, ratios.iter().sum::<f64>() / ratios.len() as f64)))
+    }
+}
+
+/// Up to `count` pairs of the same scene whose overlap (the share of 300
+/// points of the first with a partner on the second) is at least
+/// `min_overlap`, spread evenly over the pairs found.
+fn overlapping_pairs(frags: &[Fragment], min_overlap: f64, count: usize) -> Vec<(usize, usize)> {
+    let cand: Vec<(usize, usize)> = (0..frags.len())
+        .flat_map(|i| (i + 1..frags.len()).map(move |j| (i, j)))
+        .filter(|&(i, j)| frags[i].scene == frags[j].scene)
+        .collect();
+    let found: Vec<(usize, usize)> = cand
+        .into_par_iter()
+        .filter(|&(i, j)| {
+            let a = &frags[i];
+            let step = (a.cloud.len() / 300).max(1);
+            let pts: Vec<&[f32; 3]> = a.cloud.iter().step_by(step).collect();
+            let hit = pts
+                .iter()
+                .filter(|p| frags[j].partner(&a.to_world(&nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))).is_some())
+                .count();
+            hit as f64 >= min_overlap * pts.len() as f64
+        })
+        .collect();
+    let step = (found.len() as f64 / count as f64).max(1.0);
+    (0..count.min(found.len())).map(|k| found[(k as f64 * step) as usize]).collect()
+}
+
+/// The feature-match inlier ratio of fragments `a` and `b` (3DSmoothNet's
+/// protocol): `keypoints` random points of each, described, mutual nearest
+/// neighbours in descriptor space; the share of those within
+/// `FMR_DISTANCE_M` of each other under the true alignment.
+pub fn feature_match_inlier_ratio(net: &Network, a: &Fragment, b: &Fragment, keypoints: usize, seed: u64) -> f64 {
+    use crate::registration::matching::{mutual_matches, nearest};
+    use crate::registration::pair::sample_keypoints;
+    let describe = |f: &Fragment, s: u64| {
+        let kps = sample_keypoints(&f.cloud, keypoints, s);
+        let mut patches = vec![0f32; kps.len() * PATCH_VOXELS];
+        patches.par_chunks_mut(PATCH_VOXELS).zip(&kps).for_each_init(PatchScratch::default, |sc, (p, k)| {
+            f.patch(k, None, sc, p)
+        });
+        (kps, net.describe(&patches))
+    };
+    let (ka, da) = describe(a, seed ^ a.index as u64);
+    let (kb, db) = describe(b, seed ^ (b.index as u64).wrapping_mul(7919));
+    let m = mutual_matches(&nearest(&da, &db, net.descriptor_dim()), None);
+    let good = m
+        .iter()
+        .filter(|&&(i, j)| (a.to_world(&ka[i]) - b.to_world(&kb[j])).norm() <= crate::bench::benchmark::FMR_DISTANCE_M)
+        .count();
+    good as f64 / m.len().max(1) as f64
 }
 
 /// Run (or resume) training.
@@ -288,42 +611,41 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     let cfg = load_config(cfg_path)?;
     let t0 = Instant::now();
     eprintln!(
-        "train: loading fragments of {} training and {} validation scenes",
+        "train: loading {} training scenes and {} fragment sets, {} validation scenes and {} fragment sets",
         cfg.scenes.len(),
-        cfg.validation_scenes.len()
+        cfg.fragment_sets.len(),
+        cfg.validation_scenes.len(),
+        cfg.validation_fragment_sets.len()
     );
-    let frags = load_scenes(&cfg.scenes)?;
-    let val_frags = load_scenes(&cfg.validation_scenes)?;
-    let val_pairs = Miner::new(&val_frags, 2000, cfg.seed ^ 0x7a11, MATCH_CAMERA_DISTANCE_M)?.pairs(
-        &val_frags,
-        cfg.validation_pairs,
-        cfg.seed ^ 0x5eed,
-    );
-    let miner = Miner::new(&frags, 20000, cfg.seed, MATCH_CAMERA_DISTANCE_M)?;
+    let fresh = cfg.network().map_err(|e| Error::Usage(format!("{}: {e}", cfg_path.display())))?;
+    let plan = PatchPlan::of(&fresh);
+    let data = TrainingData::load(&cfg, &plan)?;
+    let val = Validation::load(&cfg, &plan)?;
     eprintln!(
-        "train: {} fragments, {} of {} sampled points have a match partner; {} validation pairs from {} fragments",
-        frags.len(),
-        miner.matchable(),
-        miner.sampled,
-        val_pairs.len(),
-        val_frags.len()
+        "train: {} fragments ({} matchable points in scenes, {} in fragment sets; {:.0} % of each batch real); \
+         {} validation pairs and {} feature-match pairs from {} fragments",
+        data.frags.len(),
+        data.scenes.as_ref().map_or(0, Miner::matchable),
+        data.real.as_ref().map_or(0, Miner::matchable),
+        100.0 * data.real_share,
+        val.pairs.len(),
+        val.fmr_pairs.len(),
+        val.frags.len()
     );
-    let val_labels: Vec<bool> = val_pairs.iter().map(|p| p.is_match).collect();
     std::fs::create_dir_all(&cfg.output).map_err(|e| Error::io(&cfg.output, e))?;
     let ckpt = cfg.output.join("checkpoint.mfnet");
     let vel_path = cfg.output.join("checkpoint-momentum.mfnet");
     let (mut net, mut vel, start) = if ckpt.is_file() && vel_path.is_file() {
         let net = weights::load(&ckpt)?;
         let vel = weights::load(&vel_path)?;
-        if net.width != cfg.width || net.frame != cfg.patch_frame {
+        let shape = |n: &Network| (n.convs.iter().map(|c| c.cout).collect::<Vec<_>>(), n.pools.clone(), n.frame, n.patch);
+        if shape(&net) != shape(&fresh) {
             return Err(Error::input(
                 &ckpt,
                 format!(
-                    "checkpoint width {} / patch frame {} differ from the config's {} / {}: remove the output folder to start over",
-                    net.width,
-                    net.frame.name(),
-                    cfg.width,
-                    cfg.patch_frame.name()
+                    "checkpoint layers / patch frame / patch {:?} differ from the config's {:?}: remove the output folder to start over",
+                    shape(&net),
+                    shape(&fresh)
                 ),
             ));
         }
@@ -331,24 +653,27 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         eprintln!("train: resuming from {} at iteration {it}", ckpt.display());
         (net, vel.convs, it)
     } else {
-        let mut net = Network::new(cfg.width, cfg.seed);
-        net.frame = cfg.patch_frame;
-        let vel = net.zeros_like();
-        (net, vel, 0)
+        let vel = fresh.zeros_like();
+        (fresh, vel, 0)
     };
-    let data = format!(
-        "{} fragments of {} (ground-truth poses); validation {} pairs from {}",
-        frags.len(),
-        cfg.scenes.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "),
-        cfg.validation_pairs,
-        cfg.validation_scenes.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+    let names = |v: &[PathBuf]| v.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
+    let provenance_data = format!(
+        "{} fragments: scenes [{}] (ground-truth poses), real fragment sets [{}]; {:.0} % of each batch real; \
+         validation: scenes [{}], fragment sets [{}]",
+        data.frags.len(),
+        names(&cfg.scenes),
+        names(&cfg.fragment_sets),
+        100.0 * data.real_share,
+        names(&cfg.validation_scenes),
+        names(&cfg.validation_fragment_sets)
     );
     let log_path = cfg.output.join("train_log.csv");
     let mut log =
         std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(|e| Error::io(&log_path, e))?;
     if start == 0 {
         use std::io::Write;
-        writeln!(log, "iteration,loss,validation_fpr95,seconds").map_err(|e| Error::io(&log_path, e))?;
+        writeln!(log, "iteration,loss,validation_fpr95,validation_fmr,validation_inlier_ratio,seconds")
+            .map_err(|e| Error::io(&log_path, e))?;
     }
     let pb = crate::synth::progress_bar(cfg.iterations, "train");
     pb.set_style(
@@ -358,17 +683,19 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     pb.set_position(start);
     let mut last_loss = f64::NAN;
     let mut last_fpr = None;
+    let mut last_fmr = None::<(f64, f64)>;
     let mut smooth = None::<f64>;
     let margin = cfg.margin as f32;
+    let pct = |f: Option<f64>| f.map(|f| format!("{:.1}%", 100.0 * f)).unwrap_or_else(|| "-".into());
     for it in start..cfg.iterations {
-        let pairs = miner.pairs_offset(
-            &frags,
-            cfg.batch,
-            cfg.seed.wrapping_mul(1_000_003).wrapping_add(it),
-            cfg.positive_offset_m,
-        );
+        let hardest = cfg.loss == Loss::Hardest;
+        let pairs = data.batch(&cfg, it, hardest);
         let augment = cfg.augment_yaw.then(|| cfg.seed.wrapping_mul(7_919).wrapping_add(it) ^ 0xa46);
-        let (loss, grads) = batch_gradients(&net, &frags, &pairs, margin, augment, cfg.augment_spin_deg);
+        let (loss, grads) = if hardest {
+            hardest_gradients(&net, &data.frags, &pairs, margin, augment, cfg.augment_spin_deg)
+        } else {
+            batch_gradients(&net, &data.frags, &pairs, margin, augment, cfg.augment_spin_deg)
+        };
         let lr = learning_rate(&cfg, it);
         sgd_step(&mut net, &mut vel, &grads, cfg.batch, lr, cfg.momentum, cfg.weight_decay);
         last_loss = loss / cfg.batch as f64;
@@ -382,44 +709,52 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         let done = it + 1;
         let validate = done % cfg.validate_every == 0 || done == cfg.iterations;
         if validate {
-            let d = pair_distances(&net, &val_frags, &val_pairs);
-            last_fpr = fpr_at_95_any(&d, &val_labels);
+            (last_fpr, last_fmr) = val.score(&net, cfg.seed);
         }
         pb.set_message(format!(
-            "loss {:.4} | val FPR@95 {}",
+            "loss {:.4} | val FPR@95 {} | val FMR {}",
             smooth.unwrap_or(f64::NAN),
-            last_fpr.map(|f| format!("{:.1}%", 100.0 * f)).unwrap_or_else(|| "-".into())
+            pct(last_fpr),
+            pct(last_fmr.map(|f| f.0))
         ));
         pb.inc(1);
         if validate {
             use std::io::Write;
+            let opt = |v: Option<f64>| v.map(|f| format!("{f:.5}")).unwrap_or_default();
             writeln!(
                 log,
-                "{done},{:.6},{},{:.1}",
+                "{done},{:.6},{},{},{},{:.1}",
                 smooth.unwrap_or(last_loss),
-                last_fpr.map(|f| format!("{f:.5}")).unwrap_or_default(),
+                opt(last_fpr),
+                opt(last_fmr.map(|f| f.0)),
+                opt(last_fmr.map(|f| f.1)),
                 t0.elapsed().as_secs_f64()
             )
             .map_err(|e| Error::io(&log_path, e))?;
         }
         if done % cfg.checkpoint_every == 0 || done == cfg.iterations {
             net.provenance = Provenance {
-                data: data.clone(),
+                data: provenance_data.clone(),
                 iterations: done,
                 seed: cfg.seed,
                 note: format!(
-                    "width {}, patch frame {}, batch {}, lr {}, momentum {}, weight decay {}; validation FPR@95 {}",
-                    cfg.width,
-                    cfg.patch_frame.name(),
+                    "channels {:?}, pools {:?}, patch voxel {} m, density {} m, patch frame {}, loss {:?}, batch {}, lr {}, momentum {}, weight decay {}; validation FPR@95 {}, feature-match recall {}",
+                    net.convs.iter().map(|c| c.cout).collect::<Vec<_>>(),
+                    net.pools,
+                    net.patch.voxel_m,
+                    net.patch.density_m,
+                    net.frame.name(),
+                    cfg.loss,
                     cfg.batch,
                     cfg.learning_rate,
                     cfg.momentum,
                     cfg.weight_decay,
-                    last_fpr.map(|f| format!("{:.2}%", 100.0 * f)).unwrap_or_else(|| "n/a".into())
+                    pct(last_fpr),
+                    pct(last_fmr.map(|f| f.0)),
                 ),
             };
-            let v =
-                Network { width: net.width, frame: net.frame, convs: vel.clone(), provenance: net.provenance.clone() };
+            let mut v = net.clone();
+            v.convs = vel.clone();
             weights::save(&v, &vel_path)?;
             weights::save(&net, &ckpt)?;
             if cfg.keep_checkpoints {
@@ -436,6 +771,7 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         iterations: cfg.iterations,
         final_loss: smooth.unwrap_or(last_loss),
         validation_fpr95: last_fpr,
+        validation_fmr: last_fmr.map(|f| f.0),
         seconds: t0.elapsed().as_secs_f64(),
         model,
         params: net.params(),

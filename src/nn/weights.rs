@@ -14,8 +14,9 @@
 //! Marvin's order), then the `out channel` biases.
 //! ```
 //!
-//! Readers check the magic, the architecture, that the channels chain
-//! (1 → c1 → … → c8, kernel 3³) and that the byte count is exact.
+//! Readers check the magic, the architecture, that the layers take a 30³
+//! patch to 1³ (channels 1 → c1 → …, kernel 3³, the pools) and that the
+//! byte count is exact.
 
 use super::layers::Conv3;
 use super::{Network, Provenance};
@@ -34,7 +35,15 @@ struct Header {
     /// Patch orientation; files without it are camera-aligned.
     #[serde(default)]
     frame: super::PatchFrame,
+    #[serde(default = "paper_pools")]
+    pools: Vec<usize>,
+    #[serde(default)]
+    patch: super::PatchSpec,
     provenance: Provenance,
+}
+
+fn paper_pools() -> Vec<usize> {
+    super::PAPER_POOLS.to_vec()
 }
 
 /// Serialise `net` into the `.mfnet` byte layout.
@@ -45,6 +54,8 @@ pub fn to_bytes(net: &Network) -> Vec<u8> {
         channels: net.convs.iter().map(|c| c.cout).collect(),
         layout: "f32le oidhw+bias".into(),
         frame: net.frame,
+        pools: net.pools.clone(),
+        patch: net.patch,
         provenance: net.provenance.clone(),
     };
     let json = serde_json::to_vec(&header).expect("header serialises");
@@ -91,10 +102,16 @@ pub fn from_bytes(bytes: &[u8], source: &Path) -> Result<Network> {
     if header.layout != "f32le oidhw+bias" {
         return Err(bad(format!("layout `{}`, expected `f32le oidhw+bias`", header.layout)));
     }
-    if header.channels.len() != 8 || header.channels.contains(&0) {
-        return Err(bad(format!("channels {:?}: expected 8 positive counts", header.channels)));
+    if header.channels.contains(&0) {
+        return Err(bad(format!("channels {:?}: expected positive counts", header.channels)));
     }
-    let mut convs = Vec::with_capacity(8);
+    super::layer_sides(header.channels.len(), &header.pools)
+        .map_err(|e| bad(format!("channels {:?} with pools {:?}: {e}", header.channels, header.pools)))?;
+    let p = header.patch;
+    if !(p.voxel_m.is_finite() && p.voxel_m > 0.0 && p.density_m.is_finite() && p.density_m >= 0.0) {
+        return Err(bad(format!("patch {p:?}: expected voxel_m > 0 and density_m ≥ 0")));
+    }
+    let mut convs = Vec::with_capacity(header.channels.len());
     let mut cin = 1;
     for &cout in &header.channels {
         convs.push(Conv3::zeros(cin, cout));
@@ -123,7 +140,14 @@ pub fn from_bytes(bytes: &[u8], source: &Path) -> Result<Network> {
     if let Some(i) = convs.iter().flat_map(|c| c.w.iter().chain(&c.b)).position(|v| !v.is_finite()) {
         return Err(bad(format!("parameter {i} is not finite")));
     }
-    Ok(Network { width: header.width, frame: header.frame, convs, provenance: header.provenance })
+    Ok(Network {
+        width: header.width,
+        frame: header.frame,
+        pools: header.pools,
+        patch: header.patch,
+        convs,
+        provenance: header.provenance,
+    })
 }
 
 /// Write `net` to `path` atomically.

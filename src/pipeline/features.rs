@@ -129,20 +129,7 @@ pub fn spacing(points: &[Vector3<f64>]) -> f64 {
     }
     let pts: Vec<[f32; 3]> = points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
     let tree: kiddo::ImmutableKdTree<f32, 3> = kiddo::ImmutableKdTree::new_from_slice(&pts).expect("finite");
-    let step = (pts.len() / 2000).max(1);
-    let mut d: Vec<f32> = pts
-        .iter()
-        .step_by(step)
-        .map(|q| {
-            let nn = tree
-                .query(q)
-                .nearest_n::<kiddo::SquaredEuclidean<f32>>(std::num::NonZeroUsize::new(2).unwrap())
-                .execute();
-            nn.get(1).map(|h| h.distance.sqrt()).unwrap_or(0.0)
-        })
-        .collect();
-    d.sort_by(|a, b| a.total_cmp(b));
-    d[d.len() / 2] as f64
+    crate::descriptor::handcrafted::spacing_of(&tree, &pts, 2000)
 }
 
 /// Geometric features of fragment `k`: random keypoints on its cloud, the

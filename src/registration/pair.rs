@@ -18,10 +18,9 @@ use super::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
 use super::verify::{verify, Verification, VerifyParams};
 use super::visibility::FreeSpace;
-use crate::descriptor::data::TDF_VOXEL_M;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
-use crate::descriptor::lrf::{FrameIndex, PatchFrame};
-use crate::descriptor::tdf::{Occupancy, PatchScratch, PATCH_VOXELS};
+use crate::descriptor::patch::PatchSource;
+use crate::descriptor::tdf::{PatchScratch, PATCH_VOXELS};
 use crate::descriptor::Method;
 use crate::geometry::pose::Pose;
 use crate::geometry::Intrinsics;
@@ -102,22 +101,11 @@ pub fn describe(cloud: &[[f32; 3]], keypoints: Vec<Vector3<f64>>, method: Method
     let (descriptors, dim) = match method {
         Method::ThreeDMatch => {
             let mut patches = vec![0f32; keypoints.len() * PATCH_VOXELS];
-            match net.frame {
-                PatchFrame::Camera => {
-                    let occ = Occupancy::from_points(cloud, TDF_VOXEL_M);
-                    patches
-                        .par_chunks_mut(PATCH_VOXELS)
-                        .zip(&keypoints)
-                        .for_each_init(PatchScratch::default, |s, (p, k)| occ.patch(k, s, p));
-                }
-                PatchFrame::Local => {
-                    let idx = FrameIndex::new(cloud, TDF_VOXEL_M);
-                    patches
-                        .par_chunks_mut(PATCH_VOXELS)
-                        .zip(&keypoints)
-                        .for_each_init(PatchScratch::default, |s, (p, k)| idx.local_patch(k, None, s, p));
-                }
-            }
+            let source = PatchSource::new(cloud, &net.patch, net.frame);
+            patches
+                .par_chunks_mut(PATCH_VOXELS)
+                .zip(&keypoints)
+                .for_each_init(PatchScratch::default, |s, (p, k)| source.patch(k, None, s, p));
             (net.describe(&patches), net.descriptor_dim())
         }
         Method::Fpfh => {
