@@ -321,6 +321,26 @@ enum BenchCommand {
         #[arg(long)]
         json: bool,
     },
+    /// Where describing a cloud's keypoints with the 3DMatch network goes (density, index, frames, patches, forward), and whether the cloud's own downsample gives the same descriptors
+    Describe {
+        /// A fragment cloud (PLY), its camera at the origin
+        cloud: PathBuf,
+        #[arg(long, default_value_t = 5000)]
+        keypoints: usize,
+        /// Network weights (default: the shipped model)
+        #[arg(long)]
+        weights: Option<PathBuf>,
+        #[arg(long, default_value_t = 3)]
+        runs: usize,
+        /// Also describe the cloud's voxel downsample at this size (metres, grid shifted by half a voxel) and match the two
+        #[arg(long)]
+        downsample: Option<f64>,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Print one JSON object
+        #[arg(long)]
+        json: bool,
+    },
     /// Forward patches/s of the 3DMatch network (random TDF patches unless --input)
     Convnet {
         /// Width multiplier (1.0 = the paper's 64…512 channels); ignored with --weights
@@ -934,6 +954,39 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     "{name}: {} pairs (gap {gap}), {:.0} keypoints/image, {} matches, precision {:.1}%, recall {:.1}% ({} correct of {} repeatable), {:.1} ms/image",
                     s.pairs, s.keypoints_per_image, s.matches, 100.0 * s.precision, 100.0 * s.recall, s.correct, s.repeatable, s.ms_per_image
                 );
+            }
+            BenchCommand::Describe { cloud, keypoints, weights, runs, downsample, seed, json } => {
+                use matchfuse::bench::describe as bd;
+                if runs == 0 || keypoints == 0 {
+                    return Err(matchfuse::Error::Usage("--runs and --keypoints must be >= 1".into()).into());
+                }
+                if let Some(v) = downsample {
+                    if !(v.is_finite() && v > 0.0) {
+                        return Err(matchfuse::Error::Usage(format!("--downsample {v}: expected a voxel size > 0 (metres)")).into());
+                    }
+                }
+                let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
+                let points = matchfuse::registration::pair::read_cloud(&cloud)?;
+                let kps = matchfuse::registration::pair::sample_keypoints(&points, keypoints, seed);
+                let mut runs_p: Vec<bd::DescribeProfile> = (0..runs).map(|_| bd::profile(&points, &kps, &net).0).collect();
+                runs_p.sort_by(|a, b| a.describe_s.total_cmp(&b.describe_s));
+                let median = runs_p[runs_p.len() / 2].clone();
+                let check = downsample.map(|v| bd::density_check(&points, v, keypoints, seed, &net));
+                if json {
+                    println!("{}", serde_json::json!({"cloud": cloud, "threads": rayon::current_num_threads(), "runs": runs, "median": median, "density_check": check}));
+                } else {
+                    let p = &median;
+                    println!(
+                        "describe {} keypoints of {} ({} points, {} after density normalisation), {} threads, median of {runs} runs: {:.2} s; by phase {:.2} s = normalise {:.2} + index {:.2} + frames {:.2} + patches {:.2} + forward {:.2}",
+                        p.keypoints, cloud.display(), p.points, p.normalised_points, rayon::current_num_threads(), p.describe_s, p.total_s, p.normalise_s, p.index_s, p.frames_s, p.patches_s, p.forward_s
+                    );
+                    if let Some(c) = check {
+                        println!(
+                            "against its {:.3} m downsample ({} points): {} mutual matches, inlier ratio {:.1} % (feature match: {})",
+                            c.voxel_m, c.downsampled_points, c.mutual_matches, 100.0 * c.inlier_ratio, if c.feature_match { "yes" } else { "no" }
+                        );
+                    }
+                }
             }
             BenchCommand::Convnet {
                 width,

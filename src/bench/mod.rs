@@ -2,6 +2,7 @@
 
 pub mod benchmark;
 pub mod convnet;
+pub mod describe;
 pub mod keypoints;
 pub mod registration;
 pub mod sift;

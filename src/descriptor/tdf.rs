@@ -170,17 +170,94 @@ impl PatchScratch {
 
 /// Distance-transform the window (0 at occupied voxels, `FAR` elsewhere)
 /// and write its central 30³ as TDF values.
+///
+/// Only distances up to the truncation matter (beyond it the TDF is 0),
+/// so the transform is separable with bounded windows: exact 1-D distances
+/// along x (two sweeps, capped just past the truncation), then
+/// `h(y) = min_{|dy| ≤ T} dy² + g(y + dy)` along y and the same along z.
+/// A site nearer than T differs from the voxel by at most T on every
+/// axis, so every distance ≤ T is exact and every other one is > T: the
+/// TDF equals the exact transform's (test `patch_equals_crop_of_dense_grid`).
+/// Each pass only computes what the next reads (the central 30 columns,
+/// then the central 30 rows): about 5× cheaper than the full transform.
 pub(crate) fn finish_window(scratch: &mut PatchScratch, out: &mut [f32]) {
+    const T: usize = TRUNC_VOXELS;
+    const M: usize = TRUNC_VOXELS; // window margin = truncation
+    // Anything beyond the truncation: its square exceeds T².
+    const CAP: f32 = ((T + 1) * (T + 1)) as f32;
     let f = &mut scratch.f;
-    edt3(f, [WIN, WIN, WIN], &mut scratch.line);
-    let t = TRUNC_VOXELS as f32;
-    let m = TRUNC_VOXELS;
+    // Pass 1, x: squared 1-D distance to the nearest site on the row, for
+    // the central 30 columns of every row of the window.
+    let g = &mut scratch.line.src;
+    g.clear();
+    g.resize(WIN * WIN * PATCH, CAP);
+    for row in 0..WIN * WIN {
+        let line = &f[row * WIN..(row + 1) * WIN];
+        let dst = &mut g[row * PATCH..(row + 1) * PATCH];
+        if line.iter().all(|&v| v >= FAR) {
+            continue; // stays at CAP
+        }
+        // Forward sweep: distance to the last site at or before x.
+        let mut last: Option<usize> = None;
+        let mut fwd = [usize::MAX; WIN];
+        for (x, &v) in line.iter().enumerate() {
+            if v < FAR {
+                last = Some(x);
+            }
+            if let Some(l) = last {
+                fwd[x] = x - l;
+            }
+        }
+        let mut next: Option<usize> = None;
+        for x in (0..WIN).rev() {
+            if line[x] < FAR {
+                next = Some(x);
+            }
+            let back = next.map_or(usize::MAX, |n| n - x);
+            if (M..M + PATCH).contains(&x) {
+                let d = fwd[x].min(back);
+                dst[x - M] = if d <= T { (d * d) as f32 } else { CAP };
+            }
+        }
+    }
+    // Pass 2, y: for every z of the window, the central 30 rows.
+    let h = &mut scratch.line.dst;
+    h.clear();
+    h.resize(WIN * PATCH * PATCH, CAP);
+    for z in 0..WIN {
+        for y in 0..PATCH {
+            let dst = &mut h[(z * PATCH + y) * PATCH..(z * PATCH + y + 1) * PATCH];
+            let yc = y + M;
+            for dy in -(T as isize)..=(T as isize) {
+                let yy = yc as isize + dy;
+                if !(0..WIN as isize).contains(&yy) {
+                    continue;
+                }
+                let add = (dy * dy) as f32;
+                let src = &g[(z * WIN + yy as usize) * PATCH..(z * WIN + yy as usize + 1) * PATCH];
+                for (d, &s) in dst.iter_mut().zip(src) {
+                    *d = d.min(s + add);
+                }
+            }
+        }
+    }
+    // Pass 3, z: the central 30 slabs, then the TDF.
+    let t = T as f32;
+    let mut acc = [0f32; PATCH];
     for z in 0..PATCH {
         for y in 0..PATCH {
-            let src = m + WIN * ((y + m) + WIN * (z + m));
-            let dst = PATCH * (y + PATCH * z);
-            for x in 0..PATCH {
-                out[dst + x] = 1.0 - (f[src + x].sqrt() / t).min(1.0);
+            acc.fill(CAP);
+            for dz in -(T as isize)..=(T as isize) {
+                let zz = (z + M) as isize + dz;
+                let add = (dz * dz) as f32;
+                let src = &h[(zz as usize * PATCH + y) * PATCH..(zz as usize * PATCH + y + 1) * PATCH];
+                for (d, &s) in acc.iter_mut().zip(src) {
+                    *d = d.min(s + add);
+                }
+            }
+            let dst = &mut out[PATCH * (y + PATCH * z)..PATCH * (y + PATCH * z + 1)];
+            for (o, &d2) in dst.iter_mut().zip(&acc) {
+                *o = 1.0 - (d2.sqrt() / t).min(1.0);
             }
         }
     }

@@ -300,6 +300,33 @@ impl Network {
     }
 }
 
+impl Network {
+    /// Describe `count` patches that `fill(i, scratch, patch)` writes one
+    /// at a time, in parallel: each thread builds a patch and runs it
+    /// through the network before the next, so no more than one 30³ patch
+    /// per thread exists at once (describing 5 000 keypoints by first
+    /// building every patch held 540 MB). Returns `count × descriptor_dim`
+    /// row-major.
+    pub fn describe_each<F>(&self, count: usize, fill: F) -> Vec<f32>
+    where
+        F: Fn(usize, &mut crate::descriptor::tdf::PatchScratch, &mut [f32]) + Sync,
+    {
+        let dim = self.descriptor_dim();
+        let mut out = vec![0f32; count * dim];
+        out.par_chunks_mut(dim).enumerate().for_each_init(
+            || (crate::descriptor::tdf::PatchScratch::default(), vec![0f32; PATCH_VOXELS]),
+            |(s, patch), (i, o)| {
+                fill(i, s, patch);
+                with_workspace(|ws| {
+                    self.forward(patch, ws);
+                    o.copy_from_slice(ws.output());
+                })
+            },
+        );
+        out
+    }
+}
+
 thread_local! {
     /// One workspace per thread, kept between calls: a fresh one costs tens
     /// of MB of zero-filling (conv2's im2col), more than a patch's forward.
@@ -592,6 +619,19 @@ mod tests {
         let back = marvin::from_bytes(&m, std::path::Path::new("x.marvin")).unwrap();
         assert_eq!(back.convs, net.convs);
         assert_eq!(back.width, net.width);
+        // Other layouts and the patch construction travel in the header too.
+        let mut compact = Network::build(&[8, 16, 64, 64], &[0, 1, 3], 2).unwrap();
+        compact.patch = PatchSpec { voxel_m: 0.015, density_m: 0.025 };
+        compact.frame = PatchFrame::Local;
+        let back = weights::from_bytes(&weights::to_bytes(&compact), std::path::Path::new("c.mfnet")).unwrap();
+        assert_eq!(back, compact);
+        // A header whose layers do not reach 1³ is refused, naming the file.
+        let mut bad = weights::to_bytes(&compact);
+        let h = u32::from_le_bytes(bad[8..12].try_into().unwrap()) as usize;
+        let json = String::from_utf8(bad[12..12 + h].to_vec()).unwrap().replace("\"pools\":[0,1,3]", "\"pools\":[0,1,2]");
+        bad.splice(12..12 + h, json.into_bytes());
+        let e = weights::from_bytes(&bad, std::path::Path::new("c.mfnet")).unwrap_err().to_string();
+        assert!(e.contains("c.mfnet") && e.contains("pools"), "{e}");
         // Truncated files are clear errors.
         assert!(weights::from_bytes(&bytes[..bytes.len() - 1], std::path::Path::new("x.mfnet")).is_err());
         assert!(marvin::from_bytes(&m[..m.len() - 3], std::path::Path::new("x.marvin")).is_err());

@@ -590,11 +590,8 @@ pub fn feature_match_inlier_ratio(net: &Network, a: &Fragment, b: &Fragment, key
     use crate::registration::pair::sample_keypoints;
     let describe = |f: &Fragment, s: u64| {
         let kps = sample_keypoints(&f.cloud, keypoints, s);
-        let mut patches = vec![0f32; kps.len() * PATCH_VOXELS];
-        patches.par_chunks_mut(PATCH_VOXELS).zip(&kps).for_each_init(PatchScratch::default, |sc, (p, k)| {
-            f.patch(k, None, sc, p)
-        });
-        (kps, net.describe(&patches))
+        let d = net.describe_each(kps.len(), |i, sc, p| f.patch(&kps[i], None, sc, p));
+        (kps, d)
     };
     let (ka, da) = describe(a, seed ^ a.index as u64);
     let (kb, db) = describe(b, seed ^ (b.index as u64).wrapping_mul(7919));
@@ -844,6 +841,89 @@ mod tests {
             let is_test = |p: &PathBuf| p.parent().and_then(|d| d.file_name()).is_some_and(|d| d == "test");
             assert!(!cfg.scenes.iter().any(is_test), "{file} trains on a test scene");
         }
+    }
+
+    #[test]
+    fn the_real_training_config_keeps_its_split() {
+        // The fragment sets live in the developers' shared data, so only
+        // the config itself is checked here.
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+        let cfg = load_config(&dir.join("train-real.yaml")).unwrap();
+        let name = |p: &PathBuf| p.file_name().unwrap().to_string_lossy().to_string();
+        let train: Vec<String> = cfg.fragment_sets.iter().map(name).collect();
+        let val: Vec<String> = cfg.validation_fragment_sets.iter().map(name).collect();
+        assert_eq!(train.len(), 4);
+        assert!(val.iter().all(|v| !train.contains(v)), "validation {val:?} in training {train:?}");
+        for test in ["sun3d-hotel_umd-maryland_hotel3", "sun3d-mit_lab_hj-lab_hj_tea_nov_2_2012_scan1_erika"] {
+            assert!(!train.iter().chain(&val).any(|t| t == test), "{test} is a test scene");
+        }
+        assert_eq!(cfg.loss, Loss::Hardest);
+        assert!((0.0..1.0).contains(&cfg.real_share()) && cfg.real_share() > 0.5);
+        let net = cfg.network().unwrap();
+        assert_eq!(net.pools, vec![0, 1, 3]);
+        assert_eq!(net.patch.density_m, 0.025);
+        assert_eq!(net.frame, PatchFrame::Local);
+    }
+
+    #[test]
+    fn bad_layouts_and_mixes_are_config_errors() {
+        let tmp = tempfile::tempdir().unwrap();
+        let base = "validation_scenes: [b.yaml]\niterations: 10\nbatch: 4\nlearning_rate: 0.01\nmomentum: 0.9\n\
+                    weight_decay: 0.0\nseed: 1\nvalidation_pairs: 100\nvalidate_every: 5\ncheckpoint_every: 5\noutput: o\n";
+        for (extra, field) in [
+            ("scenes: [a.yaml]\nchannels: [8, 16, 64]\npools: [0, 1]\n", "channels"),
+            ("scenes: [a.yaml]\nreal_fraction: 0.5\n", "real_fraction"),
+            ("fragment_sets: [f]\nreal_fraction: 0.5\n", "real_fraction"),
+            ("scenes: [a.yaml]\npatch: {voxel_m: 0.0}\n", "patch.voxel_m"),
+        ] {
+            let p = tmp.path().join("t.yaml");
+            std::fs::write(&p, format!("{base}{extra}")).unwrap();
+            let e = load_config(&p).unwrap_err().to_string();
+            assert!(e.contains(field) && e.contains("t.yaml"), "{extra}: {e}");
+        }
+    }
+
+    /// Two overlapping views of a bumpy 1.6 m × 1.6 m terrain (1 cm
+    /// points), 1.2 m apart, in one world.
+    fn terrain_fragments(plan: &PatchPlan) -> Vec<Fragment> {
+        let height = |x: f64, y: f64| 0.08 * (7.0 * x).sin() * (5.0 * y).cos() + 0.05 * (13.0 * x + 3.0 * y).sin();
+        (0..2)
+            .map(|k| {
+                let shift = 0.3 * k as f64;
+                let cloud: Vec<[f32; 3]> = (0..130)
+                    .flat_map(|i| (0..160).map(move |j| (i, j)))
+                    .map(|(i, j)| {
+                        let (x, y) = (shift + i as f64 * 0.01, j as f64 * 0.01);
+                        [(x - shift) as f32, y as f32, (1.5 + height(x, y)) as f32]
+                    })
+                    .collect();
+                let pose = crate::geometry::Pose::translation(shift, 0.0, 0.0);
+                let cams = vec![crate::geometry::Pose::translation(-1.5 * k as f64, 0.0, 0.0)];
+                let path = PathBuf::from("terrain.ply");
+                Fragment::new("terrain", k, cloud, pose, cams, crate::geometry::Intrinsics::KINECT_V1, plan, &path).unwrap()
+            })
+            .collect()
+    }
+
+    #[test]
+    fn hardest_contrastive_training_separates_a_terrains_points() {
+        let mut net = Network::build(&[4, 4, 8, 8], &[0, 1, 3], 3).unwrap();
+        net.frame = PatchFrame::Local;
+        net.patch = crate::descriptor::patch::PatchSpec { voxel_m: 0.015, density_m: 0.02 };
+        let frags = terrain_fragments(&PatchPlan::of(&net));
+        let miner = Miner::new(&frags, 2000, 1, 1.0).unwrap();
+        let mut vel = net.zeros_like();
+        let mut losses = Vec::new();
+        for it in 0..40u64 {
+            let pairs = miner.matches(&frags, 16, it, 0.0);
+            assert!(pairs.iter().all(|p| p.is_match && p.a.fragment != p.b.fragment));
+            let (loss, grads) = hardest_gradients(&net, &frags, &pairs, 1.0, None, 0.0);
+            sgd_step(&mut net, &mut vel, &grads, pairs.len(), 0.01, 0.9, 0.0);
+            losses.push(loss / pairs.len() as f64);
+        }
+        let first: f64 = losses[..5].iter().sum::<f64>() / 5.0;
+        let last: f64 = losses[35..].iter().sum::<f64>() / 5.0;
+        assert!(last < 0.8 * first, "loss {first} -> {last}");
     }
 
     #[test]

@@ -20,7 +20,6 @@ use super::verify::{verify, Verification, VerifyParams};
 use super::visibility::FreeSpace;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
 use crate::descriptor::patch::PatchSource;
-use crate::descriptor::tdf::{PatchScratch, PATCH_VOXELS};
 use crate::descriptor::Method;
 use crate::geometry::pose::Pose;
 use crate::geometry::Intrinsics;
@@ -100,13 +99,9 @@ pub fn describe(cloud: &[[f32; 3]], keypoints: Vec<Vector3<f64>>, method: Method
     let t0 = Instant::now();
     let (descriptors, dim) = match method {
         Method::ThreeDMatch => {
-            let mut patches = vec![0f32; keypoints.len() * PATCH_VOXELS];
             let source = PatchSource::new(cloud, &net.patch, net.frame);
-            patches
-                .par_chunks_mut(PATCH_VOXELS)
-                .zip(&keypoints)
-                .for_each_init(PatchScratch::default, |s, (p, k)| source.patch(k, None, s, p));
-            (net.describe(&patches), net.descriptor_dim())
+            let d = net.describe_each(keypoints.len(), |i, s, p| source.patch(&keypoints[i], None, s, p));
+            (d, net.descriptor_dim())
         }
         Method::Fpfh => {
             let idx = FpfhIndex::new(cloud, Vector3::zeros(), HandcraftedParams::default());
