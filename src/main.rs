@@ -913,11 +913,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         println!("{} fpr95 {}", m.method, f);
                     }
                     println!(
-                        "keypoints: {} pairs ({} matches) from {} fragments of {} scenes, seed {}; logs in {}",
+                        "keypoints: {} pairs ({} matches) from {} fragments of {} scenes and {} fragment sets, seed {}; logs in {}",
                         r.pairs,
                         r.matches,
                         r.fragments,
                         r.scenes.len(),
+                        r.fragment_sets.len(),
                         r.seed,
                         b.out.display()
                     );
