@@ -1,4 +1,6 @@
-# Self-supervised training of the shipped 3DMatch model (matchfuse train).
+# The previous, synthetic-only 3DMatch model (matchfuse train): the paper's
+# layout at width 0.125, 1 cm TDF on dense input; kept for comparison with
+# the shipped model of configs/train-real.yaml (README, "The 3DMatch descriptor").
 # Correspondences are mined on the fly from fragments of the training
 # scenes fused with their ground-truth poses (never the test scenes).
 scenes:

@@ -46,10 +46,7 @@ use std::path::{Path, PathBuf};
 
 /// Overlap above which a verified pair is reported (the 3DMatch paper's rule).
 pub const REPORT_OVERLAP: f64 = 0.3;
-/// A mutual match is correct within this distance under the truth (FMR's τ1).
-pub const FMR_DISTANCE_M: f64 = 0.10;
-/// A pair is a feature-match hit when this share of its matches is correct (τ2).
-pub const FMR_INLIER_RATIO: f64 = 0.05;
+pub use crate::descriptor::metric::{FMR_DISTANCE_M, FMR_INLIER_RATIO};
 
 /// The ground truth of one protocol for one scene.
 #[derive(Debug, Clone)]

@@ -14,7 +14,7 @@ use crate::bench::benchmark::FMR_DISTANCE_M;
 use crate::descriptor::lrf::{FrameIndex, PatchFrame};
 use crate::descriptor::tdf::{Occupancy, PatchScratch, PATCH_VOXELS};
 use crate::nn::Network;
-use crate::registration::matching::{mutual_matches, nearest};
+use crate::descriptor::matching::{mutual_matches, nearest};
 use crate::registration::pair::sample_keypoints;
 use nalgebra::Vector3;
 use rayon::prelude::*;

@@ -2,7 +2,14 @@
 //! false-positive rate at 95 % recall, computed exactly so: 1001 thresholds
 //! `t = k · 1.05 · max(d) / 1000`, a pair predicted a match when `d < t`,
 //! and the mean FPR over the thresholds whose recall lies strictly between
-//! 0.949 and 0.951.
+//! 0.949 and 0.951. And the thresholds of feature-match recall.
+
+/// A mutual match is correct within this distance under the truth
+/// (feature-match recall's τ1, 3DSmoothNet's protocol).
+pub const FMR_DISTANCE_M: f64 = 0.10;
+/// A fragment pair is a feature-match hit when this share of its mutual
+/// matches is correct (τ2).
+pub const FMR_INLIER_RATIO: f64 = 0.05;
 
 /// FPR at 95 % recall of distances `d` against labels (true = match).
 /// `None` when no threshold lands in the recall window or a class is empty.

@@ -551,7 +551,7 @@ impl Validation {
             .iter()
             .map(|&(i, j)| feature_match_inlier_ratio(net, &self.frags[i], &self.frags[j], VALIDATION_KEYPOINTS, seed))
             .collect();
-        let fmr = ratios.iter().filter(|&&r| r >= crate::bench::benchmark::FMR_INLIER_RATIO).count() as f64 / ratios.len() as f64;
+        let fmr = ratios.iter().filter(|&&r| r >= crate::descriptor::metric::FMR_INLIER_RATIO).count() as f64 / ratios.len() as f64;
         (fpr, Some((fmr, ratios.iter().sum::<f64>() / ratios.len() as f64)))
     }
 }
@@ -586,8 +586,8 @@ fn overlapping_pairs(frags: &[Fragment], min_overlap: f64, count: usize) -> Vec<
 /// neighbours in descriptor space; the share of those within
 /// `FMR_DISTANCE_M` of each other under the true alignment.
 pub fn feature_match_inlier_ratio(net: &Network, a: &Fragment, b: &Fragment, keypoints: usize, seed: u64) -> f64 {
-    use crate::registration::matching::{mutual_matches, nearest};
-    use crate::registration::pair::sample_keypoints;
+    use crate::descriptor::matching::{mutual_matches, nearest};
+    use crate::descriptor::sample_keypoints;
     let describe = |f: &Fragment, s: u64| {
         let kps = sample_keypoints(&f.cloud, keypoints, s);
         let d = net.describe_each(kps.len(), |i, sc, p| f.patch(&kps[i], None, sc, p));
@@ -598,7 +598,7 @@ pub fn feature_match_inlier_ratio(net: &Network, a: &Fragment, b: &Fragment, key
     let m = mutual_matches(&nearest(&da, &db, net.descriptor_dim()), None);
     let good = m
         .iter()
-        .filter(|&&(i, j)| (a.to_world(&ka[i]) - b.to_world(&kb[j])).norm() <= crate::bench::benchmark::FMR_DISTANCE_M)
+        .filter(|&&(i, j)| (a.to_world(&ka[i]) - b.to_world(&kb[j])).norm() <= crate::descriptor::metric::FMR_DISTANCE_M)
         .count();
     good as f64 / m.len().max(1) as f64
 }

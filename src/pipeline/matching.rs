@@ -14,7 +14,7 @@
 
 use super::features::FragmentFeatures;
 use crate::config::pipeline::{MatchingConfig, MatchingMode};
-use crate::registration::matching::{mutual_matches, nearest};
+use crate::descriptor::matching::{mutual_matches, nearest};
 use crate::registration::pair::Surface;
 use crate::registration::ransac::{ransac, RansacParams, RigidEstimator};
 use crate::registration::verify::{Verification, VerifyParams};

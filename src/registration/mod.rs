@@ -3,7 +3,6 @@
 pub mod consensus;
 pub mod eval;
 pub mod groundtruth;
-pub mod matching;
 pub mod pair;
 pub mod ransac;
 pub mod verify;

@@ -14,7 +14,7 @@
 //! O(trials · matches); ICP O(iterations · points · log points).
 
 use super::consensus::{consensus_with_report, ConsensusParams};
-use super::matching::{mutual_matches, nearest};
+use crate::descriptor::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
 use super::verify::{verify, Verification, VerifyParams};
 use super::visibility::FreeSpace;
@@ -24,7 +24,6 @@ use crate::descriptor::Method;
 use crate::geometry::pose::Pose;
 use crate::geometry::Intrinsics;
 use crate::nn::Network;
-use crate::util::rng::Rng;
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
 use rayon::prelude::*;
@@ -38,18 +37,7 @@ pub struct Features {
     pub seconds: f64,
 }
 
-/// `count` random surface points of `cloud` (seeded, without repetition).
-pub fn sample_keypoints(cloud: &[[f32; 3]], count: usize, seed: u64) -> Vec<Vector3<f64>> {
-    let mut rng = Rng::new(seed);
-    let n = cloud.len();
-    let mut idx: Vec<usize> = (0..n).collect();
-    let k = count.min(n);
-    for i in 0..k {
-        let j = i + rng.below(n - i);
-        idx.swap(i, j);
-    }
-    idx[..k].iter().map(|&i| Vector3::new(cloud[i][0] as f64, cloud[i][1] as f64, cloud[i][2] as f64)).collect()
-}
+pub use crate::descriptor::sample_keypoints;
 
 /// How keypoints are chosen on a fragment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -6,7 +6,7 @@
 //! dominant orientation (36-bin histogram peaks ≥ 80 % of the maximum), and
 //! 4×4×8 = 128-d descriptors with trilinear binning, clamped at 0.2 and
 //! L2-normalised. Matching is GEMM distances with the ratio test
-//! ([`crate::registration::matching`]); keypoints are lifted to 3-D with the
+//! ([`crate::descriptor::matching`]); keypoints are lifted to 3-D with the
 //! frame's depth, rejecting invalid depth and depth edges.
 //!
 //! Cost: O(pixels · octave_layers) for the scale space (separable blurs,
@@ -635,7 +635,7 @@ pub fn match_features(a: &SiftFeatures, b: &SiftFeatures, ratio: f32, mutual: bo
     if a.keypoints.is_empty() || b.keypoints.is_empty() {
         return Vec::new();
     }
-    let nn = crate::registration::matching::nearest(&a.descriptors, &b.descriptors, DESCRIPTOR_DIM);
+    let nn = crate::descriptor::matching::nearest(&a.descriptors, &b.descriptors, DESCRIPTOR_DIM);
     nn.a_to_b
         .iter()
         .enumerate()
