@@ -179,7 +179,7 @@ impl PatchScratch {
 /// axis, so every distance ≤ T is exact and every other one is > T: the
 /// TDF equals the exact transform's (test `patch_equals_crop_of_dense_grid`).
 /// Each pass only computes what the next reads (the central 30 columns,
-/// then the central 30 rows): about 5× cheaper than the full transform.
+/// then the central 30 rows): 5 000 patches took 1.14 s instead of 3.34 s.
 pub(crate) fn finish_window(scratch: &mut PatchScratch, out: &mut [f32]) {
     const T: usize = TRUNC_VOXELS;
     const M: usize = TRUNC_VOXELS; // window margin = truncation

@@ -147,10 +147,11 @@ pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, o
 }
 
 /// The first layer (one input channel) as a direct convolution: for each
-/// tap, the output row gains the tap's weight vector times each input
-/// value, skipping zeros (most of a TDF patch, beyond the truncation). A
-/// GEMM with K = 27 spends more on im2col and packing than on arithmetic:
-/// this is ~4× faster at 8 output channels.
+/// output row and channel, the row's 32 accumulators stay in registers
+/// over the 27 taps. A GEMM with K = 27 spends more on im2col and packing
+/// than on arithmetic: this is 2× faster at 8 output channels (0.31
+/// against 0.63 ms a patch). Returns false, writing nothing, for other
+/// than 8, 16 or 32 channels or rows wider than 32 (the GEMM serves those).
 fn conv_forward_single_channel(conv: &Conv3, input: &[f32], d: usize, out: &mut [f32], relu: bool) -> bool {
     if conv_out(d) > 32 {
         return false;
@@ -363,7 +364,7 @@ fn pool_slab_any(input: &[f32], d: usize, c: usize, z: usize, out: &mut [f32], a
 }
 
 /// `pool_slab_any` for `C` channels known at compile time (branch-free
-/// lane-wise selects, ~4× faster at 8 channels).
+/// lane-wise selects: the forward of 5 000 patches fell from 2.40 to 1.90 s).
 fn pool_slab_of<const C: usize>(input: &[f32], d: usize, z: usize, out: &mut [f32], arg: &mut [u32]) {
     let o = d / 2;
     for y in 0..o {

@@ -18,7 +18,8 @@
 //!   30      28      14      12        6       4          2        1
 //! ```
 //!
-//! 25× fewer multiply-adds than the paper's at width 0.125. One patch's forward runs single-threaded (`Par::Seq`
+//! 13.4 M multiply-adds a patch, 4× fewer than the paper's layout at width
+//! 0.125 (54 M). One patch's forward runs single-threaded (`Par::Seq`
 //! GEMMs); batches are parallel across patches (rayon), which beat batching
 //! patches into one GEMM on this machine (CRATES.md).
 
