@@ -963,18 +963,25 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
                 if let Some(v) = downsample {
                     if !(v.is_finite() && v > 0.0) {
-                        return Err(matchfuse::Error::Usage(format!("--downsample {v}: expected a voxel size > 0 (metres)")).into());
+                        return Err(matchfuse::Error::Usage(format!(
+                            "--downsample {v}: expected a voxel size > 0 (metres)"
+                        ))
+                        .into());
                     }
                 }
                 let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
                 let points = matchfuse::registration::pair::read_cloud(&cloud)?;
                 let kps = matchfuse::registration::pair::sample_keypoints(&points, keypoints, seed);
-                let mut runs_p: Vec<bd::DescribeProfile> = (0..runs).map(|_| bd::profile(&points, &kps, &net).0).collect();
+                let mut runs_p: Vec<bd::DescribeProfile> =
+                    (0..runs).map(|_| bd::profile(&points, &kps, &net).0).collect();
                 runs_p.sort_by(|a, b| a.describe_s.total_cmp(&b.describe_s));
                 let median = runs_p[runs_p.len() / 2].clone();
                 let check = downsample.map(|v| bd::density_check(&points, v, keypoints, seed, &net));
                 if json {
-                    println!("{}", serde_json::json!({"cloud": cloud, "threads": rayon::current_num_threads(), "runs": runs, "median": median, "density_check": check}));
+                    println!(
+                        "{}",
+                        serde_json::json!({"cloud": cloud, "threads": rayon::current_num_threads(), "runs": runs, "median": median, "density_check": check})
+                    );
                 } else {
                     let p = &median;
                     println!(

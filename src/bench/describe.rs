@@ -10,11 +10,10 @@
 //! mutual matches within `FMR_DISTANCE_M` says whether a dense fragment and
 //! its downsample give the same descriptors.
 
-use crate::bench::benchmark::FMR_DISTANCE_M;
 use crate::descriptor::lrf::{FrameIndex, PatchFrame};
+use crate::descriptor::metric::{mutual_inlier_ratio, FMR_DISTANCE_M};
 use crate::descriptor::tdf::{Occupancy, PatchScratch, PATCH_VOXELS};
 use crate::nn::Network;
-use crate::descriptor::matching::{mutual_matches, nearest};
 use crate::registration::pair::sample_keypoints;
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -66,10 +65,8 @@ pub fn profile(cloud: &[[f32; 3]], keypoints: &[Vector3<f64>], net: &Network) ->
             let idx = FrameIndex::new(&pts, net.patch.voxel_m);
             let index_s = t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let frames: Vec<_> = keypoints
-                .par_iter()
-                .map_init(Vec::new, |s, k| idx.frame(k, &Vector3::zeros(), s).rotation)
-                .collect();
+            let frames: Vec<_> =
+                keypoints.par_iter().map_init(Vec::new, |s, k| idx.frame(k, &Vector3::zeros(), s).rotation).collect();
             let frames_s = t.elapsed().as_secs_f64();
             let t = Instant::now();
             patches
@@ -94,7 +91,12 @@ pub fn profile(cloud: &[[f32; 3]], keypoints: &[Vector3<f64>], net: &Network) ->
         total_s: t0.elapsed().as_secs_f64(),
         describe_s: {
             let t = Instant::now();
-            let f = crate::registration::pair::describe(cloud, keypoints.to_vec(), crate::descriptor::Method::ThreeDMatch, net);
+            let f = crate::registration::pair::describe(
+                cloud,
+                keypoints.to_vec(),
+                crate::descriptor::Method::ThreeDMatch,
+                net,
+            );
             debug_assert_eq!(f.descriptors, desc);
             t.elapsed().as_secs_f64()
         },
@@ -133,14 +135,13 @@ pub fn density_check(cloud: &[[f32; 3]], voxel: f64, count: usize, seed: u64, ne
     let kb = sample_keypoints(&down, count, seed ^ 0x5eed);
     let (_, da) = profile(cloud, &ka, net);
     let (_, db) = profile(&down, &kb, net);
-    let m = mutual_matches(&nearest(&da, &db, net.descriptor_dim()), None);
-    let good = m.iter().filter(|&&(i, j)| (ka[i] - kb[j]).norm() <= FMR_DISTANCE_M).count();
-    let inlier_ratio = good as f64 / m.len().max(1) as f64;
+    let near = |i: usize, j: usize| (ka[i] - kb[j]).norm() <= FMR_DISTANCE_M;
+    let (mutual_matches, inlier_ratio) = mutual_inlier_ratio(&da, &db, net.descriptor_dim(), near);
     DensityCheck {
         voxel_m: voxel,
         downsampled_points: down.len(),
-        mutual_matches: m.len(),
+        mutual_matches,
         inlier_ratio,
-        feature_match: inlier_ratio >= crate::bench::benchmark::FMR_INLIER_RATIO,
+        feature_match: inlier_ratio >= crate::descriptor::metric::FMR_INLIER_RATIO,
     }
 }

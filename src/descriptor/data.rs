@@ -90,7 +90,13 @@ impl Fragment {
     /// `frame`. `spin` turns a local-frame patch about its normal, by at
     /// most `spin.1` radians where the frame is upright and by any angle
     /// elsewhere (training augmentation; see `lrf`).
-    pub fn patch(&self, center: &Vector3<f64>, augment: Option<(&mut Rng, f64)>, s: &mut PatchScratch, out: &mut [f32]) {
+    pub fn patch(
+        &self,
+        center: &Vector3<f64>,
+        augment: Option<(&mut Rng, f64)>,
+        s: &mut PatchScratch,
+        out: &mut [f32],
+    ) {
         self.patches.patch(center, augment, s, out)
     }
 
@@ -222,7 +228,9 @@ pub fn load_fragment_set(dir: &Path, plan: &PatchPlan) -> Result<Vec<Fragment>> 
     for e in entries {
         let e = e.map_err(|e| Error::io(dir, e))?;
         let name = e.file_name().to_string_lossy().to_string();
-        if let Some(k) = name.strip_prefix("cloud_bin_").and_then(|n| n.strip_suffix(".ply")).and_then(|k| k.parse().ok()) {
+        if let Some(k) =
+            name.strip_prefix("cloud_bin_").and_then(|n| n.strip_suffix(".ply")).and_then(|k| k.parse().ok())
+        {
             ks.push(k);
         }
     }
@@ -235,7 +243,16 @@ pub fn load_fragment_set(dir: &Path, plan: &PatchPlan) -> Result<Vec<Fragment>> 
             let ply = dir.join(format!("cloud_bin_{k}.ply"));
             let info = dir.join(format!("cloud_bin_{k}.info.txt"));
             let pose = read_info_pose(&info)?;
-            Fragment::new(&scene, k, read_points(&ply)?, pose, vec![Pose::identity()], Intrinsics::KINECT_V1, plan, &ply)
+            Fragment::new(
+                &scene,
+                k,
+                read_points(&ply)?,
+                pose,
+                vec![Pose::identity()],
+                Intrinsics::KINECT_V1,
+                plan,
+                &ply,
+            )
         })
         .collect()
 }
@@ -251,9 +268,9 @@ pub fn read_info_pose(path: &Path) -> Result<Pose> {
     let mut v = Vec::with_capacity(16);
     for (n, line) in lines.enumerate() {
         for tok in line.split_whitespace() {
-            let x: f64 = tok
-                .parse()
-                .map_err(|_| Error::input(path, format!("line {}: `{tok}` is not a number (expected the 4×4 pose)", n + 2)))?;
+            let x: f64 = tok.parse().map_err(|_| {
+                Error::input(path, format!("line {}: `{tok}` is not a number (expected the 4×4 pose)", n + 2))
+            })?;
             v.push(x);
         }
     }
@@ -461,12 +478,11 @@ mod tests {
         let cloud: Vec<[f32; 3]> = (0..200)
             .flat_map(|i| (0..200).map(move |j| [(i as f64 * 0.005 + shift) as f32, (j as f64 * 0.005) as f32, 2.0]))
             .collect();
-        let world: Vec<[f32; 3]> = cloud.iter().map(|p| [(p[0] as f64 - shift) as f32, p[1], p[2]]).collect();
-        let _ = world;
         // One camera, at world (camera_x, 0.5, 0).
         let cameras = vec![pose.inverse() * Pose::translation(camera_x, 0.5, 0.0)];
         let plan = PatchPlan { spec: PatchSpec::default(), frame: PatchFrame::Local };
-        Fragment::new("plane", index, cloud, pose, cameras, Intrinsics::KINECT_V1, &plan, Path::new("plane.ply")).unwrap()
+        Fragment::new("plane", index, cloud, pose, cameras, Intrinsics::KINECT_V1, &plan, Path::new("plane.ply"))
+            .unwrap()
     }
 
     #[test]

@@ -11,6 +11,15 @@ pub const FMR_DISTANCE_M: f64 = 0.10;
 /// matches is correct (τ2).
 pub const FMR_INLIER_RATIO: f64 = 0.05;
 
+/// The mutual nearest neighbours of descriptors `da` and `db` (rows of
+/// `dim`) and the share of them that `correct(i, j)` accepts (0 without
+/// matches): a fragment pair's feature-match inlier ratio.
+pub fn mutual_inlier_ratio(da: &[f32], db: &[f32], dim: usize, correct: impl Fn(usize, usize) -> bool) -> (usize, f64) {
+    let m = super::matching::mutual_matches(&super::matching::nearest(da, db, dim), None);
+    let good = m.iter().filter(|&&(i, j)| correct(i, j)).count();
+    (m.len(), good as f64 / m.len().max(1) as f64)
+}
+
 /// FPR at 95 % recall of distances `d` against labels (true = match).
 /// `None` when no threshold lands in the recall window or a class is empty.
 pub fn fpr_at_95(d: &[f64], is_match: &[bool]) -> Option<f64> {

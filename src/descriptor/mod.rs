@@ -43,7 +43,10 @@ pub fn sample_keypoints(cloud: &[[f32; 3]], count: usize, seed: u64) -> Vec<nalg
         let j = i + rng.below(n - i);
         idx.swap(i, j);
     }
-    idx[..k].iter().map(|&i| nalgebra::Vector3::new(cloud[i][0] as f64, cloud[i][1] as f64, cloud[i][2] as f64)).collect()
+    idx[..k]
+        .iter()
+        .map(|&i| nalgebra::Vector3::new(cloud[i][0] as f64, cloud[i][1] as f64, cloud[i][2] as f64))
+        .collect()
 }
 
 /// Parse a comma-split method list (command-line `--methods`).

@@ -179,9 +179,10 @@ fn single_channel<const C: usize>(conv: &Conv3, input: &[f32], d: usize, out: &m
     const W: usize = 32;
     let o = conv_out(d);
     debug_assert!(o <= W);
-    // The input with room for the padded lanes' reads past its end.
-    let mut padded = vec![0f32; input.len() + W];
-    padded[..input.len()].copy_from_slice(input);
+    // Lanes past a row's 28 outputs read on into the next row (discarded);
+    // only the volume's last rows would read past its end: those taps read
+    // a zero-padded copy instead.
+    let mut tail;
     let mut acc = [[0f32; W]; C];
     // Tap t's weights for every channel: `conv.w[t·C + c]`.
     let w: &[f32] = &conv.w[..TAPS * C];
@@ -196,7 +197,14 @@ fn single_channel<const C: usize>(conv: &Conv3, input: &[f32], d: usize, out: &m
             for (c, a) in acc.iter_mut().enumerate() {
                 let mut r = [conv.b[c]; W];
                 for (t, &s0) in srcs.iter().enumerate() {
-                    let src: &[f32; W] = padded[s0..s0 + W].try_into().expect("32 values");
+                    let src: &[f32; W] = match input.get(s0..s0 + W) {
+                        Some(full) => full.try_into().expect("32 values"),
+                        None => {
+                            tail = [0.0; W];
+                            tail[..input.len() - s0].copy_from_slice(&input[s0..]);
+                            &tail
+                        }
+                    };
                     let wc = w[t * C + c];
                     for l in 0..W {
                         r[l] += wc * src[l];

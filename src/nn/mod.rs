@@ -629,7 +629,8 @@ mod tests {
         // A header whose layers do not reach 1³ is refused, naming the file.
         let mut bad = weights::to_bytes(&compact);
         let h = u32::from_le_bytes(bad[8..12].try_into().unwrap()) as usize;
-        let json = String::from_utf8(bad[12..12 + h].to_vec()).unwrap().replace("\"pools\":[0,1,3]", "\"pools\":[0,1,2]");
+        let json =
+            String::from_utf8(bad[12..12 + h].to_vec()).unwrap().replace("\"pools\":[0,1,3]", "\"pools\":[0,1,2]");
         bad.splice(12..12 + h, json.into_bytes());
         let e = weights::from_bytes(&bad, std::path::Path::new("c.mfnet")).unwrap_err().to_string();
         assert!(e.contains("c.mfnet") && e.contains("pools"), "{e}");

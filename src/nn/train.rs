@@ -354,11 +354,15 @@ fn hardest_gradients(
     let world: Vec<(usize, nalgebra::Vector3<f64>)> =
         pairs.iter().map(|p| (p.a.fragment, frags[p.a.fragment].to_world(&p.a.center))).collect();
     let far = |i: usize, j: usize| {
-        frags[world[i].0].scene != frags[world[j].0].scene
-            || (world[i].1 - world[j].1).norm() >= NONMATCH_DISTANCE_M
+        frags[world[i].0].scene != frags[world[j].0].scene || (world[i].1 - world[j].1).norm() >= NONMATCH_DISTANCE_M
     };
     let d = |x: usize, y: usize| -> f32 {
-        desc[x * dim..(x + 1) * dim].iter().zip(&desc[y * dim..(y + 1) * dim]).map(|(a, b)| (a - b) * (a - b)).sum::<f32>().sqrt()
+        desc[x * dim..(x + 1) * dim]
+            .iter()
+            .zip(&desc[y * dim..(y + 1) * dim])
+            .map(|(a, b)| (a - b) * (a - b))
+            .sum::<f32>()
+            .sqrt()
     };
     // Pass 2: loss and ∂L/∂descriptor of every patch.
     let mut grad = vec![0f32; 2 * n * dim];
@@ -373,7 +377,10 @@ fn hardest_gradients(
         }
         // a_i against the other pairs' b, and b_i against their a.
         for (x, side) in [(a, 1usize), (b, 0usize)] {
-            let Some(y) = (0..n).filter(|&j| j != i && far(i, j)).map(|j| 2 * j + side).min_by(|&p, &q| d(x, p).total_cmp(&d(x, q)))
+            let Some(y) = (0..n)
+                .filter(|&j| j != i && far(i, j))
+                .map(|j| 2 * j + side)
+                .min_by(|&p, &q| d(x, p).total_cmp(&d(x, q)))
             else {
                 continue;
             };
@@ -551,7 +558,8 @@ impl Validation {
             .iter()
             .map(|&(i, j)| feature_match_inlier_ratio(net, &self.frags[i], &self.frags[j], VALIDATION_KEYPOINTS, seed))
             .collect();
-        let fmr = ratios.iter().filter(|&&r| r >= crate::descriptor::metric::FMR_INLIER_RATIO).count() as f64 / ratios.len() as f64;
+        let fmr = ratios.iter().filter(|&&r| r >= crate::descriptor::metric::FMR_INLIER_RATIO).count() as f64
+            / ratios.len() as f64;
         (fpr, Some((fmr, ratios.iter().sum::<f64>() / ratios.len() as f64)))
     }
 }
@@ -572,7 +580,11 @@ fn overlapping_pairs(frags: &[Fragment], min_overlap: f64, count: usize) -> Vec<
             let pts: Vec<&[f32; 3]> = a.cloud.iter().step_by(step).collect();
             let hit = pts
                 .iter()
-                .filter(|p| frags[j].partner(&a.to_world(&nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))).is_some())
+                .filter(|p| {
+                    frags[j]
+                        .partner(&a.to_world(&nalgebra::Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)))
+                        .is_some()
+                })
                 .count();
             hit as f64 >= min_overlap * pts.len() as f64
         })
@@ -586,7 +598,7 @@ fn overlapping_pairs(frags: &[Fragment], min_overlap: f64, count: usize) -> Vec<
 /// neighbours in descriptor space; the share of those within
 /// `FMR_DISTANCE_M` of each other under the true alignment.
 pub fn feature_match_inlier_ratio(net: &Network, a: &Fragment, b: &Fragment, keypoints: usize, seed: u64) -> f64 {
-    use crate::descriptor::matching::{mutual_matches, nearest};
+    use crate::descriptor::metric::{mutual_inlier_ratio, FMR_DISTANCE_M};
     use crate::descriptor::sample_keypoints;
     let describe = |f: &Fragment, s: u64| {
         let kps = sample_keypoints(&f.cloud, keypoints, s);
@@ -595,12 +607,8 @@ pub fn feature_match_inlier_ratio(net: &Network, a: &Fragment, b: &Fragment, key
     };
     let (ka, da) = describe(a, seed ^ a.index as u64);
     let (kb, db) = describe(b, seed ^ (b.index as u64).wrapping_mul(7919));
-    let m = mutual_matches(&nearest(&da, &db, net.descriptor_dim()), None);
-    let good = m
-        .iter()
-        .filter(|&&(i, j)| (a.to_world(&ka[i]) - b.to_world(&kb[j])).norm() <= crate::descriptor::metric::FMR_DISTANCE_M)
-        .count();
-    good as f64 / m.len().max(1) as f64
+    let near = |i: usize, j: usize| (a.to_world(&ka[i]) - b.to_world(&kb[j])).norm() <= FMR_DISTANCE_M;
+    mutual_inlier_ratio(&da, &db, net.descriptor_dim(), near).1
 }
 
 /// Run (or resume) training.
@@ -635,7 +643,8 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     let (mut net, mut vel, start) = if ckpt.is_file() && vel_path.is_file() {
         let net = weights::load(&ckpt)?;
         let vel = weights::load(&vel_path)?;
-        let shape = |n: &Network| (n.convs.iter().map(|c| c.cout).collect::<Vec<_>>(), n.pools.clone(), n.frame, n.patch);
+        let shape =
+            |n: &Network| (n.convs.iter().map(|c| c.cout).collect::<Vec<_>>(), n.pools.clone(), n.frame, n.patch);
         if shape(&net) != shape(&fresh) {
             return Err(Error::input(
                 &ckpt,
@@ -900,7 +909,8 @@ mod tests {
                 let pose = crate::geometry::Pose::translation(shift, 0.0, 0.0);
                 let cams = vec![crate::geometry::Pose::translation(-1.5 * k as f64, 0.0, 0.0)];
                 let path = PathBuf::from("terrain.ply");
-                Fragment::new("terrain", k, cloud, pose, cams, crate::geometry::Intrinsics::KINECT_V1, plan, &path).unwrap()
+                Fragment::new("terrain", k, cloud, pose, cams, crate::geometry::Intrinsics::KINECT_V1, plan, &path)
+                    .unwrap()
             })
             .collect()
     }

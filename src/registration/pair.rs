@@ -14,11 +14,11 @@
 //! O(trials · matches); ICP O(iterations · points · log points).
 
 use super::consensus::{consensus_with_report, ConsensusParams};
-use crate::descriptor::matching::{mutual_matches, nearest};
 use super::ransac::{ransac, RansacParams, RigidEstimator};
 use super::verify::{verify, Verification, VerifyParams};
 use super::visibility::FreeSpace;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
+use crate::descriptor::matching::{mutual_matches, nearest};
 use crate::descriptor::patch::PatchSource;
 use crate::descriptor::Method;
 use crate::geometry::pose::Pose;
@@ -204,11 +204,15 @@ impl Surface {
         }
         // Every 4th point estimates the fraction to well under a percent.
         let pts: Vec<&Vector3<f64>> = other.points.iter().step_by(4).collect();
-        let (close, sq) = pts
+        // The distances are found in parallel but summed in point order: a
+        // parallel reduction's order follows the thread scheduling, so its
+        // last bits (and a resumed run's report) would vary between runs.
+        let d2: Vec<f64> = pts
             .par_iter()
-            .filter_map(|p| self.nearest_within(&(t * Point3::from(**p)).coords, dist))
-            .map(|(_, d2)| (1usize, d2))
-            .reduce(|| (0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1));
+            .filter_map(|p| self.nearest_within(&(t * Point3::from(**p)).coords, dist).map(|(_, d2)| d2))
+            .collect();
+        let close = d2.len();
+        let sq: f64 = d2.iter().sum();
         (close as f64 / pts.len() as f64, if close > 0 { (sq / close as f64).sqrt() } else { 0.0 })
     }
 }

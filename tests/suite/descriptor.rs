@@ -67,12 +67,12 @@ fn a_real_fragment_set_loads_with_world_poses_that_agree_with_the_benchmark() {
     let mut checked = 0;
     for block in lines.chunks(5) {
         let ij: Vec<usize> = block[0].split_whitespace().take(2).map(|v| v.parse().unwrap()).collect();
-        let (Some(a), Some(b)) =
-            (frags.iter().find(|f| f.index == ij[0]), frags.iter().find(|f| f.index == ij[1]))
+        let (Some(a), Some(b)) = (frags.iter().find(|f| f.index == ij[0]), frags.iter().find(|f| f.index == ij[1]))
         else {
             continue;
         };
-        let v: Vec<f64> = block[1..].iter().flat_map(|l| l.split_whitespace().map(|x| x.parse::<f64>().unwrap())).collect();
+        let v: Vec<f64> =
+            block[1..].iter().flat_map(|l| l.split_whitespace().map(|x| x.parse::<f64>().unwrap())).collect();
         let want = nalgebra::Matrix4::from_row_slice(&v);
         let got = (a.world_from_fragment.inverse() * b.world_from_fragment).to_homogeneous();
         assert!((got - want).abs().max() < 1e-4, "{ij:?}: {got} vs {want}");
@@ -81,7 +81,11 @@ fn a_real_fragment_set_loads_with_world_poses_that_agree_with_the_benchmark() {
     assert!(checked >= 3, "{checked} pairs checked");
     // 2.5 cm clouds: a point is seen within ~2 cm, and matches can be mined
     // (the fragments' first cameras are up to metres apart).
-    assert!(frags.iter().all(|f| (0.015..0.03).contains(&f.seen_m)), "{:?}", frags.iter().map(|f| f.seen_m).collect::<Vec<_>>());
+    assert!(
+        frags.iter().all(|f| (0.015..0.03).contains(&f.seen_m)),
+        "{:?}",
+        frags.iter().map(|f| f.seen_m).collect::<Vec<_>>()
+    );
     let miner = Miner::new(&frags, 2000, 1, 0.0).unwrap();
     assert!(miner.matchable() > 500, "{} matchable points", miner.matchable());
     for p in miner.pairs(&frags, 200, 2).iter().filter(|p| p.is_match) {
@@ -112,20 +116,28 @@ fn dense_and_downsampled_fragments_give_matching_descriptors() {
     // A real dense fragment (7-Scenes redkitchen, 5 mm points) and its own
     // 2.5 cm voxel downsample on a grid shifted by half a voxel, keypoints
     // drawn independently on each: their mutual matches must land on the
-    // same places. (The previous, density-blind model scored 33.5 % here.)
+    // same places. (The density-blind model of configs/train.yaml scores 33.5 % here.)
     use matchfuse::bench::describe::density_check;
     let net = matchfuse::nn::shipped().unwrap();
     let dense = matchfuse::registration::pair::read_cloud(&data("redkitchen-dense/cloud_bin_0_crop.ply")).unwrap();
     let c = density_check(&dense, 0.025, 500, 3, &net);
     assert!(c.downsampled_points < dense.len() / 10, "{} of {}", c.downsampled_points, dense.len());
     assert!(c.mutual_matches > 100, "{} mutual matches", c.mutual_matches);
-    assert!(c.inlier_ratio >= DENSITY_MIN_INLIER_RATIO, "inlier ratio {:.3} over {} matches", c.inlier_ratio, c.mutual_matches);
+    assert!(
+        c.inlier_ratio >= DENSITY_MIN_INLIER_RATIO,
+        "inlier ratio {:.3} over {} matches",
+        c.inlier_ratio,
+        c.mutual_matches
+    );
 }
 
 #[test]
 fn bench_describe_profiles_a_cloud_and_names_a_bad_one() {
     let cloud = data("redkitchen-dense/cloud_bin_0_crop.ply");
-    let out = matchfuse(&["bench", "describe", cloud.to_str().unwrap(), "--keypoints", "200", "--runs", "1", "--json"], &data("."));
+    let out = matchfuse(
+        &["bench", "describe", cloud.to_str().unwrap(), "--keypoints", "200", "--runs", "1", "--json"],
+        &data("."),
+    );
     assert_eq!(out.code, 0, "{}", out.stderr);
     let v: serde_json::Value = serde_json::from_str(out.stdout.trim()).unwrap();
     let m = &v["median"];
