@@ -254,6 +254,10 @@ enum BenchCommand {
         /// sc2 (second-order spatial compatibility)
         #[arg(long, default_value = "ransac", requires = "benchmark")]
         estimator: String,
+        /// With --benchmark: the matches the estimator sees: mutual (mutual nearest neighbours) or both
+        /// (each keypoint's nearest neighbour, both ways)
+        #[arg(long, default_value = "both", requires = "benchmark")]
+        correspondences: String,
         /// The verifier's free-space limit: the largest share of a fragment's tested points an accepted
         /// alignment may put in the other's free space (calibrated on real scans; clean synthetic depth
         /// allows far less, e.g. 0.01)
@@ -746,6 +750,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 truth_only,
                 max_free_space,
                 estimator,
+                correspondences,
                 out,
                 eval,
                 methods,
@@ -778,6 +783,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         seed,
                         estimator: matchfuse::registration::pair::PairEstimator::parse(&estimator)
                             .ok_or_else(|| Error::Usage(format!("--estimator {estimator}: expected ransac or sc2")))?,
+                        correspondences: matchfuse::registration::pair::Correspondences::parse(&correspondences)
+                            .ok_or_else(|| {
+                                Error::Usage(format!("--correspondences {correspondences}: expected mutual or both"))
+                            })?,
                         camera,
                         verify,
                         all_pairs,

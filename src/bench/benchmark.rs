@@ -257,6 +257,7 @@ pub struct BenchmarkRun<'a> {
     pub keypoints: usize,
     pub seed: u64,
     pub estimator: crate::registration::pair::PairEstimator,
+    pub correspondences: crate::registration::pair::Correspondences,
     /// The sensor of every fragment (`None`: the scene folder's `camera.txt`, else `Intrinsics::KINECT_V1`).
     pub camera: Option<Intrinsics>,
     pub verify: VerifyParams,
@@ -348,7 +349,12 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
         let pb = crate::synth::progress_bar(pairs.len() as u64, &format!("{} pairs", m.name()));
         let mut outcomes = Vec::with_capacity(pairs.len());
         for &(i, j) in &pairs {
-            let params = RegisterParams { seed: run.seed, estimator: run.estimator, verify: run.verify };
+            let params = RegisterParams {
+                seed: run.seed,
+                estimator: run.estimator,
+                correspondences: run.correspondences,
+                verify: run.verify,
+            };
             let r = register(&feats[&i], &feats[&j], &surfaces[&i], &surfaces[&j], &params);
             let gt = truth.get(&(i, j));
             let est = r.transform.to_homogeneous();

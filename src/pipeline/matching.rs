@@ -211,7 +211,7 @@ fn verify(
     sb: &Surface,
     seed: u64,
 ) -> ModalityResult {
-    let e = RigidEstimator { src: pb, dst: pa, edge_similarity: 0.9 };
+    let e = RigidEstimator::new(pb, pa, 0.9);
     let r = ransac(&e, &RansacParams { threshold, seed, ..Default::default() });
     let inliers = r.inliers.len();
     let (model, verification) = match r.model.filter(|_| r.success) {

@@ -1,6 +1,8 @@
 //! Pairwise fragment registration, the paper's pipeline: random keypoints
 //! on each fragment's surface (5000), descriptors (3DMatch, FPFH or spin
-//! images), mutual nearest neighbours by GEMM distances, RANSAC over the
+//! images), nearest neighbours by GEMM distances (the mutual ones are the
+//! reported matches; by default RANSAC sees every keypoint's nearest
+//! neighbour both ways, `Correspondences`), RANSAC over the
 //! matched 3-D positions (3-point samples, 0.05 m, up to 50 000 trials,
 //! confidence 0.99), then point-to-plane ICP refinement of the winner and
 //! the verifier (`verify`: overlap and the free-space check, which rejects
@@ -14,7 +16,7 @@
 //! O(trials · matches); ICP O(iterations · points · log points).
 
 use super::consensus::{consensus_with_report, ConsensusParams};
-use super::ransac::{ransac, RansacParams, RigidEstimator};
+use super::ransac::{ransac, RansacParams, RigidEstimator, MAX_TRIALS};
 use super::verify::{verify, Verification, VerifyParams};
 use super::visibility::FreeSpace;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
@@ -24,6 +26,7 @@ use crate::descriptor::Method;
 use crate::geometry::pose::Pose;
 use crate::geometry::Intrinsics;
 use crate::nn::Network;
+use crate::util::hash::{pack, KeyMap};
 use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use nalgebra::{Isometry3, Matrix6, Point3, Translation3, UnitQuaternion, Vector3, Vector6};
 use rayon::prelude::*;
@@ -116,14 +119,14 @@ pub struct Surface {
     pub view: FreeSpace,
     /// Points by `CELL_M` cell, for bounded nearest-neighbour queries (a
     /// k-d tree's nearest query far from the surface visits most leaves).
-    cells: std::collections::HashMap<(i32, i32, i32), Vec<u32>>,
+    cells: KeyMap<Vec<u32>>,
 }
 
 /// Cell of the bounded-query grid; queries are bounded by this radius.
 const CELL_M: f64 = 0.05;
 
-fn cell_of(p: &Vector3<f64>) -> (i32, i32, i32) {
-    ((p.x / CELL_M).floor() as i32, (p.y / CELL_M).floor() as i32, (p.z / CELL_M).floor() as i32)
+fn cell_of(p: &Vector3<f64>) -> [i32; 3] {
+    [(p.x / CELL_M).floor() as i32, (p.y / CELL_M).floor() as i32, (p.z / CELL_M).floor() as i32]
 }
 
 impl Surface {
@@ -166,9 +169,9 @@ impl Surface {
                 (if n.dot(&(-p)) < 0.0 { -n } else { n }, var)
             })
             .unzip();
-        let mut cells: std::collections::HashMap<(i32, i32, i32), Vec<u32>> = std::collections::HashMap::new();
+        let mut cells: KeyMap<Vec<u32>> = KeyMap::default();
         for (i, p) in points.iter().enumerate() {
-            cells.entry(cell_of(p)).or_default().push(i as u32);
+            cells.entry(pack(cell_of(p))).or_default().push(i as u32);
         }
         let view = FreeSpace::new(&points, point_spacing(&tree, &pts), cameras, intrinsics);
         Surface { points, normals, variation, view, cells }
@@ -182,7 +185,7 @@ impl Surface {
         for dz in -1..=1 {
             for dy in -1..=1 {
                 for dx in -1..=1 {
-                    if let Some(ids) = self.cells.get(&(c.0 + dx, c.1 + dy, c.2 + dz)) {
+                    if let Some(ids) = self.cells.get(&pack([c[0] + dx, c[1] + dy, c[2] + dz])) {
                         for &i in ids {
                             let d2 = (self.points[i as usize] - p).norm_squared();
                             if d2 <= r * r && best.is_none_or(|b| d2 < b.1) {
@@ -316,7 +319,10 @@ pub fn icp(dst: &Surface, src: &Surface, init: Isometry3<f64>, max_dist: f64, it
 pub struct PairResult {
     /// Maps B into A (the identity when RANSAC found nothing).
     pub transform: Isometry3<f64>,
+    /// Mutual matches.
     pub matches: usize,
+    /// Correspondences the estimator saw (`RegisterParams::correspondences`).
+    pub correspondences: usize,
     /// The mutual matches' positions: (in B, in A).
     pub matched: Vec<(Vector3<f64>, Vector3<f64>)>,
     pub inliers: usize,
@@ -342,7 +348,12 @@ impl PairResult {
 /// rejects its best hypothesis.
 const VERIFIED_ALTERNATIVES: usize = 4;
 
-/// How a transform is estimated from the mutual matches.
+/// Trial budget of each runner-up RANSAC: all of them together cost what the
+/// first search did, so a pair whose best hypothesis is rejected costs at
+/// most about twice an accepted one.
+const RUNNER_UP_TRIALS: usize = MAX_TRIALS / VERIFIED_ALTERNATIVES;
+
+/// How a transform is estimated from the matches.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PairEstimator {
@@ -362,17 +373,47 @@ impl PairEstimator {
     }
 }
 
+/// Which descriptor matches the estimator sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Correspondences {
+    /// Mutual nearest neighbours only (the paper's).
+    Mutual,
+    /// Every keypoint's nearest neighbour in the other fragment, both ways
+    /// (the union). On real 2.5 cm FPFH matches this holds about four
+    /// times as many correct correspondences as the mutual set (at about a
+    /// third of its inlier ratio), which finds the true alignment of more
+    /// hard pairs.
+    Both,
+}
+
+impl Correspondences {
+    pub fn parse(s: &str) -> Option<Self> {
+        match s {
+            "mutual" => Some(Self::Mutual),
+            "both" => Some(Self::Both),
+            _ => None,
+        }
+    }
+}
+
 /// How a pair is registered.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RegisterParams {
     pub seed: u64,
     pub estimator: PairEstimator,
+    pub correspondences: Correspondences,
     pub verify: VerifyParams,
 }
 
 impl Default for RegisterParams {
     fn default() -> Self {
-        RegisterParams { seed: 1, estimator: PairEstimator::Ransac, verify: VerifyParams::default() }
+        RegisterParams {
+            seed: 1,
+            estimator: PairEstimator::Ransac,
+            correspondences: Correspondences::Both,
+            verify: VerifyParams::default(),
+        }
     }
 }
 
@@ -380,21 +421,38 @@ impl Default for RegisterParams {
 pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &RegisterParams) -> PairResult {
     let t0 = Instant::now();
     let nn = nearest(&b.descriptors, &a.descriptors, b.dim);
-    let m = mutual_matches(&nn, None);
+    let mutual = mutual_matches(&nn, None);
+    let m = match p.correspondences {
+        Correspondences::Mutual => mutual.clone(),
+        Correspondences::Both => {
+            let mut both: Vec<(usize, usize)> = nn.a_to_b.iter().enumerate().map(|(i, x)| (i, x.0)).collect();
+            both.extend(nn.b_to_a.iter().enumerate().map(|(j, &i)| (i, j)));
+            both.retain(|&(i, j)| i != usize::MAX && j != usize::MAX);
+            both.sort_unstable();
+            both.dedup();
+            both
+        }
+    };
     let matching_seconds = t0.elapsed().as_secs_f64();
     let src: Vec<Vector3<f64>> = m.iter().map(|&(i, _)| b.keypoints[i]).collect();
     let dst: Vec<Vector3<f64>> = m.iter().map(|&(_, j)| a.keypoints[j]).collect();
     let (r, alternatives) = match p.estimator {
         PairEstimator::Ransac => {
-            let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
+            let e = RigidEstimator::new(&src, &dst, 0.9);
             (ransac(&e, &RansacParams { seed: p.seed, ..Default::default() }), Vec::new())
         }
         PairEstimator::Consensus => {
             // The most distinctive matches first (the estimator keeps a bounded number).
             let mut order: Vec<usize> = (0..m.len()).collect();
+            // A match found only from A's side has no second best of its
+            // own here: it ranks as the least distinctive.
             let ratio = |k: usize| {
-                let (_, d1, d2) = nn.a_to_b[m[k].0];
-                d1 / d2.max(f32::MIN_POSITIVE)
+                let (j, d1, d2) = nn.a_to_b[m[k].0];
+                if j == m[k].1 {
+                    d1 / d2.max(f32::MIN_POSITIVE)
+                } else {
+                    1.0
+                }
             };
             order.sort_by(|&x, &y| ratio(x).total_cmp(&ratio(y)).then(x.cmp(&y)));
             let s: Vec<Vector3<f64>> = order.iter().map(|&k| src[k]).collect();
@@ -438,10 +496,12 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &Regi
         }
     };
     let verify_seconds = t1.elapsed().as_secs_f64() - (ransac_seconds - r.seconds);
-    let matched: Vec<(Vector3<f64>, Vector3<f64>)> = src.into_iter().zip(dst).collect();
+    let matched: Vec<(Vector3<f64>, Vector3<f64>)> =
+        mutual.iter().map(|&(i, j)| (b.keypoints[i], a.keypoints[j])).collect();
     PairResult {
         transform,
-        matches: m.len(),
+        matches: mutual.len(),
+        correspondences: m.len(),
         matched,
         inliers,
         trials: r.trials,
@@ -468,8 +528,15 @@ fn sequential_ransac(
     let mut seconds = 0.0;
     for round in 0..VERIFIED_ALTERNATIVES {
         let (s, d): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = left.iter().map(|&i| (src[i], dst[i])).unzip();
-        let e = RigidEstimator { src: &s, dst: &d, edge_similarity: 0.9 };
-        let r = ransac(&e, &RansacParams { seed: seed.wrapping_add(1 + round as u64), ..Default::default() });
+        let e = RigidEstimator::new(&s, &d, 0.9);
+        let r = ransac(
+            &e,
+            &RansacParams {
+                seed: seed.wrapping_add(1 + round as u64),
+                max_trials: RUNNER_UP_TRIALS,
+                ..Default::default()
+            },
+        );
         seconds += r.seconds;
         let Some(model) = r.model.filter(|_| r.success) else { break };
         let (t, v) = judge(model);
@@ -594,6 +661,14 @@ mod tests {
         assert!(r.verification.inlier_rmse_m < 0.005, "{:?}", r.verification);
         let e = pose_error(&r, &truth, &sb);
         assert!(e.rms_m < 0.01 && e.rotation_rad < 0.01 && e.translation_m < 0.01, "{e:?}");
+        // Mutual matches only: a subset of both ways' nearest neighbours,
+        // the same alignment; the reported matches are the mutual ones either way.
+        let mutual = RegisterParams { correspondences: Correspondences::Mutual, ..Default::default() };
+        let rb = register(&fa, &fb, &sa, &sb, &mutual);
+        assert!(rb.registered() && rb.matches == r.matches && rb.correspondences == rb.matches, "{rb:?}");
+        assert!(r.correspondences > r.matches, "{r:?}");
+        let eb = rb.transform.inverse() * truth;
+        assert!(eb.translation.vector.norm() < 0.01 && eb.rotation.angle() < 0.01, "{eb:?}");
         let off = Isometry3::from_parts(Translation3::new(0.1, 0.0, 0.0), UnitQuaternion::identity()) * truth;
         let shifted = PairResult { transform: off, ..r.clone() };
         assert!((pose_error(&shifted, &truth, &sb).rms_m - 0.1).abs() < 1e-9);

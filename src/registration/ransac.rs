@@ -49,10 +49,13 @@ pub struct RansacParams {
     pub min_inliers: usize,
 }
 
+/// 3DMatch's trial budget.
+pub const MAX_TRIALS: usize = 50_000;
+
 impl Default for RansacParams {
     /// 3DMatch's registration settings: 0.05 m, 50 000 trials, 0.99.
     fn default() -> Self {
-        RansacParams { threshold: 0.05, max_trials: 50_000, confidence: 0.99, seed: 1, min_inliers: 3 }
+        RansacParams { threshold: 0.05, max_trials: MAX_TRIALS, confidence: 0.99, seed: 1, min_inliers: 3 }
     }
 }
 
@@ -205,11 +208,35 @@ pub fn kabsch(src: &[Vector3<f64>], dst: &[Vector3<f64>]) -> Option<Isometry3<f6
 
 /// Rigid registration from 3-D correspondences `src[i] ↔ dst[i]`.
 pub struct RigidEstimator<'a> {
-    pub src: &'a [Vector3<f64>],
-    pub dst: &'a [Vector3<f64>],
+    src: &'a [Vector3<f64>],
+    dst: &'a [Vector3<f64>],
     /// Edge-length pre-check: every pair of sample points must have
     /// `min(l_src, l_dst) ≥ similarity · max(l_src, l_dst)` (Open3D: 0.9).
-    pub edge_similarity: f64,
+    edge_similarity: f64,
+    /// The correspondences as f32 columns (source x, y, z, destination
+    /// x, y, z), centred on the destination's mean: scoring a hypothesis is
+    /// one vectorised pass over them (8 lanes with AVX2), which is what
+    /// RANSAC spends its time on when it sees thousands of matches.
+    columns: [Vec<f32>; 6],
+    centre: Vector3<f64>,
+}
+
+impl<'a> RigidEstimator<'a> {
+    pub fn new(src: &'a [Vector3<f64>], dst: &'a [Vector3<f64>], edge_similarity: f64) -> Self {
+        assert_eq!(src.len(), dst.len(), "one destination per source point");
+        let centre =
+            if dst.is_empty() { Vector3::zeros() } else { dst.iter().sum::<Vector3<f64>>() / dst.len() as f64 };
+        let column = |pts: &[Vector3<f64>], axis: usize, c: f64| pts.iter().map(|p| (p[axis] - c) as f32).collect();
+        let columns = [
+            column(src, 0, centre.x),
+            column(src, 1, centre.y),
+            column(src, 2, centre.z),
+            column(dst, 0, centre.x),
+            column(dst, 1, centre.y),
+            column(dst, 2, centre.z),
+        ];
+        RigidEstimator { src, dst, edge_similarity, columns, centre }
+    }
 }
 
 impl Estimator for RigidEstimator<'_> {
@@ -223,12 +250,19 @@ impl Estimator for RigidEstimator<'_> {
         3
     }
 
+    /// On the f32 columns: most draws fail this test, so it runs far more
+    /// often than a hypothesis is scored.
     fn extend_ok(&self, s: &[usize]) -> bool {
         let Some((&last, before)) = s.split_last() else { return true };
-        let sim2 = self.edge_similarity * self.edge_similarity;
+        let sim2 = (self.edge_similarity * self.edge_similarity) as f32;
+        let [sx, sy, sz, dx, dy, dz] = &self.columns;
+        let len2 = |x: &[f32], y: &[f32], z: &[f32], a: usize, b: usize| {
+            let (u, v, w) = (x[a] - x[b], y[a] - y[b], z[a] - z[b]);
+            u * u + v * v + w * w
+        };
         before.iter().all(|&a| {
-            let ls = (self.src[a] - self.src[last]).norm_squared();
-            let ld = (self.dst[a] - self.dst[last]).norm_squared();
+            let ls = len2(sx, sy, sz, a, last);
+            let ld = len2(dx, dy, dz, a, last);
             ls.min(ld) >= sim2 * ls.max(ld)
         })
     }
@@ -245,19 +279,24 @@ impl Estimator for RigidEstimator<'_> {
         }
     }
 
-    /// The rotation as a matrix applied to each pair: no quaternion
-    /// rotation and no stored residual per point.
+    /// In the centred f32 columns: with both clouds shifted by the same
+    /// `c`, `R·s + t − d` is `R·(s − c) + (t + R·c − c) − (d − c)`.
     fn count_inliers(&self, m: &Isometry3<f64>, thr2: f64, _scratch: &mut [f64]) -> usize {
         let r = m.rotation.to_rotation_matrix().into_inner();
-        let t = m.translation.vector;
-        self.src
-            .iter()
-            .zip(self.dst)
-            .filter(|(s, d)| {
-                let e = r * *s + t - *d;
-                e.norm_squared() <= thr2
-            })
-            .count()
+        let t = m.translation.vector + r * self.centre - self.centre;
+        let r: [f32; 9] = std::array::from_fn(|k| r[(k / 3, k % 3)] as f32);
+        let (tx, ty, tz) = (t.x as f32, t.y as f32, t.z as f32);
+        let thr2 = thr2 as f32;
+        let [sx, sy, sz, dx, dy, dz] = &self.columns;
+        let mut count = 0u32;
+        for k in 0..sx.len() {
+            let (x, y, z) = (sx[k], sy[k], sz[k]);
+            let ex = r[0] * x + r[1] * y + r[2] * z + tx - dx[k];
+            let ey = r[3] * x + r[4] * y + r[5] * z + ty - dy[k];
+            let ez = r[6] * x + r[7] * y + r[8] * z + tz - dz[k];
+            count += (ex * ex + ey * ey + ez * ez <= thr2) as u32;
+        }
+        count as usize
     }
 }
 
@@ -310,7 +349,7 @@ mod tests {
             Isometry3::from_parts(Translation3::new(0.3, -0.2, 1.1), UnitQuaternion::from_euler_angles(0.3, -0.5, 1.2));
         // 70 % outliers.
         let (src, dst) = correspondences(3, &truth, 1000, [1.0, 1.0], [2.0, 2.0], |i| i % 10 >= 7);
-        let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
+        let e = RigidEstimator::new(&src, &dst, 0.9);
         let r = ransac(&e, &RansacParams::default());
         assert!(r.success);
         let m = r.model.unwrap();
@@ -322,8 +361,39 @@ mod tests {
         let again = ransac(&e, &RansacParams::default());
         assert_eq!(again.inliers, r.inliers);
         // Too few points: a counted failure, not a panic.
-        let e2 = RigidEstimator { src: &src[..2], dst: &dst[..2], edge_similarity: 0.9 };
+        let e2 = RigidEstimator::new(&src[..2], &dst[..2], 0.9);
         assert!(!ransac(&e2, &RansacParams::default()).success);
+    }
+
+    #[test]
+    fn the_vectorised_count_agrees_with_the_residuals() {
+        // Far from the origin (as world coordinates are), so the centring
+        // of the f32 columns matters.
+        let truth = Isometry3::from_parts(
+            Translation3::new(40.0, -25.0, 3.0),
+            UnitQuaternion::from_euler_angles(0.1, 0.2, 2.5),
+        );
+        let (mut src, dst) = correspondences(9, &truth, 3000, [1.5, 1.5], [1.5, 1.5], |i| i % 3 == 0);
+        let shift = Vector3::new(100.0, 50.0, -20.0);
+        src.iter_mut().for_each(|s| *s += shift);
+        let model = truth * Translation3::from(-shift);
+        let e = RigidEstimator::new(&src, &dst, 0.9);
+        let mut res = vec![0.0; src.len()];
+        for thr in [0.005f64, 0.02, 0.05, 0.5] {
+            e.residuals2(&model, &mut res);
+            // Residuals within 1e-6 of the threshold may fall either way in f32.
+            let sure = res.iter().filter(|&&r| r <= thr * thr - 1e-6).count();
+            let maybe = res.iter().filter(|&&r| r <= thr * thr + 1e-6).count();
+            let fast = e.count_inliers(&model, thr * thr, &mut res);
+            assert!((sure..=maybe).contains(&fast), "threshold {thr}: {fast} not in {sure}..={maybe}");
+        }
+        assert!(e.count_inliers(&model, 0.05 * 0.05, &mut res) >= 990, "the 1 000 inliers (5 mm noise) are found");
+        // The pre-check on the f32 columns: a rigid triple passes, a stretched one fails.
+        let (a, b, c) = (0usize, 3usize, 6usize);
+        assert!(e.extend_ok(&[a, b, c]));
+        let mut stretched = dst.clone();
+        stretched[b] = dst[a] + (dst[b] - dst[a]) * 1.5;
+        assert!(!RigidEstimator::new(&src, &stretched, 0.9).extend_ok(&[a, b]));
     }
 
     #[test]
@@ -336,7 +406,7 @@ mod tests {
         let truth =
             Isometry3::from_parts(Translation3::new(-0.4, 0.1, 0.6), UnitQuaternion::from_euler_angles(-0.2, 0.4, 0.9));
         let (src, dst) = correspondences(5, &truth, 2000, [2.0, 1.0], [2.5, 1.5], |i| i % 100 == 0);
-        let e = RigidEstimator { src: &src, dst: &dst, edge_similarity: 0.9 };
+        let e = RigidEstimator::new(&src, &dst, 0.9);
         let r = ransac(&e, &RansacParams::default());
         assert!(r.success && r.trials <= 50_000);
         let err = r.model.unwrap().inverse() * truth;

@@ -8,14 +8,13 @@
 //! Integration is parallel over blocks (rayon); a memory budget turns
 //! unbounded growth into a clear error.
 
-pub mod hash;
 pub mod marching_cubes;
 pub mod points;
 pub mod raycast;
 
 use crate::error::{Error, Result};
 use crate::geometry::{Intrinsics, Pose};
-use hash::{pack, unpack, KeyMap};
+use crate::util::hash::{pack, unpack, KeyMap};
 use nalgebra::{Point3, Vector3};
 use rayon::prelude::*;
 

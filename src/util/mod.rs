@@ -1,6 +1,8 @@
-//! Small shared helpers: atomic file output, seeded randomness, timing.
+//! Small shared helpers: atomic file output, a fast hasher for integer
+//! cell keys, seeded randomness, timing.
 
 pub mod atomic;
+pub mod hash;
 pub mod rng;
 
 /// `MATCHFUSE_PROFILE` is set: print per-frame timings to stderr. Read once.

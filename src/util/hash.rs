@@ -1,4 +1,5 @@
-//! A fast hasher for integer block keys (std's SipHash is DoS-resistant and
+//! A fast hasher for integer cell keys (TSDF blocks, the registration
+//! surfaces' query grid) (std's SipHash is DoS-resistant and
 //! several times slower; keys here are not attacker-controlled).
 
 use std::hash::{BuildHasherDefault, Hasher};
@@ -30,7 +31,7 @@ impl Hasher for KeyHasher {
 pub type BuildKeyHasher = BuildHasherDefault<KeyHasher>;
 pub type KeyMap<V> = std::collections::HashMap<u64, V, BuildKeyHasher>;
 
-/// Pack a block coordinate (each in ±2^20) into one u64.
+/// Pack a cell coordinate (each in ±2^20) into one u64.
 #[inline]
 pub fn pack(b: [i32; 3]) -> u64 {
     let f = |v: i32| ((v + (1 << 20)) as u64) & 0x1F_FFFF;
