@@ -136,7 +136,7 @@ enum Command {
         /// PLY file (ASCII or binary little-endian)
         file: PathBuf,
     },
-    /// Register two fragment clouds (B onto A): keypoints, descriptors, mutual matches, RANSAC, ICP
+    /// Register two fragment clouds (B onto A): keypoints, descriptors, matches, RANSAC, ICP, the verifier
     Register {
         /// Fragment A (PLY point cloud, e.g. cloud_bin_0.ply)
         a: PathBuf,
@@ -170,6 +170,10 @@ enum Command {
         /// camera.txt beside each cloud, else the narrowest common sensor, 585,585,320,240,640,480)
         #[arg(long)]
         camera: Option<String>,
+        /// The matches RANSAC sees: both (each keypoint's nearest neighbour, both ways) or mutual
+        /// (mutual nearest neighbours only, the paper's)
+        #[arg(long, default_value = "both")]
+        correspondences: String,
     },
     /// Train the 3DMatch descriptor network (self-supervised, from training scenes' fragments)
     Train {
@@ -254,8 +258,8 @@ enum BenchCommand {
         /// sc2 (second-order spatial compatibility)
         #[arg(long, default_value = "ransac", requires = "benchmark")]
         estimator: String,
-        /// With --benchmark: the matches the estimator sees: mutual (mutual nearest neighbours) or both
-        /// (each keypoint's nearest neighbour, both ways)
+        /// With --benchmark: the matches RANSAC sees: both (each keypoint's nearest neighbour, both
+        /// ways) or mutual (mutual nearest neighbours only, the paper's)
         #[arg(long, default_value = "both", requires = "benchmark")]
         correspondences: String,
         /// The verifier's free-space limit: the largest share of a fragment's tested points an accepted
@@ -633,7 +637,20 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             });
             println!("{v}");
         }
-        Command::Register { a, b, descriptor, keypoints, seed, weights, out, truth, pair: ab, sampling, camera } => {
+        Command::Register {
+            a,
+            b,
+            descriptor,
+            keypoints,
+            seed,
+            weights,
+            out,
+            truth,
+            pair: ab,
+            sampling,
+            camera,
+            correspondences,
+        } => {
             use matchfuse::registration::pair;
             let method = matchfuse::descriptor::Method::parse(&descriptor)
                 .ok_or_else(|| Error::Usage(format!("--descriptor {descriptor}: expected 3dmatch, fpfh or spin")))?;
@@ -671,7 +688,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let (sa, sb) = (pair::Surface::of_file(&ca, &a, camera)?, pair::Surface::of_file(&cb, &b, camera)?);
             let fa = pair::describe(&ca, pair::keypoints(&ca, &sa, keypoints, sampling, seed), method, &net);
             let fb = pair::describe(&cb, pair::keypoints(&cb, &sb, keypoints, sampling, seed + 1), method, &net);
-            let params = pair::RegisterParams { seed, ..Default::default() };
+            let correspondences = pair::Correspondences::parse(&correspondences)
+                .ok_or_else(|| Error::Usage(format!("--correspondences {correspondences}: expected both or mutual")))?;
+            let params = pair::RegisterParams { seed, correspondences, ..Default::default() };
             let verify_params = params.verify;
             let r = pair::register(&fa, &fb, &sa, &sb, &params);
             let m = r.transform.to_homogeneous();
@@ -683,7 +702,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 matchfuse::io::trajectory::write_log(w, &[entry]).map_err(|e| Error::io(&out, e))
             })?;
             println!(
-                "register {} ({} keypoints each): {}; {} mutual matches ({:.3} s), {} inliers after {} RANSAC trials ({:.3} s), overlap {:.1}% (inlier RMSE {:.2} cm), {:.1}% in free space ({:.3} s); describe {:.2} + {:.2} s, {:.2} s in all -> {}",
+                "register {} ({} keypoints each): {}; {} mutual matches, {} correspondences ({:.3} s), {} inliers after {} RANSAC trials ({:.3} s), overlap {:.1}% (inlier RMSE {:.2} cm), {:.1}% in free space ({:.3} s); describe {:.2} + {:.2} s, {:.2} s in all -> {}",
                 method.name(),
                 keypoints,
                 match r.verification.verdict {
@@ -692,6 +711,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     v => format!("REJECTED ({})", v.reason()),
                 },
                 r.matches,
+                r.correspondences,
                 r.matching_seconds,
                 r.inliers,
                 r.trials,
@@ -785,7 +805,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             .ok_or_else(|| Error::Usage(format!("--estimator {estimator}: expected ransac or sc2")))?,
                         correspondences: matchfuse::registration::pair::Correspondences::parse(&correspondences)
                             .ok_or_else(|| {
-                                Error::Usage(format!("--correspondences {correspondences}: expected mutual or both"))
+                                Error::Usage(format!("--correspondences {correspondences}: expected both or mutual"))
                             })?,
                         camera,
                         verify,

@@ -169,3 +169,38 @@ fn register_reads_a_benchmark_cloud_without_colour_or_normals() {
     assert_eq!(o.code, 2);
     assert!(o.stderr.contains("--camera"), "{}", o.stderr);
 }
+
+/// `(mutual matches, correspondences)` from `register`'s summary line.
+fn match_counts(stdout: &str) -> (usize, usize) {
+    let line = stdout.lines().find(|l| l.starts_with("register ")).expect("summary line");
+    let before = |what: &str| -> usize {
+        let head = line.split(what).next().unwrap();
+        head.rsplit(' ').next().unwrap().parse().unwrap()
+    };
+    (before(" mutual matches"), before(" correspondences"))
+}
+
+#[test]
+fn register_sees_both_ways_correspondences_unless_told_mutual() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (a, b) = (data(&format!("{SCENE}/cloud_bin_24.ply")), data(&format!("{SCENE}/cloud_bin_28.ply")));
+    let run = |extra: &[&str]| {
+        let mut args = vec!["register", a.to_str().unwrap(), b.to_str().unwrap(), "--descriptor", "fpfh"];
+        args.extend_from_slice(extra);
+        matchfuse(&args, tmp.path())
+    };
+    let both = run(&[]);
+    assert_eq!(both.code, 0, "{}", both.stderr);
+    assert!(both.stdout.contains(": registered;"), "{}", both.stdout);
+    let mutual = run(&["--correspondences", "mutual"]);
+    assert_eq!(mutual.code, 0, "{}", mutual.stderr);
+    assert!(mutual.stdout.contains(": registered;"), "{}", mutual.stdout);
+    let ((mb, cb), (mm, cm)) = (match_counts(&both.stdout), match_counts(&mutual.stdout));
+    // The same mutual matches either way; both ways adds the one-sided nearest neighbours.
+    assert_eq!(mb, mm);
+    assert_eq!(cm, mm);
+    assert!(cb > 2 * mb, "{cb} correspondences for {mb} mutual matches");
+    let bad = run(&["--correspondences", "all"]);
+    assert_eq!(bad.code, 2);
+    assert!(bad.stderr.contains("--correspondences all") && bad.stderr.contains("both or mutual"), "{}", bad.stderr);
+}
