@@ -660,6 +660,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
             let camera =
                 camera.as_deref().map(matchfuse::io::camera::parse_camera_flag).transpose().map_err(Error::Usage)?;
+            let sampling = pair::KeypointSampling::parse(&sampling)
+                .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
+            let correspondences = pair::Correspondences::parse(&correspondences)
+                .ok_or_else(|| Error::Usage(format!("--correspondences {correspondences}: expected both or mutual")))?;
             if ab.len() != 2 {
                 return Err(Error::Usage(format!("--pair: expected two indices like 0,1, got {ab:?}")).into());
             }
@@ -683,13 +687,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let t0 = std::time::Instant::now();
             let (ca, cb) = (pair::read_cloud(&a)?, pair::read_cloud(&b)?);
-            let sampling = pair::KeypointSampling::parse(&sampling)
-                .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
             let (sa, sb) = (pair::Surface::of_file(&ca, &a, camera)?, pair::Surface::of_file(&cb, &b, camera)?);
             let fa = pair::describe(&ca, pair::keypoints(&ca, &sa, keypoints, sampling, seed), method, &net);
             let fb = pair::describe(&cb, pair::keypoints(&cb, &sb, keypoints, sampling, seed + 1), method, &net);
-            let correspondences = pair::Correspondences::parse(&correspondences)
-                .ok_or_else(|| Error::Usage(format!("--correspondences {correspondences}: expected both or mutual")))?;
             let params = pair::RegisterParams { seed, correspondences, ..Default::default() };
             let verify_params = params.verify;
             let r = pair::register(&fa, &fb, &sa, &sb, &params);
