@@ -288,8 +288,11 @@ impl Estimator for RigidEstimator<'_> {
         let (tx, ty, tz) = (t.x as f32, t.y as f32, t.z as f32);
         let thr2 = thr2 as f32;
         let [sx, sy, sz, dx, dy, dz] = &self.columns;
+        // Slices of one length: the loop runs without bounds checks.
+        let n = sx.len();
+        let (sy, sz, dx, dy, dz) = (&sy[..n], &sz[..n], &dx[..n], &dy[..n], &dz[..n]);
         let mut count = 0u32;
-        for k in 0..sx.len() {
+        for k in 0..n {
             let (x, y, z) = (sx[k], sy[k], sz[k]);
             let ex = r[0] * x + r[1] * y + r[2] * z + tx - dx[k];
             let ey = r[3] * x + r[4] * y + r[5] * z + ty - dy[k];
