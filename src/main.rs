@@ -1083,7 +1083,23 @@ fn main() {
     let cli = Cli::parse();
     if let Err(e) = run(cli) {
         let code = e.chain().find_map(|c| c.downcast_ref::<Error>()).map(|e| e.exit_code()).unwrap_or(1);
-        eprintln!("error: {}", e.chain().map(|c| c.to_string()).collect::<Vec<_>>().join(": "));
+        eprintln!("error: {}", error_message(&e));
         std::process::exit(code);
     }
+}
+
+/// The error and its causes joined by ": ", leaving out a cause its
+/// predecessor already spells out (an I/O error names its OS cause itself).
+fn error_message(e: &anyhow::Error) -> String {
+    let mut message = String::new();
+    for cause in e.chain().map(|c| c.to_string()) {
+        if message.ends_with(&cause) {
+            continue;
+        }
+        if !message.is_empty() {
+            message.push_str(": ");
+        }
+        message.push_str(&cause);
+    }
+    message
 }

@@ -203,4 +203,9 @@ fn register_sees_both_ways_correspondences_unless_told_mutual() {
     let bad = run(&["--correspondences", "all"]);
     assert_eq!(bad.code, 2);
     assert!(bad.stderr.contains("--correspondences all") && bad.stderr.contains("both or mutual"), "{}", bad.stderr);
+    // A missing cloud: its path and the OS's reason, said once.
+    let missing = matchfuse(&["register", "no-such-a.ply", b.to_str().unwrap()], tmp.path());
+    assert_eq!(missing.code, 2);
+    assert!(missing.stderr.contains("no-such-a.ply"), "{}", missing.stderr);
+    assert_eq!(missing.stderr.matches("os error").count(), 1, "{}", missing.stderr);
 }
