@@ -1000,7 +1000,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 }
                 let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
                 let points = matchfuse::registration::pair::read_cloud(&cloud)?;
-                let kps = matchfuse::registration::pair::sample_keypoints(&points, keypoints, seed);
+                let kps = matchfuse::descriptor::sample_keypoints(&points, keypoints, seed);
                 let mut runs_p: Vec<bd::DescribeProfile> =
                     (0..runs).map(|_| bd::profile(&points, &kps, &net).0).collect();
                 runs_p.sort_by(|a, b| a.describe_s.total_cmp(&b.describe_s));

@@ -12,9 +12,9 @@
 
 use crate::descriptor::lrf::{FrameIndex, PatchFrame};
 use crate::descriptor::metric::{mutual_inlier_ratio, FMR_DISTANCE_M};
+use crate::descriptor::sample_keypoints;
 use crate::descriptor::tdf::{Occupancy, PatchScratch, PATCH_VOXELS};
 use crate::nn::Network;
-use crate::registration::pair::sample_keypoints;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -133,8 +133,10 @@ pub fn density_check(cloud: &[[f32; 3]], voxel: f64, count: usize, seed: u64, ne
     let down = shifted_downsample(cloud, voxel);
     let ka = sample_keypoints(cloud, count, seed);
     let kb = sample_keypoints(&down, count, seed ^ 0x5eed);
-    let (_, da) = profile(cloud, &ka, net);
-    let (_, db) = profile(&down, &kb, net);
+    let describe = |c: &[[f32; 3]], k: &[Vector3<f64>]| {
+        crate::registration::pair::describe(c, k.to_vec(), crate::descriptor::Method::ThreeDMatch, net).descriptors
+    };
+    let (da, db) = (describe(cloud, &ka), describe(&down, &kb));
     let near = |i: usize, j: usize| (ka[i] - kb[j]).norm() <= FMR_DISTANCE_M;
     let (mutual_matches, inlier_ratio) = mutual_inlier_ratio(&da, &db, net.descriptor_dim(), near);
     DensityCheck {

@@ -13,7 +13,7 @@
 
 use super::lrf::PatchFrame;
 use super::patch::{PatchSource, PatchSpec};
-use super::tdf::{Occupancy, PatchScratch};
+use super::tdf::Occupancy;
 use crate::config::pipeline::FragmentPoses;
 use crate::config::{Scene, Source};
 use crate::error::{Error, Result};
@@ -84,20 +84,6 @@ impl Fragment {
 
     pub fn to_fragment(&self, w: &Vector3<f64>) -> Vector3<f64> {
         (self.world_from_fragment.inverse() * Point3::from(*w)).coords
-    }
-
-    /// The TDF patch at `center` (fragment coordinates) oriented by
-    /// `frame`. `spin` turns a local-frame patch about its normal, by at
-    /// most `spin.1` radians where the frame is upright and by any angle
-    /// elsewhere (training augmentation; see `lrf`).
-    pub fn patch(
-        &self,
-        center: &Vector3<f64>,
-        augment: Option<(&mut Rng, f64)>,
-        s: &mut PatchScratch,
-        out: &mut [f32],
-    ) {
-        self.patches.patch(center, augment, s, out)
     }
 
     /// Whether world point `w` lies on this fragment's surface: its nearest

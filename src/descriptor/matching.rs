@@ -83,17 +83,35 @@ pub fn nearest(a: &[f32], b: &[f32], d: usize) -> NearestNeighbours {
     NearestNeighbours { a_to_b, b_to_a: col.into_iter().map(|(_, i)| i).collect() }
 }
 
-/// Mutual nearest neighbours `(i in A, j in B)`; with `ratio < 1`, also the
-/// ratio test `d1 < ratio · d2` (on distances, not squares).
-pub fn mutual_matches(nn: &NearestNeighbours, ratio: Option<f32>) -> Vec<(usize, usize)> {
+/// Each row of A's nearest neighbour `(i in A, j in B)`, with `ratio`
+/// also the ratio test `d1 < ratio · d2` (on distances, not squares), with
+/// `mutual` only where it is B's row's nearest neighbour too.
+pub fn nearest_matches(nn: &NearestNeighbours, ratio: Option<f32>, mutual: bool) -> Vec<(usize, usize)> {
     nn.a_to_b
         .iter()
         .enumerate()
         .filter(|(i, (j, d1, d2))| {
-            *j != usize::MAX && nn.b_to_a[*j] == *i && ratio.is_none_or(|r| d1.sqrt() < r * d2.sqrt())
+            *j != usize::MAX && (!mutual || nn.b_to_a[*j] == *i) && ratio.is_none_or(|r| d1.sqrt() < r * d2.sqrt())
         })
         .map(|(i, (j, _, _))| (i, *j))
         .collect()
+}
+
+/// Mutual nearest neighbours `(i in A, j in B)`; with `ratio < 1`, also the
+/// ratio test.
+pub fn mutual_matches(nn: &NearestNeighbours, ratio: Option<f32>) -> Vec<(usize, usize)> {
+    nearest_matches(nn, ratio, true)
+}
+
+/// Every row's nearest neighbour both ways, A's in B and B's in A: their
+/// union `(i in A, j in B)`, sorted, each pair once (the mutual ones are in
+/// both halves).
+pub fn both_ways_matches(nn: &NearestNeighbours) -> Vec<(usize, usize)> {
+    let mut both: Vec<(usize, usize)> = nearest_matches(nn, None, false);
+    both.extend(nn.b_to_a.iter().enumerate().filter(|&(_, &i)| i != usize::MAX).map(|(j, &i)| (i, j)));
+    both.sort_unstable();
+    both.dedup();
+    both
 }
 
 #[cfg(test)]
@@ -130,5 +148,23 @@ mod tests {
         let m2 = mutual_matches(&nearest(&a, &b2, d), Some(0.9));
         assert_eq!(m2.len(), n);
         assert!(m2.iter().all(|&(i, j)| perm[i] == j));
+    }
+
+    #[test]
+    fn both_ways_matches_are_the_union_of_each_sides_nearest_neighbours() {
+        let mut rng = Rng::new(2);
+        let d = 8;
+        let (n, m) = (300, 200);
+        let a: Vec<f32> = (0..n * d).map(|_| rng.normal() as f32).collect();
+        let b: Vec<f32> = (0..m * d).map(|_| rng.normal() as f32).collect();
+        let nn = nearest(&a, &b, d);
+        let both = both_ways_matches(&nn);
+        let mutual = mutual_matches(&nn, None);
+        // A's n pairs and B's m pairs overlap in exactly the mutual ones.
+        assert_eq!(both.len(), n + m - mutual.len());
+        assert!(both.windows(2).all(|w| w[0] < w[1]), "sorted, each once");
+        assert!(mutual.iter().all(|p| both.binary_search(p).is_ok()));
+        assert!((0..n).all(|i| both.binary_search(&(i, nn.a_to_b[i].0)).is_ok()));
+        assert!((0..m).all(|j| both.binary_search(&(nn.b_to_a[j], j)).is_ok()));
     }
 }

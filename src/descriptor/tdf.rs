@@ -182,8 +182,9 @@ impl PatchScratch {
 /// then the central 30 rows): 5 000 patches took 1.14 s instead of 3.34 s.
 pub(crate) fn finish_window(scratch: &mut PatchScratch, out: &mut [f32]) {
     const T: usize = TRUNC_VOXELS;
-    const M: usize = TRUNC_VOXELS; // window margin = truncation
-                                   // Anything beyond the truncation: its square exceeds T².
+    // The window's margin is the truncation.
+    const M: usize = TRUNC_VOXELS;
+    // Anything beyond the truncation: its square exceeds T².
     const CAP: f32 = ((T + 1) * (T + 1)) as f32;
     let f = &mut scratch.f;
     // Pass 1, x: squared 1-D distance to the nearest site on the row, for

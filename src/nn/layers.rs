@@ -430,3 +430,32 @@ pub fn contrastive(a: &[f32], b: &[f32], is_match: bool, margin: f32, grad_a: &m
         0.0
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fixed_channel_pools_equal_the_general_one() {
+        let mut rng = crate::util::rng::Rng::new(4);
+        let d = 6;
+        let o = d / 2;
+        for c in [8usize, 16, 32, 64] {
+            let input: Vec<f32> = (0..d * d * d * c).map(|_| rng.normal() as f32).collect();
+            let slab = o * o * c;
+            for z in 0..o {
+                let (mut out_a, mut arg_a) = (vec![0f32; slab], vec![0u32; slab]);
+                let (mut out_b, mut arg_b) = (vec![0f32; slab], vec![0u32; slab]);
+                pool_slab_any(&input, d, c, z, &mut out_a, &mut arg_a);
+                match c {
+                    8 => pool_slab_of::<8>(&input, d, z, &mut out_b, &mut arg_b),
+                    16 => pool_slab_of::<16>(&input, d, z, &mut out_b, &mut arg_b),
+                    32 => pool_slab_of::<32>(&input, d, z, &mut out_b, &mut arg_b),
+                    _ => pool_slab_of::<64>(&input, d, z, &mut out_b, &mut arg_b),
+                }
+                assert_eq!(out_a, out_b, "{c} channels, slab {z}");
+                assert_eq!(arg_a, arg_b, "{c} channels, slab {z}");
+            }
+        }
+    }
+}

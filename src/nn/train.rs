@@ -274,8 +274,8 @@ pub fn pair_distances(net: &Network, frags: &[Fragment], pairs: &[PairSample]) -
         .map(|p| {
             PAIR.with(|cell| {
                 let (wa, wb, s, pa, pb) = &mut *cell.borrow_mut();
-                frags[p.a.fragment].patch(&p.a.center, None, s, pa);
-                frags[p.b.fragment].patch(&p.b.center, None, s, pb);
+                frags[p.a.fragment].patches.patch(&p.a.center, None, s, pa);
+                frags[p.b.fragment].patches.patch(&p.b.center, None, s, pb);
                 net.forward(pa, wa);
                 net.forward(pb, wb);
                 wa.output().iter().zip(wb.output()).map(|(x, y)| ((x - y) * (x - y)) as f64).sum::<f64>().sqrt()
@@ -313,14 +313,14 @@ fn fill_pair(
 ) {
     match augment {
         None => {
-            frags[p.a.fragment].patch(&p.a.center, None, s, pa);
-            frags[p.b.fragment].patch(&p.b.center, None, s, pb);
+            frags[p.a.fragment].patches.patch(&p.a.center, None, s, pa);
+            frags[p.b.fragment].patches.patch(&p.b.center, None, s, pb);
         }
         Some((seed, i)) => {
             let mut rng = crate::util::rng::Rng::substream(seed, i);
             let max = spin_deg.to_radians();
-            frags[p.a.fragment].patch(&p.a.center, Some((&mut rng, max)), s, pa);
-            frags[p.b.fragment].patch(&p.b.center, Some((&mut rng, max)), s, pb);
+            frags[p.a.fragment].patches.patch(&p.a.center, Some((&mut rng, max)), s, pa);
+            frags[p.b.fragment].patches.patch(&p.b.center, Some((&mut rng, max)), s, pb);
         }
     }
 }
@@ -602,7 +602,7 @@ pub fn feature_match_inlier_ratio(net: &Network, a: &Fragment, b: &Fragment, key
     use crate::descriptor::sample_keypoints;
     let describe = |f: &Fragment, s: u64| {
         let kps = sample_keypoints(&f.cloud, keypoints, s);
-        let d = net.describe_each(kps.len(), |i, sc, p| f.patch(&kps[i], None, sc, p));
+        let d = net.describe_each(kps.len(), |i, sc, p| f.patches.patch(&kps[i], None, sc, p));
         (kps, d)
     };
     let (ka, da) = describe(a, seed ^ a.index as u64);

@@ -20,7 +20,7 @@ use super::ransac::{ransac, RansacParams, RigidEstimator, MAX_TRIALS};
 use super::verify::{verify, Verification, VerifyParams};
 use super::visibility::FreeSpace;
 use crate::descriptor::handcrafted::{voxel_downsample, FpfhIndex, HandcraftedParams, SpinIndex};
-use crate::descriptor::matching::{mutual_matches, nearest};
+use crate::descriptor::matching::{both_ways_matches, mutual_matches, nearest};
 use crate::descriptor::patch::PatchSource;
 use crate::descriptor::Method;
 use crate::geometry::pose::Pose;
@@ -422,17 +422,8 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &Regi
     let t0 = Instant::now();
     let nn = nearest(&b.descriptors, &a.descriptors, b.dim);
     let mutual = mutual_matches(&nn, None);
-    let m = match p.correspondences {
-        Correspondences::Mutual => mutual.clone(),
-        Correspondences::Both => {
-            let mut both: Vec<(usize, usize)> = nn.a_to_b.iter().enumerate().map(|(i, x)| (i, x.0)).collect();
-            both.extend(nn.b_to_a.iter().enumerate().map(|(j, &i)| (i, j)));
-            both.retain(|&(i, j)| i != usize::MAX && j != usize::MAX);
-            both.sort_unstable();
-            both.dedup();
-            both
-        }
-    };
+    let both = (p.correspondences == Correspondences::Both).then(|| both_ways_matches(&nn));
+    let m: &[(usize, usize)] = both.as_deref().unwrap_or(&mutual);
     let matching_seconds = t0.elapsed().as_secs_f64();
     let src: Vec<Vector3<f64>> = m.iter().map(|&(i, _)| b.keypoints[i]).collect();
     let dst: Vec<Vector3<f64>> = m.iter().map(|&(_, j)| a.keypoints[j]).collect();

@@ -636,14 +636,7 @@ pub fn match_features(a: &SiftFeatures, b: &SiftFeatures, ratio: f32, mutual: bo
         return Vec::new();
     }
     let nn = crate::descriptor::matching::nearest(&a.descriptors, &b.descriptors, DESCRIPTOR_DIM);
-    nn.a_to_b
-        .iter()
-        .enumerate()
-        .filter(|(i, (j, d1, d2))| {
-            *j != usize::MAX && d1.sqrt() < ratio * d2.sqrt() && (!mutual || nn.b_to_a[*j] == *i)
-        })
-        .map(|(i, (j, _, _))| (i, *j))
-        .collect()
+    crate::descriptor::matching::nearest_matches(&nn, Some(ratio), mutual)
 }
 
 /// The 3-D point (camera frame) of each keypoint from the depth image

@@ -1,6 +1,6 @@
-//! A fast hasher for integer cell keys (TSDF blocks, the registration
-//! surfaces' query grid) (std's SipHash is DoS-resistant and
-//! several times slower; keys here are not attacker-controlled).
+//! A fast hasher for integer cell keys: TSDF blocks, the registration
+//! surfaces' query grid. std's SipHash is DoS-resistant and several times
+//! slower; keys here are not attacker-controlled.
 
 use std::hash::{BuildHasherDefault, Hasher};
 

@@ -59,23 +59,17 @@ fn a_real_fragment_set_loads_with_world_poses_that_agree_with_the_benchmark() {
     let frags = load_fragment_set(&real_set(), &plan_of(&net)).unwrap();
     assert_eq!(frags.iter().map(|f| f.index).collect::<Vec<_>>(), vec![10, 16, 24, 27, 28]);
     // gt.log holds inv(T_i)·T_j for its pairs.
-    let gt = std::fs::read_to_string(data(
+    let gt = matchfuse::io::trajectory::read_log(&data(
         "3dmatch-bench/3dmatch-benchmark-gt/sun3d-hotel_umd-maryland_hotel3-evaluation/gt.log",
     ))
     .unwrap();
-    let lines: Vec<&str> = gt.lines().collect();
     let mut checked = 0;
-    for block in lines.chunks(5) {
-        let ij: Vec<usize> = block[0].split_whitespace().take(2).map(|v| v.parse().unwrap()).collect();
-        let (Some(a), Some(b)) = (frags.iter().find(|f| f.index == ij[0]), frags.iter().find(|f| f.index == ij[1]))
-        else {
+    for e in &gt {
+        let (Some(a), Some(b)) = (frags.iter().find(|f| f.index == e.i), frags.iter().find(|f| f.index == e.j)) else {
             continue;
         };
-        let v: Vec<f64> =
-            block[1..].iter().flat_map(|l| l.split_whitespace().map(|x| x.parse::<f64>().unwrap())).collect();
-        let want = nalgebra::Matrix4::from_row_slice(&v);
         let got = (a.world_from_fragment.inverse() * b.world_from_fragment).to_homogeneous();
-        assert!((got - want).abs().max() < 1e-4, "{ij:?}: {got} vs {want}");
+        assert!((got - e.matrix).abs().max() < 1e-4, "{} {}: {got} vs {}", e.i, e.j, e.matrix);
         checked += 1;
     }
     assert!(checked >= 3, "{checked} pairs checked");
