@@ -16,6 +16,7 @@
 //! 6·poses system (its fill depends on the pose graph, not on landmarks).
 
 pub mod init;
+pub mod linegraph;
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;

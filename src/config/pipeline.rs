@@ -208,6 +208,13 @@ pub struct BaConfig {
     pub odometry_points: usize,
     /// Weight of an odometry link against a pair edge (weight 1) in the global initialisation's L1 averaging. Default 2.
     pub odometry_init_weight: f64,
+    /// Before BA, optimise the pose graph of odometry links and pair edges with a line process (Choi et al. 2015)
+    /// and switch off the pair edges no cycle supports. Default true.
+    pub line_process: bool,
+    /// RMS displacement of a pair edge's points (metres) at which its line-process weight falls to the prune
+    /// threshold 1/4, at least; the scale used is the larger of this and three times the pair edges' median
+    /// residual. Default 0.05.
+    pub line_process_scale_m: f64,
 }
 
 impl Default for BaConfig {
@@ -223,6 +230,8 @@ impl Default for BaConfig {
             odometry_sigma_m: 0.005,
             odometry_points: 20,
             odometry_init_weight: 2.0,
+            line_process: true,
+            line_process_scale_m: 0.05,
         }
     }
 }
@@ -420,6 +429,7 @@ impl PipelineConfig {
             c.positive("odometry_sigma_m", b.odometry_sigma_m);
             c.at_least("odometry_points", b.odometry_points, 3);
             c.positive("odometry_init_weight", b.odometry_init_weight);
+            c.positive("line_process_scale_m", b.line_process_scale_m);
         });
         c.section("global", |c| {
             let g = &self.global;

@@ -18,13 +18,15 @@ use serde::Serialize;
 pub struct TrajectoryError {
     pub frames: usize,
     pub ate_rmse_m: f64,
+    pub ate_median_m: f64,
     pub ate_max_m: f64,
     pub rpe_trans_m: f64,
     pub rpe_rot_deg: f64,
 }
 
-/// Compare estimated and true world_from_camera poses of the same frames.
-pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError> {
+/// The rigid transform that best maps the estimated camera positions onto
+/// the true ones (least squares over the frames; the ATE's alignment).
+pub fn trajectory_alignment(est: &[Pose], truth: &[Pose]) -> Option<nalgebra::Isometry3<f64>> {
     if est.len() != truth.len() || est.len() < 2 {
         return None;
     }
@@ -33,12 +35,23 @@ pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError>
     // A degenerate estimate (fewer than three distinct positions, e.g. every
     // frame but the first failed to track) has no unique rotation: align the
     // centroids only.
-    let align = kabsch(&a, &b).unwrap_or_else(|| {
+    Some(kabsch(&a, &b).unwrap_or_else(|| {
         let c = |v: &[Vector3<f64>]| v.iter().sum::<Vector3<f64>>() / v.len() as f64;
         nalgebra::Isometry3::from_parts((c(&b) - c(&a)).into(), nalgebra::UnitQuaternion::identity())
-    });
-    let errs: Vec<f64> =
-        a.iter().zip(&b).map(|(x, y)| (align * nalgebra::Point3::from(*x)).coords - y).map(|d| d.norm()).collect();
+    }))
+}
+
+/// Compare estimated and true world_from_camera poses of the same frames.
+pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError> {
+    let align = trajectory_alignment(est, truth)?;
+    let errs: Vec<f64> = est
+        .iter()
+        .zip(truth)
+        .map(|(x, y)| (align * nalgebra::Point3::from(x.translation.vector)).coords - y.translation.vector)
+        .map(|d| d.norm())
+        .collect();
+    let mut sorted = errs.clone();
+    sorted.sort_by(f64::total_cmp);
     let ate = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
     let (mut t2, mut r2) = (0.0, 0.0);
     for i in 1..est.len() {
@@ -52,6 +65,7 @@ pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError>
     Some(TrajectoryError {
         frames: est.len(),
         ate_rmse_m: ate,
+        ate_median_m: sorted[sorted.len() / 2],
         ate_max_m: errs.iter().cloned().fold(0.0, f64::max),
         rpe_trans_m: (t2 / m).sqrt(),
         rpe_rot_deg: (r2 / m).sqrt(),

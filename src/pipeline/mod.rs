@@ -34,7 +34,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Bumped when a stage's output format or algorithm changes.
-const VERSION: &str = "matchfuse-stages-5";
+const VERSION: &str = "matchfuse-stages-6";
 
 /// FNV-1a over the parts, as hex.
 pub fn stage_key(parts: &[&str]) -> String {
@@ -389,8 +389,8 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                 loaded.iter().map(|(g, c)| optimise::FragmentObs { sources: [g.as_ref(), c.as_ref()] }).collect();
             let (poses, rep) = optimise::optimise(&frags, &records, &bases, &links, &p.ba).map_err(Error::Internal)?;
             // The problem itself, for tools/bench_ba.
-            let problem = optimise::final_problem(&frags, &records, &bases, &links, &p.ba, &rep.rejected)
-                .map_err(Error::Internal)?;
+            let problem =
+                optimise::final_problem(&frags, &records, &bases, &links, &p.ba, &rep).map_err(Error::Internal)?;
             let params =
                 crate::ba::BaParams { kernel: p.ba.kernel, kernel_scale: p.ba.kernel_scale, ..Default::default() };
             let bp = result_dir.join("ba_problem.txt");
@@ -415,6 +415,15 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             write_file(&opt_path, |w| write_log(w, &trajectory_to_log(&poses)).map_err(|e| Error::io(&opt_path, e)))?;
             write_bytes(&result_dir.join("ba.json"), serde_json::to_string_pretty(&v).expect("json").as_bytes())?;
             rcache.mark("ba", &key_ba, &v)?;
+            if let Some(l) = &rep.line_process {
+                let off: Vec<String> = l.switched_off.iter().map(|e| format!("({}, {})", e.a, e.b)).collect();
+                eprintln!(
+                    "line process: {} of {} pair edges switched off{}",
+                    off.len(),
+                    l.pair_edges,
+                    if off.is_empty() { String::new() } else { format!(": {}", off.join(" ")) }
+                );
+            }
             if let Some(r) = rep.rounds.last() {
                 eprintln!(
                         "ba: {} poses, {} landmarks, {} observations; cost {:.4e} -> {:.4e} in {} iterations ({}), {} edges rejected",
@@ -482,6 +491,18 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         let est = read_mesh_file(&mesh_path)?;
         let seen = SeenTest::new(&ds, &frames, 10)?;
         evaluate::mesh_error(&est, &truth_mesh, 0.02, |p| seen.seen(p))
+    } else if let Some(truth) = truth.as_ref() {
+        // Real data: the reference is the mesh fused the same way from the
+        // dataset's poses, ours moved onto it by the trajectory's alignment.
+        let align = evaluate::trajectory_alignment(&frame_poses, truth).expect("poses of the same frames");
+        let (vol, _, _) = fuse_global(scene, &ds, &frames, truth, "reference mesh")?;
+        let reference = crate::tsdf::marching_cubes::extract(&vol);
+        let mut est = read_mesh_file(&mesh_path)?;
+        for v in &mut est.vertices {
+            let q = align * nalgebra::Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+            *v = [q.x as f32, q.y as f32, q.z as f32];
+        }
+        evaluate::mesh_error(&est, &reference, 0.02, |_| true)
     } else {
         None
     };
@@ -491,16 +512,20 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         "mesh",
         serde_json::json!({
             "path": mesh_path.display().to_string(),
+            "reference": if gt_mesh_path.exists() { "gt_mesh.ply" } else if truth.is_some() { "fused from the dataset's poses" } else { "none" },
             "accuracy_median_m": metrics.mesh_accuracy_median_m,
             "completeness": metrics.mesh_completeness,
             "detail": mesh_err,
         }),
     );
-    let ba_rejected: Vec<[usize; 2]> = ba_section["rejected"]
-        .as_array()
-        .map(|v| v.iter().filter_map(|e| Some([e["a"].as_u64()? as usize, e["b"].as_u64()? as usize])).collect())
-        .unwrap_or_default();
-    let recall = registration_recall(&ds, &frag_dir, n_frag, &records, &ba_rejected)?;
+    let pairs_of = |v: &serde_json::Value| -> Vec<[usize; 2]> {
+        v.as_array()
+            .map(|v| v.iter().filter_map(|e| Some([e["a"].as_u64()? as usize, e["b"].as_u64()? as usize])).collect())
+            .unwrap_or_default()
+    };
+    let ba_rejected = pairs_of(&ba_section["rejected"]);
+    let switched_off = pairs_of(&ba_section["line_process"]["switched_off"]);
+    let recall = registration_recall(&ds, &frag_dir, n_frag, &records, &ba_rejected, &switched_off)?;
     metrics.registration_recall = recall.as_ref().map(|r| r.recall);
     report.section(
         "registration",
@@ -605,8 +630,15 @@ pub struct RecallReport {
     pub wrong: usize,
     /// Those pairs, `[a, b]`.
     pub wrong_pairs: Vec<[usize; 2]>,
-    /// Wrong pairs the bundle adjuster kept (did not reject): these bend the map.
+    /// Wrong pairs kept in the final map (neither switched off by the line
+    /// process nor rejected by BA): these bend the map.
     pub wrong_kept_by_ba: usize,
+    /// Wrong pairs the line process switched off.
+    pub wrong_switched_off: usize,
+    /// Correct verified pairs (≤ 0.2 m RMS from the truth) it switched off.
+    pub correct_switched_off: usize,
+    /// Wrong pairs BA rejected.
+    pub wrong_rejected_by_ba: usize,
 }
 
 /// Registration recall of the verified pairs against the true fragment poses
@@ -618,6 +650,7 @@ fn registration_recall(
     n: usize,
     records: &[PairRecord],
     ba_rejected: &[[usize; 2]],
+    switched_off: &[[usize; 2]],
 ) -> Result<Option<RecallReport>> {
     let Some(truth) = fragment_truth(ds, frag_dir, n)? else { return Ok(None) };
     let grids: Vec<(OverlapGrid, Vec<Vector3<f64>>)> = (0..n)
@@ -648,14 +681,19 @@ fn registration_recall(
         }
     }
     let mut wrong_pairs = Vec::new();
+    let mut correct_switched_off = 0;
     for r in records.iter().filter(|r| r.verified) {
         let t = truth[r.a].inverse() * truth[r.b];
         if rms(&matching::from_array(&r.transform), &t, &grids[r.b].1) > 0.2 {
             wrong += 1;
             wrong_pairs.push([r.a, r.b]);
+        } else if switched_off.contains(&[r.a, r.b]) {
+            correct_switched_off += 1;
         }
     }
-    let wrong_kept_by_ba = wrong_pairs.iter().filter(|p| !ba_rejected.contains(p)).count();
+    let wrong_kept_by_ba = wrong_pairs.iter().filter(|p| !ba_rejected.contains(p) && !switched_off.contains(p)).count();
+    let wrong_switched_off = wrong_pairs.iter().filter(|p| switched_off.contains(p)).count();
+    let wrong_rejected_by_ba = wrong_pairs.iter().filter(|p| ba_rejected.contains(p)).count();
     Ok(Some(RecallReport {
         true_pairs,
         registered,
@@ -663,6 +701,9 @@ fn registration_recall(
         wrong,
         wrong_pairs,
         wrong_kept_by_ba,
+        wrong_switched_off,
+        correct_switched_off,
+        wrong_rejected_by_ba,
     }))
 }
 
@@ -711,13 +752,14 @@ impl SeenTest {
 /// Integrate every frame with its final pose into one TSDF; write the mesh
 /// (binary PLY with colours, and OBJ), a PNG preview, and the trajectory
 /// as `.log` and TUM text.
-fn fuse_and_export(
+/// The global TSDF of every `frame_step`-th frame at its pose, and how many frames it fused.
+fn fuse_global(
     scene: &Scene,
     ds: &Dataset,
     frames: &[usize],
     poses: &[Pose],
-    dir: &Path,
-) -> Result<serde_json::Value> {
+    label: &str,
+) -> Result<(crate::tsdf::TsdfVolume, crate::stages::fuse::FuseStats, usize)> {
     let g = &scene.pipeline.global;
     let mut tsdf_cfg = scene.pipeline.tsdf.clone();
     tsdf_cfg.voxel_size_m = g.voxel_size_m;
@@ -726,9 +768,21 @@ fn fuse_and_export(
     let sel: Vec<usize> = (0..frames.len()).step_by(g.frame_step).collect();
     let f_sel: Vec<usize> = sel.iter().map(|&i| frames[i]).collect();
     let p_sel: Vec<Pose> = sel.iter().map(|&i| poses[i]).collect();
-    let pb = crate::synth::progress_bar(f_sel.len() as u64, "fuse");
+    let pb = crate::synth::progress_bar(f_sel.len() as u64, label);
     let (vol, stats) = crate::stages::fuse::fuse_frames(ds, &f_sel, &p_sel, params, Some(&pb))?;
     pb.finish_and_clear();
+    Ok((vol, stats, f_sel.len()))
+}
+
+fn fuse_and_export(
+    scene: &Scene,
+    ds: &Dataset,
+    frames: &[usize],
+    poses: &[Pose],
+    dir: &Path,
+) -> Result<serde_json::Value> {
+    let g = &scene.pipeline.global;
+    let (vol, stats, fused) = fuse_global(scene, ds, frames, poses, "fuse")?;
     let t = Instant::now();
     let mesh = crate::tsdf::marching_cubes::extract(&vol);
     let mc_seconds = t.elapsed().as_secs_f64();
@@ -748,7 +802,7 @@ fn fuse_and_export(
     let tp = dir.join("trajectory.tum");
     write_file(&tp, |w| write_tum(w, &stamped).map_err(|e| Error::io(&tp, e)))?;
     Ok(serde_json::json!({
-        "frames": f_sel.len(),
+        "frames": fused,
         "voxel_size_m": g.voxel_size_m,
         "truncation_m": g.truncation_m,
         "mesh_vertices": mesh.vertices.len(),

@@ -1,18 +1,23 @@
-//! The optimisation stage: correspondences of the verified pairs merged
-//! into landmark tracks (union-find over features), a global start from
-//! rotation synchronisation and translation averaging (or the odometry
-//! chain), bundle adjustment, and rejection of pair edges that the adjusted
-//! map does not support (worst first, re-solving after each), so a wrong
-//! loop closure cannot bend the map.
+//! The optimisation stage: a global start from rotation synchronisation and
+//! translation averaging (or the odometry chain); a pose graph of the
+//! odometry links and the verified pairs optimised with a line process
+//! ([`crate::ba::linegraph`]), which switches off the pairs that no cycle of
+//! the graph supports; the correspondences of the pairs left merged into
+//! landmark tracks (union-find over features); bundle adjustment, and
+//! rejection of pair edges that the adjusted map does not support (worst
+//! first, re-solving after each), so a wrong loop closure cannot bend the map.
 //!
-//! Cost: union-find O(correspondences · α); init two LPs over the pose
-//! graph; BA per round as in [`crate::ba`]; at most `max_rejections` rounds.
+//! Cost: init two LPs over the pose graph; the line process a dense
+//! 6·fragments system per iteration; union-find O(correspondences · α); BA
+//! per round as in [`crate::ba`]; at most `max_rejections` rounds.
 
 use super::features::FragmentFeatures;
 use super::matching::{from_array, PairRecord};
 use crate::ba::init::{global_poses, InitSummary, RelativeEdge};
+use crate::ba::linegraph::{self, GraphEdge, LineProcessParams};
 use crate::ba::{solve, BaParams, Observation, Problem, Summary};
 use crate::config::pipeline::{BaConfig, BaInit};
+use crate::registration::groundtruth::information;
 use nalgebra::{Isometry3, Point3, Vector3};
 use serde::Serialize;
 use std::collections::HashMap;
@@ -30,11 +35,39 @@ pub struct RejectedEdge {
     pub median_residual_m: f64,
 }
 
+/// A pair edge the line process switched off before BA.
+#[derive(Debug, Clone, Serialize)]
+pub struct SwitchedEdge {
+    pub a: usize,
+    pub b: usize,
+    pub kept: String,
+    /// Its final line-process weight (below the prune threshold).
+    pub line: f64,
+    /// RMS displacement of its points between its transform and the graph's poses (m).
+    pub residual_m: f64,
+}
+
+/// What the line process did.
+#[derive(Debug, Clone, Serialize)]
+pub struct LineProcessReport {
+    /// The settings of the final pass (its scale: the configured floor, or
+    /// three times the pair edges' median residual).
+    pub params: LineProcessParams,
+    pub iterations: usize,
+    /// Pair edges it saw and switched off.
+    pub pair_edges: usize,
+    pub switched_off: Vec<SwitchedEdge>,
+    /// Smallest weight among the pair edges it kept (1 when none).
+    pub min_kept_line: f64,
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct OptimiseReport {
     pub init: String,
     pub init_summary: Option<InitSummary>,
     pub rounds: Vec<Summary>,
+    /// The line process over the pose graph (absent when disabled).
+    pub line_process: Option<LineProcessReport>,
     pub rejected: Vec<RejectedEdge>,
     pub edges: usize,
     pub odometry_edges: usize,
@@ -351,6 +384,12 @@ pub fn optimise(
         ..Default::default()
     };
     let mut active: Vec<&PairRecord> = records.iter().filter(|p| p.verified && !p.correspondences.is_empty()).collect();
+    let line_process = if cfg.line_process {
+        let lp = switch_off(frags, &mut active, odometry, links, cfg)?;
+        Some(lp)
+    } else {
+        None
+    };
     let mut rejected = Vec::new();
     let mut rounds = Vec::new();
     loop {
@@ -379,6 +418,7 @@ pub fn optimise(
                         BaInit::Odometry => "odometry".into(),
                     },
                     init_summary,
+                    line_process,
                     edges: active.len(),
                     odometry_edges: if cfg.odometry { links.iter().filter(|l| l.ok).count() } else { 0 },
                     landmarks: problem.landmarks.len(),
@@ -399,6 +439,99 @@ pub fn optimise(
     }
 }
 
+/// The pair edges' and odometry links' pose graph (from the global start),
+/// optimised with a line process; the pair edges it switches off leave
+/// `active`.
+fn switch_off(
+    frags: &[FragmentObs],
+    active: &mut Vec<&PairRecord>,
+    odometry: &[Isometry3<f64>],
+    links: &[Link],
+    cfg: &BaConfig,
+) -> Result<LineProcessReport, String> {
+    let n = frags.len();
+    let params = LineProcessParams { scale_m: cfg.line_process_scale_m, ..Default::default() };
+    let (start, _, _) = start_poses(n, odometry, active, links, cfg)?;
+    let info = |pts: &[Vector3<f64>]| information(pts) / pts.len().max(1) as f64;
+    let mut edges = Vec::new();
+    if cfg.odometry {
+        for (k, link) in links.iter().enumerate() {
+            let Some(f) = frags.get(k + 1).and_then(|f| f.sources[0].or(f.sources[1])).filter(|f| !f.is_empty()) else {
+                continue;
+            };
+            if !link.ok {
+                continue;
+            }
+            let step = (f.len() / LINK_POINTS).max(1);
+            let pts: Vec<Vector3<f64>> = (0..f.len()).step_by(step).map(|i| f.point(i)).collect();
+            edges.push(GraphEdge {
+                i: k,
+                j: k + 1,
+                relative: link.relative,
+                information: info(&pts),
+                weight: cfg.odometry_init_weight * EDGE_WEIGHT_MAX,
+                switchable: false,
+            });
+        }
+    }
+    let first_pair = edges.len();
+    for p in active.iter() {
+        let pts: Vec<Vector3<f64>> = p
+            .correspondences
+            .iter()
+            .map(|c| frags[p.b].sources[c.source as usize].expect("features of a pair").point(c.b as usize))
+            .collect();
+        edges.push(GraphEdge {
+            i: p.a,
+            j: p.b,
+            relative: from_array(p.refined.as_ref().unwrap_or(&p.transform)),
+            information: info(&pts),
+            weight: (p.correspondences.len() as f64 / EDGE_WEIGHT_INLIERS).min(EDGE_WEIGHT_MAX),
+            switchable: true,
+        });
+    }
+    // The scale follows how consistent the graph is: a pass at the
+    // configured scale (the floor), then again at three times the median
+    // residual of the pair edges when that is larger. On real fragments
+    // our own tracking bends each fragment by centimetres, so correct
+    // closures disagree with the odometry by that much; a wrong closure
+    // disagrees by far more.
+    let first = linegraph::optimise(&start, 0, &edges, &params);
+    let mut pair_residuals: Vec<f64> = first.residual_m[first_pair..].to_vec();
+    pair_residuals.sort_by(f64::total_cmp);
+    let median = pair_residuals.get(pair_residuals.len() / 2).copied().unwrap_or(0.0);
+    let params = LineProcessParams { scale_m: params.scale_m.max(SCALE_PER_MEDIAN * median), ..params };
+    let r =
+        if params.scale_m > cfg.line_process_scale_m { linegraph::optimise(&start, 0, &edges, &params) } else { first };
+    let mut switched_off = Vec::new();
+    let mut min_kept_line: f64 = 1.0;
+    let mut keep = Vec::with_capacity(active.len());
+    for (k, p) in active.iter().enumerate() {
+        let e = first_pair + k;
+        if r.kept(e, &params) {
+            min_kept_line = min_kept_line.min(r.line[e]);
+            keep.push(*p);
+        } else {
+            switched_off.push(SwitchedEdge {
+                a: p.a,
+                b: p.b,
+                kept: p.kept.clone(),
+                line: r.line[e],
+                residual_m: r.residual_m[e],
+            });
+        }
+    }
+    let pair_edges = active.len();
+    *active = keep;
+    Ok(LineProcessReport { params, iterations: r.iterations, pair_edges, switched_off, min_kept_line })
+}
+
+/// The line-process scale as a multiple of the pair edges' median residual.
+const SCALE_PER_MEDIAN: f64 = 3.0;
+
+/// Points of a fragment that stand for an odometry link in the line process.
+const LINK_POINTS: usize = 200;
+
 /// The BA problem of the final round, for export (`tools/bench_ba`).
 pub fn final_problem(
     frags: &[FragmentObs],
@@ -406,13 +539,14 @@ pub fn final_problem(
     odometry: &[Isometry3<f64>],
     links: &[Link],
     cfg: &BaConfig,
-    rejected: &[RejectedEdge],
+    report: &OptimiseReport,
 ) -> Result<Problem, String> {
-    let active: Vec<&PairRecord> = records
-        .iter()
-        .filter(|p| p.verified && !p.correspondences.is_empty())
-        .filter(|p| !rejected.iter().any(|r| r.a == p.a && r.b == p.b))
-        .collect();
+    let off = |p: &PairRecord| {
+        report.rejected.iter().any(|r| r.a == p.a && r.b == p.b)
+            || report.line_process.as_ref().is_some_and(|l| l.switched_off.iter().any(|r| r.a == p.a && r.b == p.b))
+    };
+    let active: Vec<&PairRecord> =
+        records.iter().filter(|p| p.verified && !p.correspondences.is_empty()).filter(|p| !off(p)).collect();
     let (start, _, _) = start_poses(frags.len(), odometry, &active, links, cfg)?;
     Ok(build_problem(frags, &active, links, &start, cfg).0)
 }

@@ -36,6 +36,12 @@ pub trait Estimator: Sync {
         self.residuals2(model, scratch);
         scratch.iter().filter(|&&r| r <= thr2).count()
     }
+    /// The inlier count when the model may beat `bar` inliers; `None` when
+    /// a partial count already shows it will not (a bail-out test, Capel
+    /// 2005). The default always counts everything.
+    fn count_inliers_above(&self, model: &Self::Model, thr2: f64, scratch: &mut [f64], _bar: usize) -> Option<usize> {
+        Some(self.count_inliers(model, thr2, scratch))
+    }
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -94,6 +100,8 @@ pub fn ransac<E: Estimator>(e: &E, p: &RansacParams) -> RansacReport<E::Model> {
     let mut done = 0;
     while done < needed.min(p.max_trials) {
         let count = BATCH.min(p.max_trials - done);
+        // A hypothesis must beat the best of the batches before to matter.
+        let bar = best.as_ref().map_or(0, |b| b.0);
         let batch: Vec<Option<(usize, E::Model)>> = (done..done + count)
             .into_par_iter()
             .map_init(
@@ -120,7 +128,7 @@ pub fn ransac<E: Estimator>(e: &E, p: &RansacParams) -> RansacReport<E::Model> {
                     }
                     let mut best: Option<(usize, E::Model)> = None;
                     for m in e.estimate(&sample) {
-                        let c = e.count_inliers(&m, thr2, res);
+                        let Some(c) = e.count_inliers_above(&m, thr2, res, bar) else { continue };
                         if best.as_ref().is_none_or(|b| c > b.0) {
                             best = Some((c, m));
                         }
@@ -218,7 +226,48 @@ pub struct RigidEstimator<'a> {
     /// one vectorised pass over them (8 lanes with AVX2), which is what
     /// RANSAC spends its time on when it sees thousands of matches.
     columns: [Vec<f32>; 6],
+    /// The same columns in a fixed random order, for scoring: any prefix
+    /// is a random sample of the correspondences (the bail-out test).
+    shuffled: [Vec<f32>; 6],
     centre: Vector3<f64>,
+}
+
+/// The bail-out test scores the first 1/`BAIL_FRACTION` of the shuffled
+/// correspondences and gives up on a hypothesis whose count there is below
+/// `BAIL_RATIO` of what the best so far would have there. It runs only when
+/// that expectation is at least `BAIL_MIN_EXPECTED` inliers, so a model as
+/// good as the best falls below the bar with a probability of a few
+/// percent, and a clearly better one practically never.
+const BAIL_FRACTION: usize = 8;
+const BAIL_RATIO: f64 = 0.5;
+const BAIL_MIN_EXPECTED: f64 = 8.0;
+
+/// Inliers among `k0..k1` of the columns under the centred model `(r, t)`.
+fn count_range(c: &[Vec<f32>; 6], r: &[f32; 9], t: [f32; 3], thr2: f32, k0: usize, k1: usize) -> usize {
+    let [sx, sy, sz, dx, dy, dz] = c;
+    // Slices of one length: the loop runs without bounds checks.
+    let (sx, sy, sz, dx, dy, dz) = (&sx[k0..k1], &sy[k0..k1], &sz[k0..k1], &dx[k0..k1], &dy[k0..k1], &dz[k0..k1]);
+    let n = sx.len();
+    let (sy, sz, dx, dy, dz) = (&sy[..n], &sz[..n], &dx[..n], &dy[..n], &dz[..n]);
+    let mut count = 0u32;
+    for k in 0..n {
+        let (x, y, z) = (sx[k], sy[k], sz[k]);
+        let ex = r[0] * x + r[1] * y + r[2] * z + t[0] - dx[k];
+        let ey = r[3] * x + r[4] * y + r[5] * z + t[1] - dy[k];
+        let ez = r[6] * x + r[7] * y + r[8] * z + t[2] - dz[k];
+        count += (ex * ex + ey * ey + ez * ez <= thr2) as u32;
+    }
+    count as usize
+}
+
+impl RigidEstimator<'_> {
+    /// The model in the centred f32 columns: with both clouds shifted by
+    /// the same `c`, `R·s + t − d` is `R·(s − c) + (t + R·c − c) − (d − c)`.
+    fn centred(&self, m: &Isometry3<f64>) -> ([f32; 9], [f32; 3]) {
+        let r = m.rotation.to_rotation_matrix().into_inner();
+        let t = m.translation.vector + r * self.centre - self.centre;
+        (std::array::from_fn(|k| r[(k / 3, k % 3)] as f32), [t.x as f32, t.y as f32, t.z as f32])
+    }
 }
 
 impl<'a> RigidEstimator<'a> {
@@ -227,7 +276,7 @@ impl<'a> RigidEstimator<'a> {
         let centre =
             if dst.is_empty() { Vector3::zeros() } else { dst.iter().sum::<Vector3<f64>>() / dst.len() as f64 };
         let column = |pts: &[Vector3<f64>], axis: usize, c: f64| pts.iter().map(|p| (p[axis] - c) as f32).collect();
-        let columns = [
+        let columns: [Vec<f32>; 6] = [
             column(src, 0, centre.x),
             column(src, 1, centre.y),
             column(src, 2, centre.z),
@@ -235,7 +284,13 @@ impl<'a> RigidEstimator<'a> {
             column(dst, 1, centre.y),
             column(dst, 2, centre.z),
         ];
-        RigidEstimator { src, dst, edge_similarity, columns, centre }
+        let mut order: Vec<usize> = (0..src.len()).collect();
+        let mut rng = Rng::new(0x5eed);
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.below(i + 1));
+        }
+        let shuffled = std::array::from_fn(|c| order.iter().map(|&i| columns[c][i]).collect());
+        RigidEstimator { src, dst, edge_similarity, columns, shuffled, centre }
     }
 }
 
@@ -279,27 +334,25 @@ impl Estimator for RigidEstimator<'_> {
         }
     }
 
-    /// In the centred f32 columns: with both clouds shifted by the same
-    /// `c`, `R·s + t − d` is `R·(s − c) + (t + R·c − c) − (d − c)`.
+    /// One vectorised pass over the centred f32 columns.
     fn count_inliers(&self, m: &Isometry3<f64>, thr2: f64, _scratch: &mut [f64]) -> usize {
-        let r = m.rotation.to_rotation_matrix().into_inner();
-        let t = m.translation.vector + r * self.centre - self.centre;
-        let r: [f32; 9] = std::array::from_fn(|k| r[(k / 3, k % 3)] as f32);
-        let (tx, ty, tz) = (t.x as f32, t.y as f32, t.z as f32);
-        let thr2 = thr2 as f32;
-        let [sx, sy, sz, dx, dy, dz] = &self.columns;
-        // Slices of one length: the loop runs without bounds checks.
-        let n = sx.len();
-        let (sy, sz, dx, dy, dz) = (&sy[..n], &sz[..n], &dx[..n], &dy[..n], &dz[..n]);
-        let mut count = 0u32;
-        for k in 0..n {
-            let (x, y, z) = (sx[k], sy[k], sz[k]);
-            let ex = r[0] * x + r[1] * y + r[2] * z + tx - dx[k];
-            let ey = r[3] * x + r[4] * y + r[5] * z + ty - dy[k];
-            let ez = r[6] * x + r[7] * y + r[8] * z + tz - dz[k];
-            count += (ex * ex + ey * ey + ez * ez <= thr2) as u32;
+        let (r, t) = self.centred(m);
+        count_range(&self.shuffled, &r, t, thr2 as f32, 0, self.src.len())
+    }
+
+    fn count_inliers_above(&self, m: &Isometry3<f64>, thr2: f64, _scratch: &mut [f64], bar: usize) -> Option<usize> {
+        let (r, t) = self.centred(m);
+        let n = self.src.len();
+        let head = n / BAIL_FRACTION;
+        let expected = bar as f64 * head as f64 / n as f64;
+        if expected < BAIL_MIN_EXPECTED {
+            return Some(count_range(&self.shuffled, &r, t, thr2 as f32, 0, n));
         }
-        count as usize
+        let first = count_range(&self.shuffled, &r, t, thr2 as f32, 0, head);
+        if (first as f64) < BAIL_RATIO * expected {
+            return None;
+        }
+        Some(first + count_range(&self.shuffled, &r, t, thr2 as f32, head, n))
     }
 }
 
@@ -397,6 +450,30 @@ mod tests {
         let mut stretched = dst.clone();
         stretched[b] = dst[a] + (dst[b] - dst[a]) * 1.5;
         assert!(!RigidEstimator::new(&src, &stretched, 0.9).extend_ok(&[a, b]));
+    }
+
+    /// The bail-out test: the true model, and a slightly worse one, are
+    /// counted in full against a bar at their own level; a wrong model is
+    /// given up on; with no bar everything is counted.
+    #[test]
+    fn the_bail_out_gives_up_on_bad_models_only() {
+        let truth =
+            Isometry3::from_parts(Translation3::new(0.3, -0.2, 0.1), UnitQuaternion::from_euler_angles(0.1, 0.2, 0.3));
+        let (src, dst) = correspondences(4, &truth, 8000, [1.5, 1.5], [1.5, 1.5], |i| i % 20 == 0);
+        let e = RigidEstimator::new(&src, &dst, 0.9);
+        let mut res = vec![0.0; src.len()];
+        let thr2 = 0.05 * 0.05;
+        let full = e.count_inliers(&truth, thr2, &mut res);
+        assert!(full >= 395, "{full} of the 400 inliers");
+        assert_eq!(e.count_inliers_above(&truth, thr2, &mut res, full), Some(full));
+        let nudged = Translation3::new(0.046, 0.0, 0.0) * truth;
+        let n = e.count_inliers(&nudged, thr2, &mut res);
+        assert!(n < full && n > full / 2, "{n}");
+        assert_eq!(e.count_inliers_above(&nudged, thr2, &mut res, full), Some(n));
+        let wrong = Translation3::new(0.5, 0.0, 0.0) * truth;
+        assert_eq!(e.count_inliers_above(&wrong, thr2, &mut res, full), None);
+        let w = e.count_inliers(&wrong, thr2, &mut res);
+        assert_eq!(e.count_inliers_above(&wrong, thr2, &mut res, 0), Some(w));
     }
 
     #[test]

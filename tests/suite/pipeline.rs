@@ -72,6 +72,14 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
     }
     let ba: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("ba.json")).unwrap()).unwrap();
     assert!(ba["observations_refined"].as_u64().unwrap() > 0, "{ba}");
+    // The line process saw every verified pair; on this clean scene it
+    // switches none of the correct ones off, and every wrong pair is
+    // accounted for as switched off, rejected by BA or kept.
+    let lp = &ba["line_process"];
+    assert_eq!(lp["pair_edges"], r["matching"]["verified_pairs"], "{ba}");
+    assert_eq!(det["correct_switched_off"].as_u64(), Some(0), "{}", r["registration"]);
+    let n = |k: &str| det[k].as_u64().unwrap();
+    assert_eq!(n("wrong"), n("wrong_switched_off") + n("wrong_rejected_by_ba") + n("wrong_kept_by_ba"), "{det}");
     // A re-run skips every stage.
     let o2 = matchfuse(&["run", "s.yaml"], a.path());
     assert_eq!(o2.code, 0, "{}", o2.stderr);
