@@ -22,6 +22,7 @@ tracking:                 # frame-to-model point-to-plane ICP inside fragments
   max_step_deg: 20
   photometric_weight: 1.0 # intensity term (brightness gain/offset fitted per frame); keeps ICP from sliding along plain walls (0 = off)
   photometric_from_level: 2  # coarsest level (0 = finest) with the intensity term
+  photometric_subspace_ratio: 0.0  # > 0: intensity only along directions the geometry constrains weakly (eigenvalue below this fraction of the largest)
 features:                 # geometric keypoints and descriptors on each fragment
   descriptor: 3dmatch     # 3dmatch | fpfh | spin
   keypoints: 5000         # per fragment (the paper)
@@ -59,6 +60,8 @@ ba:                       # bundle adjustment of fragment poses and landmarks
   odometry_sigma_m: 0.005  # about the tracking drift over a fragment
   odometry_points: 20
   odometry_init_weight: 2  # an odometry link in the global initialisation; a pair edge weighs inliers/50 (at most 4)
+  line_process: true      # pose graph with a line process before BA: pairs no cycle supports are switched off
+  line_process_scale_m: 0.05  # floor of the scale (the larger of this and 3x the pairs' median residual)
 global:                   # the final TSDF
   voxel_size_m: 0.01
   truncation_m: 0.04

@@ -41,6 +41,29 @@ pub fn trajectory_alignment(est: &[Pose], truth: &[Pose]) -> Option<nalgebra::Is
     }))
 }
 
+/// The rigid transform that best maps the estimated frames onto the true
+/// ones as whole poses: the chordal mean of `R_true · R_estᵀ` projected onto
+/// SO(3), then the mean translation. Unlike the positions-only alignment of
+/// the ATE it is well defined when the camera moved along a line or an arc
+/// (what moving a mesh onto a reference needs).
+pub fn pose_alignment(est: &[Pose], truth: &[Pose]) -> Option<nalgebra::Isometry3<f64>> {
+    if est.len() != truth.len() || est.is_empty() {
+        return None;
+    }
+    let m: nalgebra::Matrix3<f64> =
+        est.iter().zip(truth).map(|(e, t)| (t.rotation * e.rotation.inverse()).to_rotation_matrix().into_inner()).sum();
+    let svd = m.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    let mut d = nalgebra::Matrix3::identity();
+    if (u * vt).determinant() < 0.0 {
+        d[(2, 2)] = -1.0;
+    }
+    let r = nalgebra::UnitQuaternion::from_matrix(&(u * d * vt));
+    let tr = est.iter().zip(truth).map(|(e, t)| t.translation.vector - r * e.translation.vector).sum::<Vector3<f64>>()
+        / est.len() as f64;
+    Some(nalgebra::Isometry3::from_parts(tr.into(), r))
+}
+
 /// Compare estimated and true world_from_camera poses of the same frames.
 pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError> {
     let align = trajectory_alignment(est, truth)?;
@@ -175,6 +198,28 @@ pub fn mesh_error(
 mod tests {
     use super::*;
     use nalgebra::{Translation3, UnitQuaternion};
+
+    /// Cameras along a straight line: the positions leave the rotation
+    /// about the line free, the whole poses do not.
+    #[test]
+    fn pose_alignment_recovers_the_motion_of_a_straight_trajectory() {
+        let truth: Vec<Pose> = (0..10)
+            .map(|i| {
+                Pose::from_parts(
+                    Translation3::new(0.1 * i as f64, 0.0, 0.0),
+                    UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.01 * i as f64, 0.0)),
+                )
+            })
+            .collect();
+        let g = Pose::from_parts(
+            Translation3::new(0.5, -1.0, 2.0),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.7, 0.1, -0.2)),
+        );
+        let est: Vec<Pose> = truth.iter().map(|p| g.inverse() * p).collect();
+        let a = pose_alignment(&est, &truth).unwrap();
+        assert!((a.rotation.angle_to(&g.rotation)) < 1e-9, "{a:?}");
+        assert!((a.translation.vector - g.translation.vector).norm() < 1e-9, "{a:?}");
+    }
 
     #[test]
     fn a_degenerate_estimate_is_scored_by_its_centroid() {

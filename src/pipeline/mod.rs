@@ -34,7 +34,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Bumped when a stage's output format or algorithm changes.
-const VERSION: &str = "matchfuse-stages-6";
+const VERSION: &str = "matchfuse-stages-7";
 
 /// FNV-1a over the parts, as hex.
 pub fn stage_key(parts: &[&str]) -> String {
@@ -493,8 +493,8 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         evaluate::mesh_error(&est, &truth_mesh, 0.02, |p| seen.seen(p))
     } else if let Some(truth) = truth.as_ref() {
         // Real data: the reference is the mesh fused the same way from the
-        // dataset's poses, ours moved onto it by the trajectory's alignment.
-        let align = evaluate::trajectory_alignment(&frame_poses, truth).expect("poses of the same frames");
+        // dataset's poses, ours moved onto it by the poses' alignment.
+        let align = evaluate::pose_alignment(&frame_poses, truth).expect("poses of the same frames");
         let (vol, _, _) = fuse_global(scene, &ds, &frames, truth, "reference mesh")?;
         let reference = crate::tsdf::marching_cubes::extract(&vol);
         let mut est = read_mesh_file(&mesh_path)?;

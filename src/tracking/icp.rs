@@ -29,6 +29,10 @@ pub struct IcpParams {
     pub photometric_weight: f64,
     /// Coarsest pyramid level (0 = finest) that uses the photometric term.
     pub photometric_from_level: usize,
+    /// 0: the photometric term in every direction. Otherwise only in the
+    /// directions the geometry constrains weakly (eigenvalue of the
+    /// point-to-plane normal matrix below this fraction of its largest).
+    pub photometric_subspace_ratio: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -48,11 +52,27 @@ struct Acc {
     /// Current against model intensity where both exist: n, Σc, Σm, Σc², Σcm
     /// (for the brightness gain and offset).
     ph: [f64; 5],
+    /// The photometric residuals' normal equations, kept apart from the
+    /// geometric ones (`a`, `b`) so they can be restricted to the
+    /// directions the geometry leaves unconstrained.
+    pa: [f64; 21],
+    pb: [f64; 6],
 }
 
 impl Acc {
     fn zero() -> Self {
-        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0, ph: [0.0; 5] }
+        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0, ph: [0.0; 5], pa: [0.0; 21], pb: [0.0; 6] }
+    }
+    #[inline]
+    fn add_photometric(&mut self, j: &[f64; 6], r: f64) {
+        let mut k = 0;
+        for i in 0..6 {
+            for l in 0..=i {
+                self.pa[k] += j[i] * j[l];
+                k += 1;
+            }
+            self.pb[i] += j[i] * r;
+        }
     }
     #[inline]
     fn add(&mut self, j: &[f64; 6], r: f64, w: f64) {
@@ -68,9 +88,11 @@ impl Acc {
     fn merge(mut self, o: Acc) -> Acc {
         for k in 0..21 {
             self.a[k] += o.a[k];
+            self.pa[k] += o.pa[k];
         }
         for k in 0..6 {
             self.b[k] += o.b[k];
+            self.pb[k] += o.pb[k];
         }
         self.n += o.n;
         self.sq += o.sq;
@@ -98,17 +120,42 @@ impl Acc {
         (a, sm / n - a * sc / n)
     }
     fn matrix(&self) -> Matrix6<f64> {
-        let mut m = Matrix6::zeros();
-        let mut k = 0;
-        for i in 0..6 {
-            for l in 0..=i {
-                m[(i, l)] = self.a[k];
-                m[(l, i)] = self.a[k];
-                k += 1;
+        symmetric(&self.a)
+    }
+
+    /// The combined system: the geometric one plus the photometric one,
+    /// whole (`ratio` 0) or projected onto the eigenvectors of the
+    /// geometric matrix whose eigenvalue is below `ratio` × its largest.
+    fn system(&self, ratio: f64) -> (Matrix6<f64>, Vector6<f64>) {
+        let (ag, bg) = (self.matrix(), Vector6::from_column_slice(&self.b));
+        let (ap, bp) = (symmetric(&self.pa), Vector6::from_column_slice(&self.pb));
+        if ratio <= 0.0 {
+            return (ag + ap, bg + bp);
+        }
+        let e = ag.symmetric_eigen();
+        let top = e.eigenvalues.max();
+        let mut proj = Matrix6::<f64>::zeros();
+        for k in 0..6 {
+            if e.eigenvalues[k] < ratio * top {
+                let v = e.eigenvectors.column(k);
+                proj += v * v.transpose();
             }
         }
-        m
+        (ag + proj * ap * proj, bg + proj * bp)
     }
+}
+
+fn symmetric(a: &[f64; 21]) -> Matrix6<f64> {
+    let mut m = Matrix6::zeros();
+    let mut k = 0;
+    for i in 0..6 {
+        for l in 0..=i {
+            m[(i, l)] = a[k];
+            m[(l, i)] = a[k];
+            k += 1;
+        }
+    }
+    m
 }
 
 pub fn exp_se3(xi: &Vector6<f64>) -> Pose {
@@ -263,7 +310,7 @@ fn accumulate(
                             let dw = pw.cross(&dp);
                             let s = p.photometric_weight;
                             let jp = [s * dp.x, s * dp.y, s * dp.z, s * dw.x, s * dw.y, s * dw.z];
-                            acc.add(&jp, s * rp, 1.0);
+                            acc.add_photometric(&jp, s * rp);
                         }
                     }
                 }
@@ -322,8 +369,7 @@ pub fn align(
             }
             // The current frame's brightness fitted to the model's (gain and offset).
             gain = acc.brightness();
-            let mut a = acc.matrix();
-            let b = Vector6::from_column_slice(&acc.b);
+            let (mut a, b) = acc.system(p.photometric_subspace_ratio);
             // Tiny Levenberg damping keeps degenerate (planar) views stable.
             let damp = 1e-6 * a.trace() / 6.0;
             for k in 0..6 {

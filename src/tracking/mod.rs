@@ -197,6 +197,7 @@ impl Tracker {
             huber_m: 0.01,
             photometric_weight: self.cfg.photometric_weight,
             photometric_from_level: self.cfg.photometric_from_level,
+            photometric_subspace_ratio: self.cfg.photometric_subspace_ratio,
         };
         let (pose, out) = icp::align(&cur, &model, &self.last_pose, &predicted, &self.cfg.iterations, &p);
         let step = self.last_pose.inverse() * pose;

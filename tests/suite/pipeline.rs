@@ -9,6 +9,21 @@ use std::time::{Duration, Instant};
 /// Three 20-frame fragments along a short arc (every pair overlaps), small images.
 const SCENE: &str = "name: small\nsource:\n  synthetic:\n    seed: 44\n    frames: 60\n    noise: kinect\n    camera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\n    trajectory: {loops: 0.1}\noutput: out\noverrides:\n  fragment: {frames: 20}\n  features: {keypoints: 1500}\n  colour: {keyframe_every: 5}\n";
 
+/// The first file called `name` under `dir`.
+fn find_file(dir: &Path, name: &str) -> Option<std::path::PathBuf> {
+    for e in std::fs::read_dir(dir).ok()?.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            if let Some(f) = find_file(&p, name) {
+                return Some(f);
+            }
+        } else if p.file_name().is_some_and(|n| n == name) {
+            return Some(p);
+        }
+    }
+    None
+}
+
 fn report(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
 }
@@ -87,6 +102,19 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
         assert!(o2.stderr.contains(&format!("{s}: up to date, skipped")), "{s}: {}", o2.stderr);
     }
     let reference = outputs(&out);
+
+    // Without a true mesh (as on real data) the mesh is scored against one
+    // fused the same way from the dataset's poses; only the evaluation runs again.
+    let gt_mesh = find_file(&out, "gt_mesh.ply").expect("the synthetic sequence's gt_mesh.ply");
+    std::fs::remove_file(&gt_mesh).unwrap();
+    let o3 = matchfuse(&["run", "s.yaml"], a.path());
+    assert_eq!(o3.code, 0, "{}", o3.stderr);
+    let r3 = report(&out);
+    assert_eq!(r3["mesh"]["reference"], "fused from the dataset's poses", "{}", r3["mesh"]);
+    let acc = r3["mesh"]["accuracy_median_m"].as_f64().unwrap();
+    assert!(acc < 0.005, "accuracy against the given-pose mesh {acc}");
+    assert!(r3["mesh"]["completeness"].as_f64().unwrap() > 0.8, "{}", r3["mesh"]);
+    assert_eq!(outputs(&out), reference, "an evaluation-only re-run changed the outputs");
 
     // Killed during the features stage, then re-run.
     let b = tempfile::tempdir().unwrap();
