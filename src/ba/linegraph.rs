@@ -210,15 +210,7 @@ mod tests {
     use super::*;
 
     fn info(points: &[Vector3<f64>]) -> Matrix6<f64> {
-        let mut m = Matrix6::zeros();
-        for q in points {
-            let s = q.cross_matrix();
-            let mut gm = nalgebra::Matrix3x6::zeros();
-            gm.fixed_view_mut::<3, 3>(0, 0).copy_from(&nalgebra::Matrix3::identity());
-            gm.fixed_view_mut::<3, 3>(0, 3).copy_from(&(-s));
-            m += gm.transpose() * gm;
-        }
-        m / points.len() as f64
+        crate::registration::groundtruth::information(points) / points.len() as f64
     }
 
     /// A ring of eight nodes 1 m apart, odometry with a small drift, true
