@@ -52,13 +52,7 @@ pub fn pose_alignment(est: &[Pose], truth: &[Pose]) -> Option<nalgebra::Isometry
     }
     let m: nalgebra::Matrix3<f64> =
         est.iter().zip(truth).map(|(e, t)| (t.rotation * e.rotation.inverse()).to_rotation_matrix().into_inner()).sum();
-    let svd = m.svd(true, true);
-    let (u, vt) = (svd.u?, svd.v_t?);
-    let mut d = nalgebra::Matrix3::identity();
-    if (u * vt).determinant() < 0.0 {
-        d[(2, 2)] = -1.0;
-    }
-    let r = nalgebra::UnitQuaternion::from_matrix(&(u * d * vt));
+    let r = nalgebra::UnitQuaternion::from_rotation_matrix(&crate::ba::init::project_to_so3(&m));
     let tr = est.iter().zip(truth).map(|(e, t)| t.translation.vector - r * e.translation.vector).sum::<Vector3<f64>>()
         / est.len() as f64;
     Some(nalgebra::Isometry3::from_parts(tr.into(), r))
@@ -73,8 +67,6 @@ pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError>
         .map(|(x, y)| (align * nalgebra::Point3::from(x.translation.vector)).coords - y.translation.vector)
         .map(|d| d.norm())
         .collect();
-    let mut sorted = errs.clone();
-    sorted.sort_by(f64::total_cmp);
     let ate = (errs.iter().map(|e| e * e).sum::<f64>() / errs.len() as f64).sqrt();
     let (mut t2, mut r2) = (0.0, 0.0);
     for i in 1..est.len() {
@@ -88,7 +80,7 @@ pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError>
     Some(TrajectoryError {
         frames: est.len(),
         ate_rmse_m: ate,
-        ate_median_m: sorted[sorted.len() / 2],
+        ate_median_m: crate::stages::fuse::median(&mut errs.clone()),
         ate_max_m: errs.iter().cloned().fold(0.0, f64::max),
         rpe_trans_m: (t2 / m).sqrt(),
         rpe_rot_deg: (r2 / m).sqrt(),

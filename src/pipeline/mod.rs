@@ -495,8 +495,25 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         // Real data: the reference is the mesh fused the same way from the
         // dataset's poses, ours moved onto it by the poses' alignment.
         let align = evaluate::pose_alignment(&frame_poses, truth).expect("poses of the same frames");
-        let (vol, _, _) = fuse_global(scene, &ds, &frames, truth, "reference mesh")?;
-        let reference = crate::tsdf::marching_cubes::extract(&vol);
+        // Fused once per dataset, frames and fusion settings (not per run).
+        let ref_path = result_dir.join("mesh_given_poses.ply");
+        let frame_list: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
+        let key_ref =
+            stage_key(&["reference-mesh", &key_ingest, &frame_list.join(","), &json(&p.global), &json(&p.tsdf)]);
+        let reference = match rcache.fresh("reference-mesh", &key_ref, std::slice::from_ref(&ref_path)) {
+            Some(_) => read_mesh_file(&ref_path)?,
+            None => {
+                let (vol, _, _) = fuse_global(scene, &ds, &frames, truth, "reference mesh")?;
+                let m = crate::tsdf::marching_cubes::extract(&vol);
+                crate::stages::fuse::write_mesh_file(&ref_path, &m)?;
+                rcache.mark(
+                    "reference-mesh",
+                    &key_ref,
+                    &serde_json::json!({ "path": ref_path.display().to_string() }),
+                )?;
+                m
+            }
+        };
         let mut est = read_mesh_file(&mesh_path)?;
         for v in &mut est.vertices {
             let q = align * nalgebra::Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);

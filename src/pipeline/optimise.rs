@@ -54,7 +54,7 @@ pub struct LineProcessReport {
     /// three times the pair edges' median residual).
     pub params: LineProcessParams,
     pub iterations: usize,
-    /// Pair edges it saw and switched off.
+    /// Pair edges it saw.
     pub pair_edges: usize,
     pub switched_off: Vec<SwitchedEdge>,
     /// Smallest weight among the pair edges it kept (1 when none).
@@ -456,12 +456,12 @@ fn switch_off(
     let mut edges = Vec::new();
     if cfg.odometry {
         for (k, link) in links.iter().enumerate() {
-            let Some(f) = frags.get(k + 1).and_then(|f| f.sources[0].or(f.sources[1])).filter(|f| !f.is_empty()) else {
-                continue;
-            };
             if !link.ok {
                 continue;
             }
+            let Some(f) = frags.get(k + 1).and_then(|f| f.sources[0].or(f.sources[1])).filter(|f| !f.is_empty()) else {
+                continue;
+            };
             let step = (f.len() / LINK_POINTS).max(1);
             let pts: Vec<Vector3<f64>> = (0..f.len()).step_by(step).map(|i| f.point(i)).collect();
             edges.push(GraphEdge {
@@ -497,9 +497,7 @@ fn switch_off(
     // closures disagree with the odometry by that much; a wrong closure
     // disagrees by far more.
     let first = linegraph::optimise(&start, 0, &edges, &params);
-    let mut pair_residuals: Vec<f64> = first.residual_m[first_pair..].to_vec();
-    pair_residuals.sort_by(f64::total_cmp);
-    let median = pair_residuals.get(pair_residuals.len() / 2).copied().unwrap_or(0.0);
+    let median = crate::stages::fuse::median(&mut first.residual_m[first_pair..].to_vec());
     let params = LineProcessParams { scale_m: params.scale_m.max(SCALE_PER_MEDIAN * median), ..params };
     let r =
         if params.scale_m > cfg.line_process_scale_m { linegraph::optimise(&start, 0, &edges, &params) } else { first };

@@ -64,26 +64,12 @@ impl Acc {
         Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0, ph: [0.0; 5], pa: [0.0; 21], pb: [0.0; 6] }
     }
     #[inline]
-    fn add_photometric(&mut self, j: &[f64; 6], r: f64) {
-        let mut k = 0;
-        for i in 0..6 {
-            for l in 0..=i {
-                self.pa[k] += j[i] * j[l];
-                k += 1;
-            }
-            self.pb[i] += j[i] * r;
-        }
+    fn add(&mut self, j: &[f64; 6], r: f64, w: f64) {
+        add_normal(&mut self.a, &mut self.b, j, r, w);
     }
     #[inline]
-    fn add(&mut self, j: &[f64; 6], r: f64, w: f64) {
-        let mut k = 0;
-        for i in 0..6 {
-            for l in 0..=i {
-                self.a[k] += w * j[i] * j[l];
-                k += 1;
-            }
-            self.b[i] += w * j[i] * r;
-        }
+    fn add_photometric(&mut self, j: &[f64; 6], r: f64) {
+        add_normal(&mut self.pa, &mut self.pb, j, r, 1.0);
     }
     fn merge(mut self, o: Acc) -> Acc {
         for k in 0..21 {
@@ -142,6 +128,19 @@ impl Acc {
             }
         }
         (ag + proj * ap * proj, bg + proj * bp)
+    }
+}
+
+/// `a += w·jᵀj` (lower triangle, row by row) and `b += w·j·r`.
+#[inline]
+fn add_normal(a: &mut [f64; 21], b: &mut [f64; 6], j: &[f64; 6], r: f64, w: f64) {
+    let mut k = 0;
+    for i in 0..6 {
+        for l in 0..=i {
+            a[k] += w * j[i] * j[l];
+            k += 1;
+        }
+        b[i] += w * j[i] * r;
     }
 }
 
