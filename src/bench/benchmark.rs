@@ -34,9 +34,9 @@ use crate::descriptor::Method;
 use crate::error::{Error, Result};
 use crate::geometry::pose::pose_from_matrix;
 use crate::geometry::Intrinsics;
-use crate::io::trajectory::{parse_log, write_log, LogEntry};
+use crate::io::trajectory::{write_log, LogEntry};
 use crate::nn::Network;
-use crate::registration::eval::{parse_info, rmse2, score, InfoEntry, SceneScore, SUCCESS_RMSE2};
+use crate::registration::eval::{read_ground_truth, rmse2, score, InfoEntry, SceneScore, SUCCESS_RMSE2};
 use crate::registration::pair::{describe, read_cloud, register, sample_keypoints, Features, RegisterParams, Surface};
 use crate::registration::verify::{verify, Verdict, VerifyParams};
 use crate::util::atomic::{write_bytes, write_file};
@@ -48,12 +48,7 @@ use std::path::{Path, PathBuf};
 pub const REPORT_OVERLAP: f64 = 0.3;
 pub use crate::descriptor::metric::{FMR_DISTANCE_M, FMR_INLIER_RATIO};
 
-/// The ground truth of one protocol for one scene.
-#[derive(Debug, Clone)]
-pub struct GroundTruth {
-    pub log: Vec<LogEntry>,
-    pub info: Vec<InfoEntry>,
-}
+pub use crate::registration::eval::GroundTruth;
 
 /// One benchmark scene: its clouds and ground truth.
 #[derive(Debug, Clone)]
@@ -66,46 +61,6 @@ pub struct BenchmarkScene {
     pub gt: GroundTruth,
     /// 3DLoMatch's pairs (10–30 %), when its files are there.
     pub lo: Option<GroundTruth>,
-}
-
-fn read_text(p: &Path) -> Result<String> {
-    std::fs::read_to_string(p).map_err(|e| Error::io(p, e))
-}
-
-/// Read `dir/gt.log` and `dir/gt.info` and check that they list the same
-/// pairs, with fragment indices below the scene's `fragments`.
-pub fn read_ground_truth(dir: &Path) -> Result<GroundTruth> {
-    let (lp, ip) = (dir.join("gt.log"), dir.join("gt.info"));
-    let log = parse_log(&read_text(&lp)?, &lp)?;
-    let info = parse_info(&read_text(&ip)?, &ip)?;
-    let mut seen = BTreeSet::new();
-    for e in &log {
-        if e.i >= e.j || e.j >= e.n {
-            return Err(Error::input(
-                &lp,
-                format!("pair {} {} of {}: expected i < j < n (fragment indices of the scene)", e.i, e.j, e.n),
-            ));
-        }
-        if !seen.insert((e.i, e.j)) {
-            return Err(Error::input(&lp, format!("pair {} {} is listed twice", e.i, e.j)));
-        }
-        if e.n != log[0].n {
-            return Err(Error::input(
-                &lp,
-                format!("pair {} {}: {} fragments, the first block says {}", e.i, e.j, e.n, log[0].n),
-            ));
-        }
-        pose_from_matrix(&e.matrix)
-            .map_err(|m| Error::input(&lp, format!("pair {} {}: not a rigid transform ({m})", e.i, e.j)))?;
-    }
-    let listed: BTreeSet<(usize, usize)> = info.iter().map(|e| (e.i, e.j)).collect();
-    if let Some(&(i, j)) = seen.difference(&listed).next() {
-        return Err(Error::input(&ip, format!("pair {i} {j} of gt.log has no information matrix here")));
-    }
-    if let Some(&(i, j)) = listed.difference(&seen).next() {
-        return Err(Error::input(&ip, format!("pair {i} {j} is not in gt.log")));
-    }
-    Ok(GroundTruth { log, info })
 }
 
 /// Whether `dir` holds a scene's clouds (some `cloud_bin_K.ply`).

@@ -23,6 +23,12 @@ pub struct LogEntry {
 
 /// Parse a `.log` file's text (`path` is for error messages).
 pub fn parse_log(text: &str, path: &Path) -> Result<Vec<LogEntry>> {
+    Ok(parse_log_lines(text, path)?.into_iter().map(|(_, e)| e).collect())
+}
+
+/// [`parse_log`] with the line of each block's header (for later checks'
+/// messages).
+pub fn parse_log_lines(text: &str, path: &Path) -> Result<Vec<(usize, LogEntry)>> {
     let lines: Vec<(usize, &str)> =
         text.lines().enumerate().map(|(k, l)| (k + 1, l.trim())).filter(|(_, l)| !l.is_empty()).collect();
     if !lines.len().is_multiple_of(5) {
@@ -67,7 +73,7 @@ pub fn parse_log(text: &str, path: &Path) -> Result<Vec<LogEntry>> {
                     .ok_or_else(|| Error::input_at(path, ln, format!("expected a number, found `{v}`")))?;
             }
         }
-        out.push(LogEntry { i, j, n, matrix: m });
+        out.push((hl, LogEntry { i, j, n, matrix: m }));
     }
     Ok(out)
 }

@@ -504,7 +504,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             Some(_) => read_mesh_file(&ref_path)?,
             None => {
                 let (vol, _, _) = fuse_global(scene, &ds, &frames, truth, "reference mesh")?;
-                let m = crate::tsdf::marching_cubes::extract(&vol);
+                let m = crate::tsdf::marching_cubes::extract_checked(&vol)?;
                 crate::stages::fuse::write_mesh_file(&ref_path, &m)?;
                 rcache.mark(
                     "reference-mesh",
@@ -801,7 +801,7 @@ fn fuse_and_export(
     let g = &scene.pipeline.global;
     let (vol, stats, fused) = fuse_global(scene, ds, frames, poses, "fuse")?;
     let t = Instant::now();
-    let mesh = crate::tsdf::marching_cubes::extract(&vol);
+    let mesh = crate::tsdf::marching_cubes::extract_checked(&vol)?;
     let mc_seconds = t.elapsed().as_secs_f64();
     crate::stages::fuse::write_mesh_file(&dir.join("mesh.ply"), &mesh)?;
     crate::stages::fuse::write_mesh_file(&dir.join("mesh.obj"), &mesh)?;

@@ -12,7 +12,9 @@
 //! mean over scenes.
 
 use crate::error::{Error, Result};
-use crate::io::trajectory::{parse_log, LogEntry};
+use crate::geometry::pose::pose_from_matrix;
+use crate::io::trajectory::{parse_log_lines, LogEntry};
+use std::collections::BTreeSet;
 use nalgebra::{Matrix4, Matrix6, Vector6};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -31,6 +33,11 @@ pub struct InfoEntry {
 
 /// Parse `gt.info`: blocks of 7 lines, `i j n` then a 6×6 matrix.
 pub fn parse_info(text: &str, path: &Path) -> Result<Vec<InfoEntry>> {
+    Ok(parse_info_lines(text, path)?.into_iter().map(|(_, e)| e).collect())
+}
+
+/// [`parse_info`] with the line of each block's header.
+pub fn parse_info_lines(text: &str, path: &Path) -> Result<Vec<(usize, InfoEntry)>> {
     let lines: Vec<(usize, &str)> =
         text.lines().enumerate().map(|(k, l)| (k + 1, l.trim())).filter(|(_, l)| !l.is_empty()).collect();
     if !lines.len().is_multiple_of(7) {
@@ -65,7 +72,14 @@ pub fn parse_info(text: &str, path: &Path) -> Result<Vec<InfoEntry>> {
                     .ok_or_else(|| Error::input_at(path, ln, format!("expected a number, found `{v}`")))?;
             }
         }
-        out.push(InfoEntry { i: ids[0], j: ids[1], n: ids[2], info: m });
+        if (m - m.transpose()).abs().max() > 1e-6 * m.abs().max().max(1.0) || m[(0, 0)] < 0.0 {
+            return Err(Error::input_at(
+                path,
+                hl,
+                "expected a symmetric information matrix with a non-negative first entry (the correspondence count)",
+            ));
+        }
+        out.push((hl, InfoEntry { i: ids[0], j: ids[1], n: ids[2], info: m }));
     }
     Ok(out)
 }
@@ -154,6 +168,87 @@ fn read_text(path: &Path) -> Result<String> {
     std::fs::read_to_string(path).map_err(|e| Error::io(path, e))
 }
 
+/// A scene's ground truth: `gt.log` and `gt.info`, checked to list the same
+/// pairs.
+#[derive(Debug, Clone)]
+pub struct GroundTruth {
+    pub log: Vec<LogEntry>,
+    pub info: Vec<InfoEntry>,
+}
+
+/// Check a registration `.log` (ground truth or result): a header `i j n`
+/// with i < j < n, one `n` throughout (equal to `fragments` when given), no
+/// pair listed twice, and a rigid transform in every block.
+pub fn check_pair_log(blocks: &[(usize, LogEntry)], fragments: Option<usize>, path: &Path) -> Result<()> {
+    let n0 = fragments.or(blocks.first().map(|b| b.1.n));
+    let mut seen = BTreeSet::new();
+    for (line, e) in blocks {
+        let at = |msg: String| Error::input_at(path, *line, msg);
+        if Some(e.n) != n0 {
+            return Err(at(format!(
+                "pair {} {} says {} fragments; expected {} as {}",
+                e.i,
+                e.j,
+                e.n,
+                n0.unwrap_or(0),
+                if fragments.is_some() { "in gt.log" } else { "in the first block" }
+            )));
+        }
+        if e.i >= e.j || e.j >= e.n {
+            return Err(at(format!(
+                "pair {} {} of {}: expected fragment indices i < j < n",
+                e.i, e.j, e.n
+            )));
+        }
+        if !seen.insert((e.i, e.j)) {
+            return Err(at(format!("pair {} {} is listed twice", e.i, e.j)));
+        }
+        pose_from_matrix(&e.matrix).map_err(|m| at(format!("pair {} {}: not a rigid transform ({m})", e.i, e.j)))?;
+    }
+    Ok(())
+}
+
+/// Read `dir/gt.log` and `dir/gt.info` and check that they list the same
+/// pairs, with fragment indices below the scene's count.
+pub fn read_ground_truth(dir: &Path) -> Result<GroundTruth> {
+    let (lp, ip) = (dir.join("gt.log"), dir.join("gt.info"));
+    let log = parse_log_lines(&read_text(&lp)?, &lp)?;
+    if log.is_empty() {
+        return Err(Error::input(&lp, "expected at least one pair `i j n` with its 4x4 transform, found none"));
+    }
+    check_pair_log(&log, None, &lp)?;
+    let info = parse_info_lines(&read_text(&ip)?, &ip)?;
+    let n = log[0].1.n;
+    let mut listed = BTreeSet::new();
+    for (line, e) in &info {
+        if e.n != n || e.i >= e.j || e.j >= n {
+            return Err(Error::input_at(
+                &ip,
+                *line,
+                format!("pair {} {} of {}: expected i < j < {n} as in gt.log", e.i, e.j, e.n),
+            ));
+        }
+        if !listed.insert((e.i, e.j)) {
+            return Err(Error::input_at(&ip, *line, format!("pair {} {} is listed twice", e.i, e.j)));
+        }
+    }
+    let seen: BTreeSet<(usize, usize)> = log.iter().map(|(_, e)| (e.i, e.j)).collect();
+    if let Some(&(i, j)) = seen.difference(&listed).next() {
+        let missing = seen.difference(&listed).count();
+        return Err(Error::input(
+            &ip,
+            format!("pair {i} {j} of gt.log has no information matrix here ({missing} of {} pairs have none)", seen.len()),
+        ));
+    }
+    if let Some(&(i, j)) = listed.difference(&seen).next() {
+        return Err(Error::input(&ip, format!("pair {i} {j} is not in gt.log")));
+    }
+    Ok(GroundTruth {
+        log: log.into_iter().map(|(_, e)| e).collect(),
+        info: info.into_iter().map(|(_, e)| e).collect(),
+    })
+}
+
 /// Score `<dir>/<name>` against `<dir>/gt.log` and `<dir>/gt.info`.
 pub fn score_dir(dir: &Path, name: &str) -> Result<SceneScore> {
     let p = |f: &str| -> PathBuf { dir.join(f) };
@@ -162,9 +257,11 @@ pub fn score_dir(dir: &Path, name: &str) -> Result<SceneScore> {
             return Err(Error::input(dir, format!("expected `{f}` in the scene folder")));
         }
     }
-    let gt = parse_log(&read_text(&p("gt.log"))?, &p("gt.log"))?;
-    let info = parse_info(&read_text(&p("gt.info"))?, &p("gt.info"))?;
-    let result = parse_log(&read_text(&p(name))?, &p(name))?;
+    let gt = read_ground_truth(dir)?;
+    let rp = p(name);
+    let result = parse_log_lines(&read_text(&rp)?, &rp)?;
+    check_pair_log(&result, Some(gt.log[0].n), &rp)?;
+    let result: Vec<LogEntry> = result.into_iter().map(|(_, e)| e).collect();
     // The paper's folders are `<scene>-evaluation`; ours are `<output>/gt/fragments`.
     let names: Vec<String> =
         dir.components().rev().take(3).map(|c| c.as_os_str().to_string_lossy().into_owned()).collect();
@@ -173,7 +270,7 @@ pub fn score_dir(dir: &Path, name: &str) -> Result<SceneScore> {
         [last, ..] => last.strip_suffix("-evaluation").unwrap_or(last).to_string(),
         [] => dir.display().to_string(),
     };
-    Ok(score(&scene, &gt, &info, &result))
+    Ok(score(&scene, &gt.log, &gt.info, &result))
 }
 
 /// Mean recall and precision over scenes (a scene that reported nothing
@@ -208,5 +305,49 @@ mod tests {
         let flip = gt * iso(Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI), Vector3::zeros());
         assert_eq!(rmse2(&gt, &flip, &info), None);
         assert_eq!(rmse2(&gt, &est, &Matrix6::zeros()), None);
+    }
+
+    fn block(i: usize, j: usize, n: usize, m: &str) -> String {
+        format!("{i} {j} {n}\n{m}")
+    }
+    const ID4: &str = "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n";
+    fn info6() -> String {
+        (0..6).map(|r| (0..6).map(|c| if r == c { "10 " } else { "0 " }).collect::<String>() + "\n").collect()
+    }
+
+    /// A scene folder with pairs (0,2), (0,3), (1,3) of 4 fragments.
+    fn scene(result: &str, info: Option<&str>) -> (tempfile::TempDir, Result<SceneScore>) {
+        let d = tempfile::tempdir().unwrap();
+        let pairs = [(0, 2), (0, 3), (1, 3)];
+        let log: String = pairs.iter().map(|&(i, j)| block(i, j, 4, ID4)).collect();
+        let inf: String = pairs.iter().map(|&(i, j)| block(i, j, 4, &info6())).collect();
+        std::fs::write(d.path().join("gt.log"), log).unwrap();
+        std::fs::write(d.path().join("gt.info"), info.map(str::to_string).unwrap_or(inf)).unwrap();
+        std::fs::write(d.path().join("r.log"), result).unwrap();
+        let s = score_dir(d.path(), "r.log");
+        (d, s)
+    }
+
+    #[test]
+    fn result_and_ground_truth_logs_are_checked() {
+        let (_d, ok) = scene(&(block(0, 2, 4, ID4) + &block(1, 3, 4, ID4)), None);
+        let ok = ok.unwrap();
+        assert_eq!((ok.gt_pairs, ok.successes), (3, 2));
+        let skew = "1 0 0 0\n0 2 0 0\n0 0 1 0\n0 0 0 1\n";
+        for (result, want) in [
+            (block(0, 9, 4, ID4), "r.log:1"),
+            (block(3, 3, 4, ID4), "i < j < n"),
+            (block(0, 2, 4, ID4) + &block(0, 2, 4, ID4), "r.log:6: pair 0 2 is listed twice"),
+            (block(0, 2, 4, ID4) + &block(1, 3, 5, ID4), "says 5 fragments"),
+            (block(0, 2, 4, skew), "not a rigid"),
+        ] {
+            let (_d, e) = scene(&result, None);
+            let e = e.unwrap_err().to_string();
+            assert!(e.contains(want), "{result}: {e}");
+        }
+        let (_d, e) = scene("", Some(""));
+        assert!(e.unwrap_err().to_string().contains("gt.info: pair 0 2 of gt.log has no information matrix"));
+        let (_d, e) = scene("", Some(&block(0, 2, 4, &info6())));
+        assert!(e.unwrap_err().to_string().contains("2 of 3 pairs have none"));
     }
 }

@@ -145,7 +145,7 @@ fn build_one(
     };
     let vol: &TsdfVolume = &tracker.volume;
     let cloud = points::surface_points(vol, 0.2, 1.0);
-    let mesh = marching_cubes::extract(vol);
+    let mesh = marching_cubes::extract_checked(vol)?;
     let cloud_path = dir.join(format!("cloud_bin_{k}.ply"));
     write_file(&cloud_path, |w| {
         write_mesh(w, &cloud, PlyFormat::BinaryLittleEndian).map_err(|e| Error::io(&cloud_path, e))

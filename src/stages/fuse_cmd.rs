@@ -94,7 +94,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
     let (vol, stats) = fuse_frames(&ds, &frames, &poses, params, Some(&pb))?;
     pb.finish_and_clear();
     let t = Instant::now();
-    let mesh = marching_cubes::extract(&vol);
+    let mesh = marching_cubes::extract_checked(&vol)?;
     let mc_seconds = t.elapsed().as_secs_f64();
     write_mesh_file(&o.out, &mesh)?;
     let preview = o.out.with_extension("preview.png");

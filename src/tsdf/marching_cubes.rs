@@ -125,6 +125,54 @@ struct BlockVerts {
     col: Vec<[u8; 3]>,
 }
 
+/// Bytes extraction allocates per crossing edge at its peak: the per-block
+/// vertices, the triangles (about two per vertex), the flattened copies and
+/// the remap, the mesh with its normals, with `Vec` growth.
+const MESH_BYTES_PER_EDGE: usize = 170;
+
+/// Observed voxel edges with a sign change: the vertices extraction makes.
+pub fn crossing_edges(vol: &TsdfVolume) -> usize {
+    (0..vol.block_count())
+        .into_par_iter()
+        .map(|b| {
+            let nb = neighbour_blocks(vol, vol.meta[b].key);
+            let mut n = 0usize;
+            for z in 0..BLOCK {
+                for y in 0..BLOCK {
+                    for x in 0..BLOCK {
+                        let v0 = vol.voxel_at(b * BLOCK_VOXELS + local_index(x, y, z));
+                        if v0.weight <= 0.0 {
+                            continue;
+                        }
+                        for axis in 0..3 {
+                            let mut l = [x, y, z];
+                            l[axis] += 1;
+                            if let Some(v1) = voxel_at(vol, &nb, l) {
+                                n += usize::from(v1.weight > 0.0 && (v0.tsdf < 0.0) != (v1.tsdf < 0.0));
+                            }
+                        }
+                    }
+                }
+            }
+            n
+        })
+        .sum()
+}
+
+/// [`extract`] after checking that the mesh fits beside the volume in its
+/// memory limit and the machine's free memory.
+pub fn extract_checked(vol: &TsdfVolume) -> crate::error::Result<Mesh> {
+    let need = crossing_edges(vol).saturating_mul(MESH_BYTES_PER_EDGE);
+    let mut room = vol.limit_bytes().saturating_sub(vol.memory_bytes());
+    if let Some(free) = crate::util::memory::available_bytes() {
+        room = room.min(free / 10 * 9);
+    }
+    if need > room {
+        return Err(vol.over_budget("extracting the mesh", vol.memory_bytes() + need));
+    }
+    Ok(extract(vol))
+}
+
 /// Extract the zero level set as a mesh (world coordinates).
 pub fn extract(vol: &TsdfVolume) -> Mesh {
     let vs = vol.params.voxel_size_m;

@@ -65,6 +65,10 @@ impl TsdfParams {
     }
 }
 
+/// Storage of one voxel: TSDF, weight and colour (the per-block metadata
+/// and map entry add under 0.1 byte per voxel).
+const BYTES_PER_VOXEL: usize = 12;
+
 /// Per-block bookkeeping.
 #[derive(Debug, Clone, Copy)]
 pub struct BlockMeta {
@@ -84,6 +88,14 @@ pub struct TsdfVolume {
     /// RGB and the colour count.
     pub color: Vec<[u8; 4]>,
     frames: u32,
+    /// Bytes the volume may take: the configured budget, or less when the
+    /// machine has less free (see `util::memory`).
+    limit_bytes: usize,
+    /// The limit is the machine's free memory, not the budget.
+    limit_is_machine: bool,
+    /// What the machine had free when the volume was made (usize::MAX when
+    /// unknown): the bound on transient peaks while storage grows.
+    machine_bytes: usize,
 }
 
 /// What one integration did.
@@ -100,7 +112,12 @@ pub fn local_index(x: usize, y: usize, z: usize) -> usize {
 
 impl TsdfVolume {
     pub fn new(params: TsdfParams) -> Self {
+        let free = crate::util::memory::available_bytes().map(|b| b / 10 * 9);
+        let limit_is_machine = free.is_some_and(|f| f < params.memory_budget_bytes);
         TsdfVolume {
+            limit_bytes: free.map_or(params.memory_budget_bytes, |f| f.min(params.memory_budget_bytes)),
+            limit_is_machine,
+            machine_bytes: free.unwrap_or(usize::MAX),
             params,
             map: KeyMap::default(),
             meta: Vec::new(),
@@ -121,6 +138,29 @@ impl TsdfVolume {
             + self.color.capacity() * 4
             + self.meta.capacity() * std::mem::size_of::<BlockMeta>()
             + self.map.capacity() * 16
+    }
+
+    /// The error for a volume (or its mesh) that needs more than the limit.
+    pub fn over_budget(&self, what: &str, need_bytes: usize) -> Error {
+        use crate::util::memory::mib;
+        let why = if self.limit_is_machine {
+            format!("the {} MiB this machine has free", mib(self.limit_bytes))
+        } else {
+            format!("tsdf.memory_budget_mb = {} MiB", mib(self.limit_bytes))
+        };
+        Error::Usage(format!(
+            "{what} needs more than {why} (about {} MiB for {} blocks of {}³ voxels at {} m): {}use larger voxels (tsdf.voxel_size_m) or fewer frames",
+            mib(need_bytes),
+            self.meta.len(),
+            BLOCK,
+            self.params.voxel_size_m,
+            if self.limit_is_machine { "free memory, " } else { "raise tsdf.memory_budget_mb, " }
+        ))
+    }
+
+    /// Bytes the volume may take in all (see `over_budget`).
+    pub fn limit_bytes(&self) -> usize {
+        self.limit_bytes
     }
 
     pub fn block_size_m(&self) -> f64 {
@@ -153,21 +193,29 @@ impl TsdfVolume {
         Some(self.voxel_at(b * BLOCK_VOXELS + l))
     }
 
-    /// Allocate `key` (or find it). Fails when the memory budget would be exceeded.
+    /// Allocate `key` (or find it). Fails when the memory budget would be
+    /// exceeded; storage grows by half its size at a time (never past the
+    /// limit), so what is counted is what is allocated.
     fn allocate(&mut self, key: [i32; 3]) -> Result<usize> {
         let packed = pack(key);
         if let Some(&i) = self.map.get(&packed) {
             return Ok(i as usize);
         }
-        let per_block = BLOCK_VOXELS * std::mem::size_of::<Voxel>() + std::mem::size_of::<BlockMeta>() + 16;
-        if (self.meta.len() + 1) * per_block > self.params.memory_budget_bytes {
-            return Err(Error::Usage(format!(
-                "the TSDF needs more than tsdf.memory_budget_mb = {} MiB ({} blocks of {}³ voxels at {} m): raise the budget, use larger voxels or fewer frames",
-                self.params.memory_budget_bytes / (1024 * 1024),
-                self.meta.len(),
-                BLOCK,
-                self.params.voxel_size_m
-            )));
+        let need = self.tsdf.len() + BLOCK_VOXELS;
+        if need > self.tsdf.capacity() {
+            let limit_voxels = self.limit_bytes / BYTES_PER_VOXEL;
+            let grown = (self.tsdf.capacity() * 3 / 2).max(BLOCK_VOXELS * 64).min(limit_voxels).max(need);
+            // While the arrays move, old and new are both allocated.
+            let moving = (self.tsdf.capacity() + grown) * BYTES_PER_VOXEL + self.map.capacity() * 32;
+            if grown * BYTES_PER_VOXEL > self.limit_bytes || moving > self.machine_bytes {
+                let bytes = if moving > self.machine_bytes { moving } else { need * BYTES_PER_VOXEL };
+                return Err(self.over_budget("the TSDF", bytes));
+            }
+            let more = grown - self.tsdf.len();
+            self.tsdf.reserve_exact(more);
+            self.weight.reserve_exact(more);
+            self.color.reserve_exact(more);
+            self.meta.reserve_exact(grown / BLOCK_VOXELS - self.meta.len());
         }
         let i = self.meta.len();
         self.meta.push(BlockMeta { key, stamp: 0 });

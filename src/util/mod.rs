@@ -3,6 +3,7 @@
 
 pub mod atomic;
 pub mod hash;
+pub mod memory;
 pub mod rng;
 
 /// `MATCHFUSE_PROFILE` is set: print per-frame timings to stderr. Read once.
