@@ -105,14 +105,34 @@ pub fn override_poses(ds: &mut Dataset, logs: &[std::path::PathBuf]) -> Result<(
     }
     let mut names = Vec::new();
     let n_frames = ds.frames.len();
+    let mut first_seen: Vec<Option<(usize, usize)>> = vec![None; n_frames];
     for (s, path) in logs.iter().enumerate() {
-        let entries = crate::io::trajectory::read_log(path)?;
-        for e in entries {
+        let text = crate::io::text::read_text(path)?;
+        let entries = crate::io::trajectory::parse_log_lines(&text, path)?;
+        for (line, e) in entries {
+            if e.i != e.j {
+                return Err(Error::input_at(
+                    path,
+                    line,
+                    format!(
+                        "block header `{} {} {}`: expected `frame frame frames` (the same frame twice)",
+                        e.i, e.j, e.n
+                    ),
+                ));
+            }
             let pose = crate::geometry::pose_from_matrix(&e.matrix)
-                .map_err(|err| Error::input(path, format!("frame {}: {err}", e.i)))?;
+                .map_err(|err| Error::input_at(path, line, format!("frame {}: {err}", e.i)))?;
             let f = ds.frames.get_mut(e.i).ok_or_else(|| {
-                Error::input(path, format!("frame index {} is beyond the dataset's {} frames", e.i, n_frames))
+                Error::input_at(path, line, format!("frame index {} is beyond the dataset's {} frames", e.i, n_frames))
             })?;
+            if let Some((ps, pl)) = first_seen[e.i] {
+                return Err(Error::input_at(
+                    path,
+                    line,
+                    format!("frame {} already has a pose ({}:{pl})", e.i, logs[ps].display()),
+                ));
+            }
+            first_seen[e.i] = Some((s, line));
             f.pose = crate::datasets::PoseRef::Inline(pose);
             f.sequence = s;
         }
@@ -125,8 +145,15 @@ pub fn override_poses(ds: &mut Dataset, logs: &[std::path::PathBuf]) -> Result<(
 }
 
 pub fn check(ds: &Dataset, gap: usize, every: usize, tolerance_m: f64) -> Result<ConsistencyReport> {
+    if gap == 0 || every == 0 {
+        return Err(Error::Usage(format!("--gap {gap} --every {every}: both must be at least 1")));
+    }
+    if !(tolerance_m > 0.0 && tolerance_m.is_finite()) {
+        return Err(Error::Usage(format!("--tolerance {tolerance_m}: expected a positive distance in metres")));
+    }
     if !ds.has_poses() {
-        return Err(Error::input(&ds.root, "the dataset has no poses (or not for every frame): nothing to check"));
+        let why = if ds.frames.is_empty() { "the dataset has no frames".to_string() } else { ds.missing_poses() };
+        return Err(Error::input(&ds.root, format!("{why}: nothing to check")));
     }
     let pairs = ds.pairs_with_gap_every(gap, every);
     if pairs.is_empty() {

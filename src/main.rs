@@ -51,7 +51,7 @@ enum Command {
         #[arg(long)]
         generate: Option<String>,
         /// Levenberg–Marquardt iterations at most
-        #[arg(long, default_value_t = 50)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 50)]
         iterations: usize,
         /// Write the solved poses (TUM text, the pose index as timestamp: index tx ty tz qx qy qz qw)
         #[arg(long)]
@@ -78,7 +78,7 @@ enum Command {
         #[arg(long)]
         layout: Option<String>,
         /// Frames sampled for the depth statistics
-        #[arg(long, default_value_t = 16)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 16)]
         samples: usize,
         /// Print one JSON object
         #[arg(long)]
@@ -89,13 +89,13 @@ enum Command {
         /// Dataset folder with poses
         dir: PathBuf,
         /// Frame gap inside a sequence
-        #[arg(long, default_value_t = 30)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 30)]
         gap: usize,
         /// Agreement tolerance in metres
-        #[arg(long, default_value_t = 0.05)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 0.05)]
         tolerance: f64,
         /// Start a pair every N frames (1 = every frame)
-        #[arg(long, default_value_t = 1)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 1)]
         every: usize,
         /// Use these poses instead of the dataset's: `.log` files whose
         /// block headers `i i n` name dataset frame indices (e.g. fragment_K.log)
@@ -116,10 +116,10 @@ enum Command {
         #[arg(long)]
         frames: Option<String>,
         /// Voxel size in metres (default: the pipeline's tsdf.voxel_size_m)
-        #[arg(long)]
+        #[arg(allow_negative_numbers = true, long)]
         voxel: Option<f64>,
         /// Truncation in metres (default: the pipeline's tsdf.truncation_m)
-        #[arg(long)]
+        #[arg(allow_negative_numbers = true, long)]
         trunc: Option<f64>,
         /// given | track
         #[arg(long, default_value = "given")]
@@ -146,9 +146,9 @@ enum Command {
         #[arg(long, default_value = "3dmatch")]
         descriptor: String,
         /// Keypoints per fragment
-        #[arg(long, default_value_t = 5000)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 5000)]
         keypoints: usize,
-        #[arg(long, default_value_t = 1)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 1)]
         seed: u64,
         /// Network weights (default: the shipped model)
         #[arg(long)]
@@ -164,8 +164,8 @@ enum Command {
         #[arg(long, default_value = "random")]
         sampling: String,
         /// Indices of A and B in the --truth trajectory
-        #[arg(long, default_value = "0,1", value_delimiter = ',')]
-        pair: Vec<usize>,
+        #[arg(long, value_delimiter = ',')]
+        pair: Option<Vec<usize>>,
         /// The depth sensor both fragments were fused from, fx,fy,cx,cy,width,height (default: the
         /// camera.txt beside each cloud, else the narrowest common sensor, 585,585,320,240,640,480)
         #[arg(long)]
@@ -201,25 +201,25 @@ enum BenchCommand {
         /// A scene with depth, colour and poses (e.g. a synthetic one)
         scene: PathBuf,
         /// Frame pairs
-        #[arg(long, default_value_t = 20)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 20)]
         pairs: usize,
         /// Frames between the two images of a pair
-        #[arg(long, default_value_t = 10)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 10)]
         gap: usize,
         /// Keypoints per image (strongest)
-        #[arg(long, default_value_t = 1000)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 1000)]
         features: usize,
         /// Ratio test
-        #[arg(long, default_value_t = 0.8)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 0.8)]
         ratio: f32,
         /// DoG contrast threshold (as OpenCV's contrastThreshold); lower it so both detectors reach --features
-        #[arg(long, default_value_t = 0.04)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 0.04)]
         contrast: f64,
         /// Double the image first (as OpenCV does)
         #[arg(long)]
         upsample: bool,
         /// A match is correct within this many pixels of the true projection
-        #[arg(long, default_value_t = 3.0)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 3.0)]
         tolerance: f64,
         /// Write the image pair list here (for tools/bench_sift)
         #[arg(long)]
@@ -265,7 +265,7 @@ enum BenchCommand {
         /// The verifier's free-space limit: the largest share of a fragment's tested points an accepted
         /// alignment may put in the other's free space (calibrated on real scans; clean synthetic depth
         /// allows far less, e.g. 0.01)
-        #[arg(long, default_value_t = matchfuse::registration::verify::MAX_FREE_SPACE)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = matchfuse::registration::verify::MAX_FREE_SPACE)]
         max_free_space: f64,
         /// With --benchmark: only judge the ground truth's own alignments with the verifier (its
         /// calibration), registering nothing
@@ -281,12 +281,12 @@ enum BenchCommand {
         #[arg(long, default_value = "3dmatch,fpfh,spin", value_delimiter = ',')]
         methods: Vec<String>,
         /// Keypoints per fragment
-        #[arg(long, default_value_t = 5000)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 5000)]
         keypoints: usize,
         /// Keypoint sampling, the same for every method: random (the paper) or salient (the most curved quarter of the surface)
         #[arg(long, default_value = "random")]
         sampling: String,
-        #[arg(long, default_value_t = 1)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 1)]
         seed: u64,
         /// Network weights (default: the shipped model)
         #[arg(long)]
@@ -303,9 +303,9 @@ enum BenchCommand {
         #[arg(long = "fragment-set")]
         fragment_sets: Vec<PathBuf>,
         /// Patches (pairs × 2), 1:1 matches and non-matches
-        #[arg(long, default_value_t = 30000)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 30000)]
         patches: usize,
-        #[arg(long, default_value_t = 1)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 1)]
         seed: u64,
         /// Methods, comma-separated: 3dmatch, fpfh, spin
         #[arg(long, default_value = "3dmatch,fpfh,spin", value_delimiter = ',')]
@@ -317,7 +317,7 @@ enum BenchCommand {
         #[arg(long)]
         out: Option<PathBuf>,
         /// Cameras of a match at least this far apart (3DMatch: 1 m; short real captures need less)
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 1.0)]
         min_camera_distance: f64,
         /// Score this distance log instead (with --labels)
         #[arg(long, requires = "labels")]
@@ -333,17 +333,17 @@ enum BenchCommand {
     Describe {
         /// A fragment cloud (PLY), its camera at the origin
         cloud: PathBuf,
-        #[arg(long, default_value_t = 5000)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 5000)]
         keypoints: usize,
         /// Network weights (default: the shipped model)
         #[arg(long)]
         weights: Option<PathBuf>,
-        #[arg(long, default_value_t = 3)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 3)]
         runs: usize,
         /// Also describe the cloud's voxel downsample at this size (metres, grid shifted by half a voxel) and match the two
-        #[arg(long)]
+        #[arg(allow_negative_numbers = true, long)]
         downsample: Option<f64>,
-        #[arg(long, default_value_t = 1)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 1)]
         seed: u64,
         /// Print one JSON object
         #[arg(long)]
@@ -352,7 +352,7 @@ enum BenchCommand {
     /// Forward patches/s of the 3DMatch network (random TDF patches unless --input)
     Convnet {
         /// Width multiplier (1.0 = the paper's 64…512 channels); ignored with --weights
-        #[arg(long, default_value_t = 0.25)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 0.25)]
         width: f64,
         /// Output channels of each conv instead of the paper's × width (with --pools); ignored with --weights
         #[arg(long, value_delimiter = ',')]
@@ -361,12 +361,12 @@ enum BenchCommand {
         #[arg(long, value_delimiter = ',')]
         pools: Vec<usize>,
         /// Patches per batch (1 = one patch at a time, threads inside the GEMMs)
-        #[arg(long, default_value_t = 64)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 64)]
         batch: usize,
         /// Patches per run
-        #[arg(long, default_value_t = 256)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 256)]
         patches: usize,
-        #[arg(long, default_value_t = 3)]
+        #[arg(allow_negative_numbers = true, long, default_value_t = 3)]
         runs: usize,
         /// Weights file (.mfnet or Marvin .marvin)
         #[arg(long)]
@@ -461,6 +461,23 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 if v.len() != 3 || v[0] < 2 || v[2] < 2 {
                     return Err(Error::Usage(format!("--generate {g}: expected POSES,LANDMARKS,OBSERVATIONS_PER_LANDMARK (≥ 2 poses, ≥ 2 per landmark)")).into());
                 }
+                if v[2] > v[0] {
+                    return Err(Error::Usage(format!(
+                        "--generate {g}: {} observations per landmark from {} poses: expected at most one per pose",
+                        v[2], v[0]
+                    ))
+                    .into());
+                }
+                let need = ba::synthetic_problem_bytes(v[0], v[1], v[2]);
+                let free = matchfuse::util::memory::available_bytes().map_or(usize::MAX, |b| b / 10 * 9);
+                if need > free {
+                    return Err(Error::Usage(format!(
+                        "--generate {g}: the problem needs about {} MiB, more than the {} MiB this machine has free",
+                        matchfuse::util::memory::mib(need),
+                        matchfuse::util::memory::mib(free)
+                    ))
+                    .into());
+                }
                 let p = ba::synthetic_problem(v[0], v[1], v[2], 1);
                 let params = ba::BaParams::default();
                 matchfuse::util::atomic::write_file(&problem, |w| {
@@ -522,7 +539,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Info { dir, layout, samples, json } => {
             let ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
-            let stats = matchfuse::stages::ingest::sample_depth_stats(&ds, samples.max(1))?;
+            if samples == 0 {
+                return Err(Error::Usage("--samples 0: expected at least 1 frame to sample".into()).into());
+            }
+            let stats = matchfuse::stages::ingest::sample_depth_stats(&ds, samples)?;
             let k = ds.intrinsics;
             let v = serde_json::json!({
                 "path": ds.root.display().to_string(),
@@ -567,7 +587,11 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     stats.max_m,
                     samples.min(ds.len())
                 );
-                println!("  poses       {}", if ds.has_poses() { "yes" } else { "no" });
+                let missing = ds.missing_poses();
+                println!(
+                    "  poses       {}",
+                    if missing.is_empty() { "yes".to_string() } else { format!("no: {missing}") }
+                );
             }
         }
         Command::CheckPoses { dir, gap, tolerance, every, poses, layout, json } => {
@@ -664,9 +688,16 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
             let correspondences = pair::Correspondences::parse(&correspondences)
                 .ok_or_else(|| Error::Usage(format!("--correspondences {correspondences}: expected both or mutual")))?;
-            if ab.len() != 2 {
-                return Err(Error::Usage(format!("--pair: expected two indices like 0,1, got {ab:?}")).into());
+            if ab.is_some() && truth.is_none() {
+                return Err(
+                    Error::Usage("--pair chooses A and B in the --truth trajectory: give --truth too".into()).into()
+                );
             }
+            let ab = ab.unwrap_or_else(|| vec![0, 1]);
+            if ab.len() != 2 || ab[0] == ab[1] {
+                return Err(Error::Usage(format!("--pair: expected two different indices like 0,1, got {ab:?}")).into());
+            }
+
             let truth = match &truth {
                 None => None,
                 Some(t) => {
@@ -780,6 +811,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 weights,
                 json,
             } => {
+                check_value(
+                    (0.0..=1.0).contains(&max_free_space),
+                    "--max-free-space",
+                    max_free_space,
+                    "a share in [0, 1]",
+                )?;
                 use matchfuse::registration::eval as ev;
                 if !(0.0..=1.0).contains(&max_free_space) {
                     return Err(Error::Usage(format!(
@@ -905,6 +942,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 json,
             } => {
                 use matchfuse::bench::keypoints as kp;
+                check_value(
+                    min_camera_distance >= 0.0 && min_camera_distance.is_finite(),
+                    "--min-camera-distance",
+                    min_camera_distance,
+                    "a distance ≥ 0 in metres",
+                )?;
                 if let (Some(log), Some(labels)) = (&log, &labels) {
                     match kp::score_files(log, labels)? {
                         Some(f) => println!("fpr95 {:.2}%", 100.0 * f),
@@ -967,6 +1010,14 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 name,
             } => {
                 use matchfuse::bench::sift as bs;
+                check_value(contrast > 0.0 && contrast.is_finite(), "--contrast", contrast, "a positive threshold")?;
+                check_value(
+                    tolerance > 0.0 && tolerance.is_finite(),
+                    "--tolerance",
+                    tolerance,
+                    "a positive distance in pixels",
+                )?;
+                check_value(ratio > 0.0 && ratio <= 1.0, "--ratio", ratio, "a ratio in (0, 1]")?;
                 let scene = config::load_scene(&scene)?;
                 if let Source::Synthetic { spec, dir } = &scene.source {
                     matchfuse::synth::ensure(spec, dir)?;
@@ -986,6 +1037,9 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 );
             }
             BenchCommand::Describe { cloud, keypoints, weights, runs, downsample, seed, json } => {
+                if let Some(d) = downsample {
+                    check_value(d > 0.0 && d.is_finite(), "--downsample", d, "a positive voxel size in metres")?;
+                }
                 use matchfuse::bench::describe as bd;
                 if runs == 0 || keypoints == 0 {
                     return Err(matchfuse::Error::Usage("--runs and --keypoints must be >= 1".into()).into());
@@ -1038,6 +1092,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 output,
                 json,
             } => {
+                check_value(width > 0.0 && width.is_finite(), "--width", width, "a positive width multiplier")?;
                 let b = matchfuse::bench::convnet::ConvnetBench {
                     width,
                     layers: (!channels.is_empty() || !pools.is_empty()).then_some((channels, pools)),
@@ -1077,6 +1132,15 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// A usage error unless `ok`: `FLAG VALUE: expected WHAT`.
+fn check_value(ok: bool, flag: &str, value: impl std::fmt::Display, what: &str) -> Result<(), Error> {
+    if ok {
+        Ok(())
+    } else {
+        Err(Error::Usage(format!("{flag} {value}: expected {what}")))
+    }
 }
 
 fn main() {

@@ -532,7 +532,9 @@ pub fn write_text(p: &Problem, params: &BaParams, w: &mut dyn std::io::Write) ->
     Ok(())
 }
 
-/// Read the text written by [`write_text`]: the problem and its kernel settings.
+/// Read the text written by [`write_text`]: the problem and its kernel
+/// settings. Every number must be finite, every index in range, sigma and
+/// the kernel scale positive; errors name the line.
 pub fn read_text(text: &str) -> Result<(Problem, Kernel, f64), String> {
     let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
     let mut next = |what: &str| -> Result<(usize, Vec<&str>), String> {
@@ -540,7 +542,10 @@ pub fn read_text(text: &str) -> Result<(Problem, Kernel, f64), String> {
         Ok((n + 1, l.split_whitespace().collect()))
     };
     let num = |line: usize, v: &str| -> Result<f64, String> {
-        v.parse::<f64>().map_err(|_| format!("line {line}: `{v}` is not a number"))
+        v.parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("line {line}: `{v}` is not a finite number"))
     };
     let (ln, h) = next("the header `poses landmarks observations kernel scale`")?;
     if h.len() != 5 {
@@ -548,19 +553,34 @@ pub fn read_text(text: &str) -> Result<(Problem, Kernel, f64), String> {
     }
     let count = |v: &str| v.parse::<usize>().map_err(|_| format!("line {ln}: `{v}` is not a count"));
     let (np, nl, no) = (count(h[0])?, count(h[1])?, count(h[2])?);
+    // Each pose, landmark and observation takes a line of at least 16, 6 and
+    // 12 bytes: counts the text cannot hold are refused before reading.
+    let least = np.saturating_mul(16).saturating_add(nl.saturating_mul(6)).saturating_add(no.saturating_mul(12));
+    if least > text.len() {
+        return Err(format!(
+            "line {ln}: {np} poses, {nl} landmarks and {no} observations cannot fit in {} bytes",
+            text.len()
+        ));
+    }
     let kernel: Kernel = serde_json::from_value(serde_json::Value::String(h[3].to_string()))
         .map_err(|_| format!("line {ln}: kernel `{}`: expected squared, huber, cauchy or geman_mcclure", h[3]))?;
     let scale = num(ln, h[4])?;
+    if scale <= 0.0 {
+        return Err(format!("line {ln}: kernel scale {scale}: expected a positive number"));
+    }
     let mut p = Problem::default();
     for _ in 0..np {
         let (ln, v) = next("a pose line `fixed qw qx qy qz tx ty tz`")?;
         if v.len() != 8 {
-            return Err(format!("line {ln}: expected `fixed qw qx qy qz tx ty tz`"));
+            return Err(format!("line {ln}: expected `fixed qw qx qy qz tx ty tz`, found {} values", v.len()));
         }
         let x: Vec<f64> = v.iter().map(|s| num(ln, s)).collect::<Result<_, _>>()?;
+        if x[0] != 0.0 && x[0] != 1.0 {
+            return Err(format!("line {ln}: fixed flag `{}`: expected 0 or 1", v[0]));
+        }
         let q = nalgebra::Quaternion::new(x[1], x[2], x[3], x[4]);
-        if q.norm() < 1e-9 {
-            return Err(format!("line {ln}: zero quaternion"));
+        if (q.norm() - 1.0).abs() > 1e-3 {
+            return Err(format!("line {ln}: quaternion of norm {:.6}: expected a unit quaternion", q.norm()));
         }
         p.fixed.push(x[0] != 0.0);
         p.poses.push(Isometry3::from_parts(Translation3::new(x[5], x[6], x[7]), UnitQuaternion::from_quaternion(q)));
@@ -568,25 +588,47 @@ pub fn read_text(text: &str) -> Result<(Problem, Kernel, f64), String> {
     for _ in 0..nl {
         let (ln, v) = next("a landmark line `x y z`")?;
         if v.len() != 3 {
-            return Err(format!("line {ln}: expected `x y z`"));
+            return Err(format!("line {ln}: expected `x y z`, found {} values", v.len()));
         }
         p.landmarks.push(Vector3::new(num(ln, v[0])?, num(ln, v[1])?, num(ln, v[2])?));
     }
     for _ in 0..no {
         let (ln, v) = next("an observation line `pose landmark px py pz sigma`")?;
         if v.len() != 6 {
-            return Err(format!("line {ln}: expected `pose landmark px py pz sigma`"));
+            return Err(format!("line {ln}: expected `pose landmark px py pz sigma`, found {} values", v.len()));
         }
-        let idx = |s: &str| s.parse::<usize>().map_err(|_| format!("line {ln}: `{s}` is not an index"));
+        let idx = |s: &str, n: usize, what: &str| {
+            s.parse::<usize>()
+                .ok()
+                .filter(|&i| i < n)
+                .ok_or_else(|| format!("line {ln}: {what} `{s}`: expected an index below {n}"))
+        };
+        let (pose, landmark) = (idx(v[0], np, "pose")?, idx(v[1], nl, "landmark")?);
+        let sigma = num(ln, v[5])?;
+        if sigma <= 0.0 {
+            return Err(format!("line {ln}: sigma {sigma}: expected a positive number"));
+        }
         p.observations.push(Observation {
-            pose: idx(v[0])?,
-            landmark: idx(v[1])?,
+            pose,
+            landmark,
             point: Vector3::new(num(ln, v[2])?, num(ln, v[3])?, num(ln, v[4])?),
-            sigma: num(ln, v[5])?,
+            sigma,
         });
+    }
+    if let Ok((ln, _)) = next("") {
+        return Err(format!(
+            "line {ln}: more lines than the header's {np} poses, {nl} landmarks and {no} observations"
+        ));
     }
     p.validate()?;
     Ok((p, kernel, scale))
+}
+
+/// Bytes a synthetic problem of these sizes takes (poses, landmarks and
+/// their observations, with the solver's per-observation state).
+pub fn synthetic_problem_bytes(poses: usize, landmarks: usize, per_landmark: usize) -> usize {
+    let obs = landmarks.saturating_mul(per_landmark.saturating_add(1));
+    poses.saturating_mul(200).saturating_add(landmarks.saturating_mul(64)).saturating_add(obs.saturating_mul(160))
 }
 
 /// A synthetic problem for benchmarks: `poses` on a loop, `landmarks` each

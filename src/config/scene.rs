@@ -212,7 +212,8 @@ impl Default for TrajectorySpec {
 
 impl SynthSpec {
     pub fn check(&self, c: &mut Checker) {
-        c.at_least("frames", self.frames, 2);
+        // 100 000 frames of 640×480 are about 90 GB of PNGs.
+        c.in_range("frames", self.frames, 2, 100_000);
         c.section("camera", |c| {
             let k = &self.camera;
             c.in_range("width", k.width, 16, 4096);

@@ -38,7 +38,14 @@ fn issue_from(e: serde_yaml::Error, text: &str, file: &Path, prefix: &[&str]) ->
         None => raw.clone(),
     };
     let field = field_of(&message);
+    let duplicate = duplicate_field(&message);
     let (line, column) = match e.location() {
+        _ if duplicate.is_some() => {
+            let mut path: Vec<&str> = prefix.to_vec();
+            path.extend(field.split('.').filter(|s| !s.is_empty()));
+            path.push(duplicate.as_deref().unwrap_or_default());
+            locate_nth(text, &path, 1).map_or((None, None), |(l, c)| (Some(l), Some(c)))
+        }
         Some(loc) if prefix.is_empty() => (Some(loc.line()), Some(loc.column())),
         _ => {
             let mut path: Vec<&str> = prefix.to_vec();
@@ -84,6 +91,12 @@ fn field_of(message: &str) -> String {
     }
 }
 
+fn duplicate_field(message: &str) -> Option<String> {
+    let k = message.find("duplicate field `")? + "duplicate field `".len();
+    let rest = &message[k..];
+    Some(rest[..rest.find('`')?].to_string())
+}
+
 fn unknown_field(message: &str) -> Option<String> {
     let k = message.find("unknown field `")? + "unknown field `".len();
     let rest = &message[k..];
@@ -99,6 +112,12 @@ pub fn locate_prefix(text: &str, path: &[&str]) -> Option<(usize, usize)> {
 /// Line and column (1-based) where the key at `path` is written, for block
 /// mappings and one-line flow mappings (`camera: {fx: 525}`).
 pub fn locate(text: &str, path: &[&str]) -> Option<(usize, usize)> {
+    locate_nth(text, path, 0)
+}
+
+/// [`locate`] for the key's occurrence after `skip` earlier ones (a
+/// duplicate key is the second).
+fn locate_nth(text: &str, path: &[&str], mut skip: usize) -> Option<(usize, usize)> {
     if path.is_empty() {
         return None;
     }
@@ -121,7 +140,10 @@ pub fn locate(text: &str, path: &[&str]) -> Option<(usize, usize)> {
         stack.push((indent, key));
         let keys: Vec<&str> = stack.iter().map(|(_, k)| k.as_str()).collect();
         if keys == path {
-            return Some((n + 1, indent + 1));
+            if skip == 0 {
+                return Some((n + 1, indent + 1));
+            }
+            skip -= 1;
         }
         // One-line flow mapping: `key: {a: 1, b: 2}`.
         if keys.len() < path.len() && keys[..] == path[..keys.len()] && keys.len() + 1 == path.len() {

@@ -167,6 +167,22 @@ impl Dataset {
         !self.frames.is_empty() && self.frames.iter().all(|f| f.pose != PoseRef::None)
     }
 
+    /// Which frames lack a pose, for messages: `k of n frames have no pose
+    /// (the first: NAME, beside DEPTH)`; empty when every frame has one.
+    pub fn missing_poses(&self) -> String {
+        let missing: Vec<&FrameEntry> = self.frames.iter().filter(|f| f.pose == PoseRef::None).collect();
+        match missing.first() {
+            None => String::new(),
+            Some(f) => format!(
+                "{} of {} frames have no pose (the first: {}, beside {})",
+                missing.len(),
+                self.frames.len(),
+                f.name,
+                f.depth.display()
+            ),
+        }
+    }
+
     /// Keep frames `start..end` (end exclusive, clamped) with `stride`.
     pub fn select(&mut self, start: usize, end: Option<usize>, stride: usize) {
         let end = end.unwrap_or(self.frames.len()).min(self.frames.len());

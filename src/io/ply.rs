@@ -239,18 +239,14 @@ fn parse_header(bytes: &[u8]) -> Result<Header, String> {
         let bad = |what: &str| format!("header line {line_no}: {what}, found `{l}`");
         match t.first().copied() {
             Some("end_header") => break,
-            Some("format") => {
-                format = Some(match t.get(1).copied() {
-                    Some("ascii") => false,
-                    Some("binary_little_endian") => true,
-                    Some(other) => {
-                        return Err(format!(
-                            "header line {line_no}: unsupported PLY format `{other}` (expected ascii or binary_little_endian)"
-                        ))
-                    }
-                    None => return Err(bad("expected `format ascii|binary_little_endian 1.0`")),
-                })
-            }
+            Some("format") => format = Some(match t.get(1).copied() {
+                Some("ascii") => false,
+                Some("binary_little_endian") => true,
+                Some(other) => return Err(format!(
+                    "header line {line_no}: unsupported PLY format `{other}` (expected ascii or binary_little_endian)"
+                )),
+                None => return Err(bad("expected `format ascii|binary_little_endian 1.0`")),
+            }),
             Some("element") => {
                 let (Some(name), Some(count), None) = (t.get(1), t.get(2), t.get(3)) else {
                     return Err(bad("expected `element NAME COUNT`"));
@@ -264,9 +260,12 @@ fn parse_header(bytes: &[u8]) -> Result<Header, String> {
             Some("property") => {
                 let e = elements.last_mut().ok_or_else(|| bad("a property before any element"))?;
                 let p = if t.get(1) == Some(&"list") {
-                    let (Some(ct), Some(ty), Some(name), None) =
-                        (t.get(2).and_then(|s| Scalar::parse(s)), t.get(3).and_then(|s| Scalar::parse(s)), t.get(4), t.get(5))
-                    else {
+                    let (Some(ct), Some(ty), Some(name), None) = (
+                        t.get(2).and_then(|s| Scalar::parse(s)),
+                        t.get(3).and_then(|s| Scalar::parse(s)),
+                        t.get(4),
+                        t.get(5),
+                    ) else {
                         return Err(bad("expected `property list COUNT_TYPE TYPE NAME`"));
                     };
                     if ct.is_float() {
@@ -413,7 +412,8 @@ pub fn read_mesh(bytes: &[u8]) -> Result<Mesh, String> {
                 mesh.normals.reserve(e.count);
             }
         }
-        let face_prop = e.props.iter().position(|p| p.list.is_some() && (p.name == "vertex_indices" || p.name == "vertex_index"));
+        let face_prop =
+            e.props.iter().position(|p| p.list.is_some() && (p.name == "vertex_indices" || p.name == "vertex_index"));
         if is_face && face_prop.is_none() {
             return Err(format!("header line {}: element `face` has no `vertex_indices` list", e.line));
         }
@@ -458,14 +458,22 @@ pub fn read_mesh(bytes: &[u8]) -> Result<Mesh, String> {
                 let [x, y, z] = pos.expect("checked above");
                 let v = [vals[x] as f32, vals[y] as f32, vals[z] as f32];
                 if !v.iter().all(|c| c.is_finite()) {
-                    return Err(format!("{}: vertex {item} has a coordinate that is not a finite float", body.where_()));
+                    return Err(format!(
+                        "{}: vertex {item} has a coordinate that is not a finite float",
+                        body.where_()
+                    ));
                 }
                 mesh.vertices.push(v);
                 if let Some([r, g, b]) = rgb {
                     let mut c = [0u8; 3];
                     for (o, &i) in c.iter_mut().zip(&[r, g, b]) {
-                        *o = colour_byte(vals[i], e.props[i].ty)
-                            .ok_or_else(|| format!("{}: vertex {item} has colour {}; expected 0..255 (or 0..1 as a float)", body.where_(), vals[i]))?;
+                        *o = colour_byte(vals[i], e.props[i].ty).ok_or_else(|| {
+                            format!(
+                                "{}: vertex {item} has colour {}; expected 0..255 (or 0..1 as a float)",
+                                body.where_(),
+                                vals[i]
+                            )
+                        })?;
                     }
                     mesh.colors.push(c);
                 }
@@ -479,7 +487,11 @@ pub fn read_mesh(bytes: &[u8]) -> Result<Mesh, String> {
                 vertices_read = item + 1 == e.count;
             } else if is_face {
                 if face.len() < 3 {
-                    return Err(format!("{}: face {item} has {} corners; expected at least 3", body.where_(), face.len()));
+                    return Err(format!(
+                        "{}: face {item} has {} corners; expected at least 3",
+                        body.where_(),
+                        face.len()
+                    ));
                 }
                 for k in 1..face.len() - 1 {
                     mesh.triangles.push([face[0], face[k], face[k + 1]]);
@@ -495,9 +507,12 @@ pub fn read_mesh(bytes: &[u8]) -> Result<Mesh, String> {
     if faces_read && mesh.vertices.is_empty() {
         return Err("the file has faces but no vertices".into());
     }
-    if let Some((t, bad)) = mesh.triangles.iter().enumerate().find_map(|(t, tri)| {
-        tri.iter().find(|&&i| i as usize >= mesh.vertices.len()).map(|&i| (t, i))
-    }) {
+    if let Some((t, bad)) = mesh
+        .triangles
+        .iter()
+        .enumerate()
+        .find_map(|(t, tri)| tri.iter().find(|&&i| i as usize >= mesh.vertices.len()).map(|&i| (t, i)))
+    {
         return Err(format!("triangle {t} has vertex index {bad}; the file has {} vertices", mesh.vertices.len()));
     }
     Ok(mesh)

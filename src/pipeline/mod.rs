@@ -134,6 +134,11 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let mode = scene.pipeline.matching.mode;
     let result_dir = opts.result_dir.clone().unwrap_or_else(|| scene.output.clone());
     let mut report = Report::new(&scene.name, &scene.file);
+    // What an interrupted earlier run left half-written is removed first.
+    let swept = crate::util::atomic::sweep_stale(&scene.output, 3) + crate::util::atomic::sweep_stale(&result_dir, 3);
+    if swept > 0 {
+        eprintln!("removed {swept} temporary file(s) an interrupted run left in {}", scene.output.display());
+    }
     // synth
     if let Source::Synthetic { spec, dir } = &scene.source {
         let t = Instant::now();

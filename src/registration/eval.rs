@@ -14,8 +14,8 @@
 use crate::error::{Error, Result};
 use crate::geometry::pose::pose_from_matrix;
 use crate::io::trajectory::{parse_log_lines, LogEntry};
-use std::collections::BTreeSet;
 use nalgebra::{Matrix4, Matrix6, Vector6};
+use std::collections::BTreeSet;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -195,10 +195,7 @@ pub fn check_pair_log(blocks: &[(usize, LogEntry)], fragments: Option<usize>, pa
             )));
         }
         if e.i >= e.j || e.j >= e.n {
-            return Err(at(format!(
-                "pair {} {} of {}: expected fragment indices i < j < n",
-                e.i, e.j, e.n
-            )));
+            return Err(at(format!("pair {} {} of {}: expected fragment indices i < j < n", e.i, e.j, e.n)));
         }
         if !seen.insert((e.i, e.j)) {
             return Err(at(format!("pair {} {} is listed twice", e.i, e.j)));
@@ -237,16 +234,16 @@ pub fn read_ground_truth(dir: &Path) -> Result<GroundTruth> {
         let missing = seen.difference(&listed).count();
         return Err(Error::input(
             &ip,
-            format!("pair {i} {j} of gt.log has no information matrix here ({missing} of {} pairs have none)", seen.len()),
+            format!(
+                "pair {i} {j} of gt.log has no information matrix here ({missing} of {} pairs have none)",
+                seen.len()
+            ),
         ));
     }
     if let Some(&(i, j)) = listed.difference(&seen).next() {
         return Err(Error::input(&ip, format!("pair {i} {j} is not in gt.log")));
     }
-    Ok(GroundTruth {
-        log: log.into_iter().map(|(_, e)| e).collect(),
-        info: info.into_iter().map(|(_, e)| e).collect(),
-    })
+    Ok(GroundTruth { log: log.into_iter().map(|(_, e)| e).collect(), info: info.into_iter().map(|(_, e)| e).collect() })
 }
 
 /// Score `<dir>/<name>` against `<dir>/gt.log` and `<dir>/gt.info`.

@@ -182,10 +182,7 @@ pub fn run(scene: &Scene, ds: &Dataset) -> Result<FragmentsReport> {
     let t0 = Instant::now();
     let fc = &scene.pipeline.fragment;
     if fc.poses == FragmentPoses::Given && !ds.has_poses() {
-        return Err(Error::input(
-            &scene.file,
-            "fragment.poses = given: the dataset has no poses for every frame (use `track`)",
-        ));
+        return Err(Error::input(&scene.file, format!("fragment.poses = given: {} (use `track`)", ds.missing_poses())));
     }
     let params = TsdfParams::from_config(&scene.pipeline.tsdf, &scene.pipeline.ingest);
     let plan = plan(ds.len(), fc.frames, fc.overlap);

@@ -72,8 +72,18 @@ pub fn fuse_frames(
 }
 
 /// Write a mesh as binary PLY, or OBJ when the path ends in `.obj`.
+/// Whether a mesh path asks for OBJ (`.obj`) rather than PLY (`.ply`); any
+/// other extension is refused, so the bytes match the name.
+pub fn mesh_is_obj(path: &Path) -> Result<bool> {
+    match path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).as_deref() {
+        Some("obj") => Ok(true),
+        Some("ply") => Ok(false),
+        _ => Err(Error::Usage(format!("{}: expected a mesh file ending in .ply or .obj", path.display()))),
+    }
+}
+
 pub fn write_mesh_file(path: &Path, mesh: &Mesh) -> Result<()> {
-    let obj = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj"));
+    let obj = mesh_is_obj(path)?;
     write_file(path, |w| {
         if obj { crate::io::obj::write_obj(w, mesh) } else { write_mesh(w, mesh, PlyFormat::BinaryLittleEndian) }
             .map_err(|e| Error::io(path, e))

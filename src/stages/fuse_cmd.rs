@@ -23,15 +23,19 @@ pub struct FuseOptions {
 pub fn parse_range(s: &str, n: usize) -> Result<(usize, usize)> {
     let bad = || Error::Usage(format!("--frames {s}: expected A..B with A < B (e.g. 0..50)"));
     let (a, b) = s.split_once("..").ok_or_else(bad)?;
-    let a = if a.is_empty() { 0 } else { a.parse().map_err(|_| bad())? };
-    let b = if b.is_empty() { n } else { b.parse::<usize>().map_err(|_| bad())?.min(n) };
+    let a: usize = if a.is_empty() { 0 } else { a.trim().parse().map_err(|_| bad())? };
+    let b: usize = if b.is_empty() { n } else { b.trim().parse().map_err(|_| bad())? };
     if a >= b {
         return Err(bad());
     }
-    Ok((a, b))
+    if a >= n {
+        return Err(Error::Usage(format!("--frames {s}: the dataset has {n} frames (0..{n}); A must be below {n}")));
+    }
+    Ok((a, b.min(n)))
 }
 
 pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
+    super::fuse::mesh_is_obj(&o.out)?;
     let (ds, pipeline) = if input.is_file() {
         let scene = config::load_scene(input)?;
         if let config::Source::Synthetic { spec, dir } = &scene.source {
@@ -66,7 +70,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
             if !ds.has_poses() {
                 return Err(Error::input(
                     &ds.root,
-                    "--poses given: the dataset has no poses for every frame (use --poses track)",
+                    format!("--poses given: {} (use --poses track)", ds.missing_poses()),
                 ));
             }
             frames.iter().map(|&i| ds.pose(i).map(|p| p.expect("has poses"))).collect::<Result<Vec<_>>>()?
@@ -96,6 +100,15 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
     let t = Instant::now();
     let mesh = marching_cubes::extract_checked(&vol)?;
     let mc_seconds = t.elapsed().as_secs_f64();
+    if mesh.triangles.is_empty() {
+        return Err(Error::input(
+            input,
+            format!(
+                "the fused mesh of frames {a}..{b} is empty: no frame has valid depth in {}..{} m (ingest.depth_min_m, depth_max_m) where its pose puts it; nothing written",
+                pipeline.ingest.depth_min_m, pipeline.ingest.depth_max_m
+            ),
+        ));
+    }
     write_mesh_file(&o.out, &mesh)?;
     let preview = o.out.with_extension("preview.png");
     write_preview(&preview, &vol, &mesh, up_from_poses(&poses))?;

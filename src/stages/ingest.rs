@@ -158,6 +158,15 @@ pub fn run(scene: &Scene, ds: &Dataset) -> Result<IngestSummary> {
             })
         })?;
     pb.finish_and_clear();
+    if acc.in_range == 0 {
+        return Err(crate::Error::input(
+            &ds.root,
+            format!(
+                "none of the {} frames has a depth pixel in {lo}..{hi} m (ingest.depth_min_m, depth_max_m): nothing to reconstruct",
+                ds.len()
+            ),
+        ));
+    }
     let secs = start.elapsed().as_secs_f64();
     Ok(IngestSummary {
         frames: ds.len(),

@@ -154,6 +154,10 @@ pub fn synthesize(spec: &SynthSpec, dir: &Path) -> Result<SynthReport> {
 /// Synthesise `spec` into `dir` unless it is already there; the report when it
 /// was written now.
 pub fn ensure(spec: &SynthSpec, dir: &Path) -> Result<Option<SynthReport>> {
+    crate::util::atomic::sweep_stale(dir, 2);
+    if let Some(parent) = dir.parent() {
+        crate::util::atomic::sweep_stale(parent, 0);
+    }
     if is_synthesized(spec, dir) {
         return Ok(None);
     }

@@ -23,17 +23,57 @@ where
     }
     let tmp = temp_sibling(path, "tmp");
     let result = (|| {
-        let file = std::fs::File::create(&tmp).with_path(&tmp)?;
+        // Errors name the path the user asked for, not our temporary name.
+        let file = std::fs::File::create(&tmp).with_path(path)?;
         let mut w = BufWriter::new(file);
         fill(&mut w)?;
-        let file = w.into_inner().map_err(|e| crate::Error::io(&tmp, e.into_error()))?;
-        file.sync_all().with_path(&tmp)?;
+        let file = w.into_inner().map_err(|e| crate::Error::io(path, e.into_error()))?;
+        file.sync_all().with_path(path)?;
         std::fs::rename(&tmp, path).with_path(path)
     })();
     if result.is_err() {
         let _ = std::fs::remove_file(&tmp);
     }
     result
+}
+
+/// Remove what interrupted writers left in `root` and its subfolders (to
+/// `depth` levels): files `.NAME.tmp-PID` and folders `.NAME.partial-PID`
+/// (the only names [`write_file`] and [`write_dir`] make) whose process is
+/// gone. Returns how many were removed.
+pub fn sweep_stale(root: &Path, depth: usize) -> usize {
+    let Ok(entries) = std::fs::read_dir(root) else { return 0 };
+    let mut removed = 0;
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let is_dir = e.file_type().is_ok_and(|t| t.is_dir());
+        match stale_pid(&name) {
+            Some((tag, pid)) if !process_alive(pid) => {
+                let ok = match (tag, is_dir) {
+                    ("tmp", false) => std::fs::remove_file(e.path()).is_ok(),
+                    ("partial", true) => std::fs::remove_dir_all(e.path()).is_ok(),
+                    _ => false,
+                };
+                removed += usize::from(ok);
+            }
+            None if is_dir && depth > 0 => removed += sweep_stale(&e.path(), depth - 1),
+            _ => {}
+        }
+    }
+    removed
+}
+
+/// `(tag, pid)` of a name `.NAME.TAG-PID` our writers make.
+fn stale_pid(name: &str) -> Option<(&str, u32)> {
+    let rest = name.strip_prefix('.')?;
+    let (stem, pid) = rest.rsplit_once('-')?;
+    let pid: u32 = pid.parse().ok()?;
+    let (_, tag) = stem.rsplit_once('.')?;
+    matches!(tag, "tmp" | "partial").then_some((tag, pid))
+}
+
+fn process_alive(pid: u32) -> bool {
+    pid == std::process::id() || Path::new(&format!("/proc/{pid}")).exists()
 }
 
 /// Write bytes atomically.
@@ -54,7 +94,7 @@ where
     if tmp.exists() {
         std::fs::remove_dir_all(&tmp).with_path(&tmp)?;
     }
-    std::fs::create_dir_all(&tmp).with_path(&tmp)?;
+    std::fs::create_dir_all(&tmp).with_path(dir)?;
     match fill(&tmp) {
         Ok(value) => {
             if dir.exists() {
