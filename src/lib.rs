@@ -11,6 +11,7 @@ pub mod consistency;
 pub mod datasets;
 pub mod descriptor;
 pub mod error;
+pub mod fuzz;
 pub mod geometry;
 pub mod io;
 pub mod nn;

@@ -780,7 +780,30 @@ mod tests {
         let bad = text.replacen(" cauchy ", " x ", 1).replacen("geman_mcclure", "tukey", 1);
         assert!(read_text(&bad).unwrap_err().contains("line 1"));
         let truncated: String = text.lines().take(10).collect::<Vec<_>>().join("\n");
+        assert!(read_text(&truncated).unwrap_err().contains("cannot fit"));
+        let lines: Vec<&str> = text.lines().collect();
+        let truncated = lines[..lines.len() - 1].join("\n");
         assert!(read_text(&truncated).unwrap_err().contains("unexpected end"));
+        // Non-finite numbers, a negative kernel scale, an index out of range,
+        // a zero sigma and an extra line are refused at their line.
+        let with = |line: usize, new: &str| {
+            let mut l = lines.clone();
+            l[line] = new;
+            l.join("\n")
+        };
+        let e = read_text(&with(1, "0 1 0 0 0 nan 0 0")).unwrap_err();
+        assert!(e.starts_with("line 2:") && e.contains("`nan`"), "{e}");
+        let e = read_text(&with(6, "nan 0 0")).unwrap_err();
+        assert!(e.starts_with("line 7:"), "{e}");
+        let e = read_text(&with(0, &lines[0].replace("2.5", "-3"))).unwrap_err();
+        assert!(e.contains("kernel scale -3"), "{e}");
+        let obs = lines.len() - 1;
+        let e = read_text(&with(obs, "9 0 0 0 1 0.01")).unwrap_err();
+        assert!(e.starts_with(&format!("line {}:", obs + 1)) && e.contains("pose `9`"), "{e}");
+        let e = read_text(&with(obs, "0 0 0 0 1 0")).unwrap_err();
+        assert!(e.contains("sigma 0"), "{e}");
+        let e = read_text(&(text.clone() + "1 2 3\n")).unwrap_err();
+        assert!(e.contains("more lines than the header"), "{e}");
     }
 
     #[test]

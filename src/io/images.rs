@@ -73,9 +73,19 @@ impl DepthEncoding {
     }
 }
 
+/// Largest image side accepted (a 16384² 16-bit depth image is 512 MiB).
+pub const MAX_IMAGE_SIDE: u32 = 16384;
+
+/// Decode with the dimensions checked against [`MAX_IMAGE_SIDE`] and the
+/// decoder's allocations capped at 1 GiB before any pixel is allocated.
 fn decode_image(path: &Path) -> Result<DynamicImage> {
     let reader = ImageReader::open(path).with_path(path)?;
-    let reader = reader.with_guessed_format().with_path(path)?;
+    let mut reader = reader.with_guessed_format().with_path(path)?;
+    let mut limits = image::Limits::default();
+    limits.max_image_width = Some(MAX_IMAGE_SIDE);
+    limits.max_image_height = Some(MAX_IMAGE_SIDE);
+    limits.max_alloc = Some(1 << 30);
+    reader.limits(limits);
     reader.decode().map_err(|e| Error::input(path, format!("cannot decode image: {e}")))
 }
 

@@ -239,14 +239,18 @@ fn parse_header(bytes: &[u8]) -> Result<Header, String> {
         let bad = |what: &str| format!("header line {line_no}: {what}, found `{l}`");
         match t.first().copied() {
             Some("end_header") => break,
-            Some("format") => format = Some(match t.get(1).copied() {
-                Some("ascii") => false,
-                Some("binary_little_endian") => true,
-                Some(other) => return Err(format!(
+            Some("format") => {
+                format = Some(match t.get(1).copied() {
+                    Some("ascii") => false,
+                    Some("binary_little_endian") => true,
+                    Some(other) => {
+                        return Err(format!(
                     "header line {line_no}: unsupported PLY format `{other}` (expected ascii or binary_little_endian)"
-                )),
-                None => return Err(bad("expected `format ascii|binary_little_endian 1.0`")),
-            }),
+                ))
+                    }
+                    None => return Err(bad("expected `format ascii|binary_little_endian 1.0`")),
+                })
+            }
             Some("element") => {
                 let (Some(name), Some(count), None) = (t.get(1), t.get(2), t.get(3)) else {
                     return Err(bad("expected `element NAME COUNT`"));

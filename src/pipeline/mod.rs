@@ -418,6 +418,9 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                 });
             }
             write_file(&opt_path, |w| write_log(w, &trajectory_to_log(&poses)).map_err(|e| Error::io(&opt_path, e)))?;
+            // Later stages take the poses as a resumed run reads them, so
+            // both give the same bytes.
+            let poses = log_to_trajectory(&read_log(&opt_path)?, &opt_path)?;
             write_bytes(&result_dir.join("ba.json"), serde_json::to_string_pretty(&v).expect("json").as_bytes())?;
             rcache.mark("ba", &key_ba, &v)?;
             if let Some(l) = &rep.line_process {

@@ -136,7 +136,16 @@ rule!(
     "intrinsics: {fx: 500.0, fy: 500.0, cx: 3.0, cy: -2.0}",
     "intrinsics.cy = -2: must be >= 0"
 );
-rule!(synth_frames_at_least_two, "source: {synthetic: {frames: 1}}", "source.synthetic.frames = 1: must be >= 2");
+rule!(
+    synth_frames_at_least_two,
+    "source: {synthetic: {frames: 1}}",
+    "source.synthetic.frames = 1: must be in [2, 100000]"
+);
+rule!(
+    synth_frames_at_most_a_hundred_thousand,
+    "source: {synthetic: {frames: 1000000000000}}",
+    "source.synthetic.frames = 1000000000000: must be in [2, 100000]"
+);
 rule!(
     synth_width_range,
     "source: {synthetic: {camera: {width: 8}}}",

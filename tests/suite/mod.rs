@@ -4,6 +4,8 @@ mod common;
 mod config;
 mod descriptor;
 mod fusion;
+mod fuzz;
+mod hostile;
 mod pipeline;
 mod readers;
 mod registration;

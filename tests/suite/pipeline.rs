@@ -28,12 +28,51 @@ fn report(dir: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
 }
 
-/// The run's outputs, byte for byte except the per-pair timings of `pairs.json`.
+/// The names of the outputs that differ between two runs.
+fn differing(a: &[(String, Vec<u8>)], b: &[(String, Vec<u8>)]) -> Vec<String> {
+    assert_eq!(a.len(), b.len());
+    a.iter().zip(b).filter(|(x, y)| x != y).map(|(x, _)| x.0.clone()).collect()
+}
+
+/// Files and folders named like our writers' temporaries (`.NAME.tmp-PID`,
+/// `.NAME.partial-PID`) anywhere under `dir`.
+fn stray_temporaries(dir: &Path) -> Vec<std::path::PathBuf> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir(dir).unwrap().flatten() {
+        let p = e.path();
+        let name = e.file_name().to_string_lossy().into_owned();
+        if name.starts_with('.') && (name.contains(".tmp-") || name.contains(".partial-")) {
+            out.push(p.clone());
+        }
+        if p.is_dir() {
+            out.extend(stray_temporaries(&p));
+        }
+    }
+    out
+}
+
+/// The run's outputs, byte for byte except the per-pair timings of
+/// `pairs.json`: the final products, the optimised poses and BA problem, and
+/// every fragment's trajectory and cloud.
 fn outputs(dir: &Path) -> Vec<(String, Vec<u8>)> {
-    let mut out: Vec<(String, Vec<u8>)> = ["fragments_optimised.log", "trajectory.log", "trajectory.tum", "mesh.ply"]
-        .iter()
-        .map(|f| (f.to_string(), std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}"))))
-        .collect();
+    let mut names: Vec<String> = [
+        "fragments_optimised.log",
+        "trajectory.log",
+        "trajectory.tum",
+        "mesh.ply",
+        "mesh.obj",
+        "preview.png",
+        "ba_problem.txt",
+    ]
+    .iter()
+    .map(|s| s.to_string())
+    .collect();
+    for k in 0..3 {
+        names.push(format!("fragments/fragment_{k}.log"));
+        names.push(format!("fragments/cloud_bin_{k}.ply"));
+    }
+    let mut out: Vec<(String, Vec<u8>)> =
+        names.iter().map(|f| (f.clone(), std::fs::read(dir.join(f)).unwrap_or_else(|e| panic!("{f}: {e}")))).collect();
     let mut pairs: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("pairs.json")).unwrap()).unwrap();
     for p in pairs.as_array_mut().unwrap() {
@@ -114,34 +153,73 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
     let acc = r3["mesh"]["accuracy_median_m"].as_f64().unwrap();
     assert!(acc < 0.005, "accuracy against the given-pose mesh {acc}");
     assert!(r3["mesh"]["completeness"].as_f64().unwrap() > 0.8, "{}", r3["mesh"]);
-    assert_eq!(outputs(&out), reference, "an evaluation-only re-run changed the outputs");
+    assert_eq!(
+        differing(&outputs(&out), &reference),
+        Vec::<String>::new(),
+        "an evaluation-only re-run changed the outputs"
+    );
 
-    // Killed during the features stage, then re-run.
+    // Killed inside every stage in turn (a moment after the stage before it
+    // is marked done, or during synthesis), each run resuming the last; the
+    // final run's outputs equal the uninterrupted run's and nothing
+    // temporary is left anywhere.
     let b = tempfile::tempdir().unwrap();
     std::fs::write(b.path().join("s.yaml"), SCENE).unwrap();
-    let mut child = Command::new(env!("CARGO_BIN_EXE_matchfuse"))
-        .args(["run", "s.yaml"])
-        .current_dir(b.path())
-        .env("MATCHFUSE_NO_PROGRESS", "1")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
     let stages = b.path().join("out/stages");
-    let t0 = Instant::now();
-    while !stages.join("fragments.key").exists() {
-        assert!(t0.elapsed() < Duration::from_secs(300), "the fragments stage never finished");
-        assert!(child.try_wait().unwrap().is_none(), "the run ended before it could be killed");
-        std::thread::sleep(Duration::from_millis(20));
+    let points = [
+        ("synth", None, 150),
+        ("ingest", Some("ingest.key"), 0),
+        ("fragments", Some("ingest.key"), 300),
+        ("features", Some("fragments.key"), 30),
+        ("colour features", Some("features-geometry.key"), 30),
+        ("matching", Some("features-colour.key"), 30),
+        ("ba", Some("matching.key"), 5),
+        ("fuse", Some("ba.key"), 30),
+        ("evaluate", Some("fuse.key"), 5),
+    ];
+    let mut killed = Vec::new();
+    for (stage, after, delay_ms) in points {
+        let mut child = Command::new(env!("CARGO_BIN_EXE_matchfuse"))
+            .args(["run", "s.yaml"])
+            .current_dir(b.path())
+            .env("MATCHFUSE_NO_PROGRESS", "1")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap();
+        let t0 = Instant::now();
+        let mut finished = false;
+        if let Some(key) = after {
+            while !stages.join(key).exists() {
+                assert!(t0.elapsed() < Duration::from_secs(300), "{key} never appeared");
+                if child.try_wait().unwrap().is_some() {
+                    finished = true;
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
+        }
+        std::thread::sleep(Duration::from_millis(delay_ms));
+        finished |= child.try_wait().unwrap().is_some();
+        child.kill().unwrap();
+        child.wait().unwrap();
+        if !finished {
+            killed.push(stage);
+        }
     }
-    child.kill().unwrap();
-    child.wait().unwrap();
-    assert!(!stages.join("features-geometry.key").exists(), "killed inside the features stage");
-    assert!(!b.path().join("out/mesh.ply").exists());
+    // At least the long stages were interrupted (the short ones may finish first).
+    for s in ["synth", "fragments", "features"] {
+        assert!(killed.contains(&s), "never killed inside {s}: {killed:?}");
+    }
     let o = matchfuse(&["run", "s.yaml"], b.path());
     assert_eq!(o.code, 0, "{}", o.stderr);
-    assert!(o.stderr.contains("fragments: up to date, skipped"), "{}", o.stderr);
-    assert_eq!(outputs(&b.path().join("out")), reference, "resumed outputs differ from an uninterrupted run");
+    assert_eq!(
+        differing(&outputs(&b.path().join("out")), &reference),
+        Vec::<String>::new(),
+        "resumed outputs differ from an uninterrupted run (killed in {killed:?})"
+    );
+    let stray = stray_temporaries(b.path());
+    assert!(stray.is_empty(), "left behind: {stray:?}");
 
     // A stop between stages (--stop-after) resumes the same way.
     let c = tempfile::tempdir().unwrap();
@@ -151,7 +229,7 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
     let o = matchfuse(&["run", "s.yaml"], c.path());
     assert_eq!(o.code, 0, "{}", o.stderr);
     assert!(o.stderr.contains("matching: up to date, skipped"), "{}", o.stderr);
-    assert_eq!(outputs(&c.path().join("out")), reference);
+    assert_eq!(differing(&outputs(&c.path().join("out")), &reference), Vec::<String>::new());
 }
 
 #[test]
