@@ -1,7 +1,8 @@
 //! Seeded mutation fuzzing of the file readers: valid samples of every
 //! format we read (PLY, `.log`, `.info`, TUM trajectories, BA problems,
-//! intrinsics and pose matrices, camera sidecars, YAML scenes and pipeline
-//! configs, depth and colour PNGs) are mutated (bit flips, byte overwrites,
+//! intrinsics and pose matrices, camera sidecars, network weights (ours and
+//! Marvin's), fragment feature files, YAML scenes and pipeline configs,
+//! depth and colour PNGs) are mutated (bit flips, byte overwrites,
 //! truncations, deletions, duplications, splices of another sample, numbers
 //! swapped for huge, negative, fractional or non-finite ones, lines
 //! duplicated, dropped or swapped) and handed to the library's reader. Every
@@ -309,6 +310,24 @@ fn read_camera(input: &[u8], _: &Path) -> Result<(), String> {
     crate::io::camera::parse_camera(text(input)?, Path::new("camera.txt")).map(|_| ()).map_err(err)
 }
 
+fn read_weights(input: &[u8], _: &Path) -> Result<(), String> {
+    crate::nn::weights::from_bytes(input, Path::new("w.mfnet")).map(|_| ()).map_err(err)
+}
+
+fn read_marvin(input: &[u8], _: &Path) -> Result<(), String> {
+    crate::nn::marvin::from_bytes(input, Path::new("w.marvin")).map(|_| ()).map_err(err)
+}
+
+fn read_features(input: &[u8], _: &Path) -> Result<(), String> {
+    crate::pipeline::features::FragmentFeatures::from_bytes(input, Path::new("geometry_0.bin")).map(|_| ()).map_err(err)
+}
+
+/// Binary readers hold the parsed values beside their input: 4 bytes a byte
+/// (f64 to f32 conversions at most double), plus 1 MiB.
+fn binary_bound(n: usize) -> usize {
+    4 * n + (1 << 20)
+}
+
 fn read_scene(input: &[u8], scratch: &Path) -> Result<(), String> {
     let p = file(input, scratch, "scene.yaml")?;
     crate::config::load_scene(&p).map(|_| ()).map_err(err)
@@ -376,6 +395,17 @@ pub fn targets(extra: &[(&str, Vec<u8>)]) -> Vec<Target> {
     let depths = vec![crate::io::images::encode_png_u16(16, 12, &depth).expect("encode")];
     let rgb: Vec<u8> = (0..16 * 12 * 3).map(|i| (i * 7 % 256) as u8).collect();
     let colours = vec![crate::io::images::encode_png_rgb(16, 12, &rgb).expect("encode")];
+    let net = crate::nn::Network::new(0.125, 3);
+    let weights = vec![crate::nn::weights::to_bytes(&net)];
+    let marvin = vec![crate::nn::marvin::write_tensors(&crate::nn::marvin::to_tensors(&net))];
+    let feats = crate::pipeline::features::FragmentFeatures {
+        points: vec![[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]],
+        sigma: vec![0.01, 0.02],
+        frames: vec![0, 7],
+        dim: 4,
+        descriptors: vec![0.5; 8],
+    };
+    let features = vec![feats.to_bytes()];
     let mut t = vec![
         Target { name: "ply", seeds: plys, read: read_ply, bound: ply_bound },
         Target { name: "log", seeds: logs, read: read_pair_log, bound: text_bound },
@@ -385,6 +415,9 @@ pub fn targets(extra: &[(&str, Vec<u8>)]) -> Vec<Target> {
         Target { name: "ba", seeds: ba, read: read_ba, bound: text_bound },
         Target { name: "matrix", seeds: mats, read: read_matrices, bound: text_bound },
         Target { name: "camera", seeds: cams, read: read_camera, bound: text_bound },
+        Target { name: "weights", seeds: weights, read: read_weights, bound: binary_bound },
+        Target { name: "marvin", seeds: marvin, read: read_marvin, bound: binary_bound },
+        Target { name: "features", seeds: features, read: read_features, bound: binary_bound },
         Target { name: "scene", seeds: scenes, read: read_scene, bound: yaml_bound },
         Target { name: "pipeline", seeds: pipelines, read: read_pipeline, bound: yaml_bound },
         Target { name: "depth-png", seeds: depths, read: read_depth, bound: png_bound },

@@ -62,7 +62,10 @@ pub fn read_tensors(bytes: &[u8], source: &Path) -> Result<Vec<Tensor>> {
     let mut out = Vec::new();
     let bad = |at: usize, msg: String| Error::input(source, format!("Marvin tensor file, byte {at}: {msg}"));
     let take = |at: &mut usize, n: usize| -> Result<&[u8]> {
-        let s = bytes.get(*at..*at + n).ok_or_else(|| bad(*at, format!("expected {n} more bytes, the file ends")))?;
+        let s = at
+            .checked_add(n)
+            .and_then(|end| bytes.get(*at..end))
+            .ok_or_else(|| bad(*at, format!("expected {n} more bytes, the file ends")))?;
         *at += n;
         Ok(s)
     };
@@ -98,8 +101,9 @@ pub fn read_tensors(bytes: &[u8], source: &Path) -> Result<Vec<Tensor>> {
             }
             dims.push(d as usize);
         }
-        let n: usize = dims.iter().product();
-        let raw = take(&mut at, n * size)?;
+        // Checked: dimensions multiplying past usize are as wrong as a short file.
+        let bytes_needed = dims.iter().try_fold(size, |acc, &d| acc.checked_mul(d));
+        let raw = take(&mut at, bytes_needed.unwrap_or(usize::MAX))?;
         let data = match size {
             2 => raw.chunks_exact(2).map(|b| half_to_f32(u16::from_le_bytes([b[0], b[1]]))).collect(),
             4 => raw.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect(),

@@ -111,13 +111,16 @@ pub fn from_bytes(bytes: &[u8], source: &Path) -> Result<Network> {
     if !(p.voxel_m.is_finite() && p.voxel_m > 0.0 && p.density_m.is_finite() && p.density_m >= 0.0) {
         return Err(bad(format!("patch {p:?}: expected voxel_m > 0 and density_m ≥ 0")));
     }
-    let mut convs = Vec::with_capacity(header.channels.len());
-    let mut cin = 1;
+    // The parameter count from the header alone, checked against the body
+    // before any layer is allocated.
+    let mut need = Some(0usize);
+    let mut cin = 1usize;
     for &cout in &header.channels {
-        convs.push(Conv3::zeros(cin, cout));
+        let layer = cin.checked_mul(cout).and_then(|w| w.checked_mul(27)).and_then(|w| w.checked_add(cout));
+        need = need.zip(layer).and_then(|(a, b)| a.checked_add(b));
         cin = cout;
     }
-    let need: usize = convs.iter().map(|c| c.params()).sum::<usize>() * 4;
+    let need = need.and_then(|n| n.checked_mul(4)).unwrap_or(usize::MAX);
     let body = &bytes[12 + h..];
     if body.len() != need {
         return Err(bad(format!(
@@ -125,6 +128,12 @@ pub fn from_bytes(bytes: &[u8], source: &Path) -> Result<Network> {
             body.len(),
             header.channels
         )));
+    }
+    let mut convs = Vec::with_capacity(header.channels.len());
+    let mut cin = 1;
+    for &cout in &header.channels {
+        convs.push(Conv3::zeros(cin, cout));
+        cin = cout;
     }
     let mut floats = body.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap()));
     for c in &mut convs {

@@ -82,7 +82,8 @@ impl FragmentFeatures {
         }
         let n = u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize;
         let dim = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
-        if b.len() != 16 + n * (20 + 4 * dim) {
+        let expected = dim.checked_mul(4).and_then(|d| d.checked_add(20)).and_then(|r| r.checked_mul(n));
+        if expected.and_then(|e| e.checked_add(16)) != Some(b.len()) {
             return Err(bad(&format!("{} bytes for {n} features of {dim} dimensions", b.len())));
         }
         let f32s = |off: usize, count: usize| -> Vec<f32> {

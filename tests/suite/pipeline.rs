@@ -160,7 +160,8 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
     );
 
     // Killed inside every stage in turn (a moment after the stage before it
-    // is marked done, or during synthesis), each run resuming the last; the
+    // is marked done, or during synthesis; the long stages twice, early and
+    // late), each run resuming the last; the
     // final run's outputs equal the uninterrupted run's and nothing
     // temporary is left anywhere.
     let b = tempfile::tempdir().unwrap();
@@ -170,7 +171,9 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
         ("synth", None, 150),
         ("ingest", Some("ingest.key"), 0),
         ("fragments", Some("ingest.key"), 300),
+        ("fragments", Some("ingest.key"), 1500),
         ("features", Some("fragments.key"), 30),
+        ("features", Some("fragments.key"), 600),
         ("colour features", Some("features-geometry.key"), 30),
         ("matching", Some("features-colour.key"), 30),
         ("ba", Some("matching.key"), 5),
@@ -207,6 +210,7 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
             killed.push(stage);
         }
     }
+    eprintln!("killed inside {killed:?}");
     // At least the long stages were interrupted (the short ones may finish first).
     for s in ["synth", "fragments", "features"] {
         assert!(killed.contains(&s), "never killed inside {s}: {killed:?}");
