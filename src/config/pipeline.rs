@@ -382,7 +382,7 @@ impl PipelineConfig {
         });
         c.section("fragment", |c| {
             let f = &self.fragment;
-            c.at_least("frames", f.frames, 2);
+            c.in_range("frames", f.frames, 2, 100_000);
             c.rule(f.overlap < f.frames, "overlap", f.overlap, format!("must be < fragment.frames ({})", f.frames));
         });
         c.section("tsdf", |c| {
@@ -396,7 +396,7 @@ impl PipelineConfig {
                 format!("must be > tsdf.voxel_size_m ({})", t.voxel_size_m),
             );
             c.at_least("max_weight", t.max_weight, 1.0);
-            c.at_least("memory_budget_mb", t.memory_budget_mb, 16);
+            c.in_range("memory_budget_mb", t.memory_budget_mb, 16, 1 << 30);
         });
         c.section("features", |c| {
             let f = &self.features;
@@ -406,12 +406,13 @@ impl PipelineConfig {
                 &f.descriptor,
                 "must be 3dmatch, fpfh or spin",
             );
-            c.at_least("keypoints", f.keypoints, 50);
+            // A keypoint costs ~2 KiB of descriptor and patch memory: 10⁶ is ~2 GiB per fragment.
+            c.in_range("keypoints", f.keypoints, 50, 1_000_000);
         });
         c.section("colour", |c| {
             let k = &self.colour;
             c.at_least("keyframe_every", k.keyframe_every, 1);
-            c.at_least("max_features", k.max_features, 10);
+            c.in_range("max_features", k.max_features, 10, 1_000_000);
             c.positive("contrast_threshold", k.contrast_threshold);
             c.at_least("edge_threshold", k.edge_threshold, 1.0);
             c.rule(k.ratio > 0.0 && k.ratio <= 1.0, "ratio", k.ratio, "must be in (0, 1]");
@@ -419,8 +420,8 @@ impl PipelineConfig {
         });
         c.section("matching", |c| {
             let m = &self.matching;
-            c.at_least("candidates_per_fragment", m.candidates_per_fragment, 1);
-            c.at_least("retrieval_descriptors", m.retrieval_descriptors, 16);
+            c.in_range("candidates_per_fragment", m.candidates_per_fragment, 1, 10_000);
+            c.in_range("retrieval_descriptors", m.retrieval_descriptors, 16, 1_000_000);
             c.at_least("min_inliers", m.min_inliers, 3);
             c.in_range("min_inlier_ratio", m.min_inlier_ratio, 0.0, 1.0);
             c.in_range("min_overlap", m.min_overlap, 0.0, 1.0);
@@ -432,10 +433,10 @@ impl PipelineConfig {
         c.section("ba", |c| {
             let b = &self.ba;
             c.positive("kernel_scale", b.kernel_scale);
-            c.at_least("max_iterations", b.max_iterations, 1);
+            c.in_range("max_iterations", b.max_iterations, 1, 100_000);
             c.positive("reject_edge_m", b.reject_edge_m);
             c.positive("odometry_sigma_m", b.odometry_sigma_m);
-            c.at_least("odometry_points", b.odometry_points, 3);
+            c.in_range("odometry_points", b.odometry_points, 3, 1_000_000);
             c.positive("odometry_init_weight", b.odometry_init_weight);
             c.positive("line_process_scale_m", b.line_process_scale_m);
         });

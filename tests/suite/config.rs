@@ -89,7 +89,11 @@ rule!(
     "overrides: {ingest: {depth_min_m: 3.0, depth_max_m: 2.0}}",
     "ingest.depth_min_m = 3: must be < ingest.depth_max_m (2)"
 );
-rule!(fragment_frames_at_least_two, "overrides: {fragment: {frames: 0}}", "fragment.frames = 0: must be >= 2");
+rule!(
+    fragment_frames_at_least_two,
+    "overrides: {fragment: {frames: 0}}",
+    "fragment.frames = 0: must be in [2, 100000]"
+);
 rule!(
     fragment_overlap_below_frames,
     "overrides: {fragment: {frames: 10, overlap: 10}}",
@@ -110,8 +114,17 @@ rule!(
     "overrides: {tsdf: {voxel_size_m: 0.01, truncation_m: 0.005}}",
     "tsdf.truncation_m = 0.005: must be > tsdf.voxel_size_m (0.01)"
 );
+rule!(
+    keypoints_bounded,
+    "overrides: {features: {keypoints: 100000000}}",
+    "features.keypoints = 100000000: must be in [50, 1000000]"
+);
 rule!(tsdf_max_weight_at_least_one, "overrides: {tsdf: {max_weight: 0.5}}", "tsdf.max_weight = 0.5: must be >= 1");
-rule!(tsdf_memory_budget, "overrides: {tsdf: {memory_budget_mb: 1}}", "tsdf.memory_budget_mb = 1: must be >= 16");
+rule!(
+    tsdf_memory_budget,
+    "overrides: {tsdf: {memory_budget_mb: 1}}",
+    "tsdf.memory_budget_mb = 1: must be in [16, 1073741824]"
+);
 // Scene rules.
 rule!(name_without_separators, "name: a/b", "name = \"a/b\": must be non-empty without path separators");
 rule!(frames_stride_at_least_one, "frames: {stride: 0}", "frames.stride = 0: must be >= 1");

@@ -265,3 +265,54 @@ fn reruns_sweep_what_a_killed_run_left() {
     assert!(!out.join(".fragments.partial-0").exists() && !out.join("stages/.ingest.key.tmp-0").exists());
     assert!(live.exists() && out.join("notes.tmp-0").exists());
 }
+
+#[test]
+fn memory_budgets_refuse_before_allocating() {
+    let t = tempfile::tempdir().unwrap();
+    let d = t.path();
+    let ds = data("sun3d-2frag");
+    let scene = |budget: usize| {
+        let name = format!("s{budget}.yaml");
+        write(
+            d,
+            &name,
+            &format!(
+                "source:\n  dataset:\n    path: {}\noutput: out\noverrides:\n  tsdf: {{memory_budget_mb: {budget}}}\n",
+                ds.display()
+            ),
+        );
+        name
+    };
+    // 4 mm voxels over the two frames: a TSDF of about 250 MiB and a mesh of
+    // about 290 MiB more.
+    let s = scene(64);
+    bad(
+        &["fuse", &s, "--voxel", "0.004", "--trunc", "0.02", "--out", "m.ply"],
+        d,
+        &["the TSDF needs more than tsdf.memory_budget_mb = 64 MiB", "tsdf.voxel_size_m"],
+    );
+    let s = scene(320);
+    bad(
+        &["fuse", &s, "--voxel", "0.004", "--trunc", "0.02", "--out", "m.ply"],
+        d,
+        &["extracting the mesh needs more than tsdf.memory_budget_mb = 320 MiB"],
+    );
+    assert!(!d.join("m.ply").exists());
+    // Under an address-space limit below the budget, the machine's limit
+    // is the one refused against (no allocator abort).
+    let o = std::process::Command::new("sh")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -v 1200000 && exec '{}' fuse '{}' --voxel 0.002 --trunc 0.01 --out m.ply",
+            env!("CARGO_BIN_EXE_matchfuse"),
+            ds.display()
+        ))
+        .current_dir(d)
+        .env("MATCHFUSE_NO_PROGRESS", "1")
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("this machine has free"), "{err}");
+    assert!(!d.join("m.ply").exists());
+}
