@@ -34,7 +34,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Bumped when a stage's output format or algorithm changes.
-const VERSION: &str = "matchfuse-stages-7";
+const VERSION: &str = "matchfuse-stages-8";
 
 /// FNV-1a over the parts, as hex.
 pub fn stage_key(parts: &[&str]) -> String {
