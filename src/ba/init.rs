@@ -61,9 +61,12 @@ fn component(n: usize, edges: &[RelativeEdge], anchor: usize) -> Vec<bool> {
     seen
 }
 
+/// One L1 residual row: (coefficients over unknowns, constant, weight).
+type L1Row = (Vec<(usize, f64)>, f64, f64);
+
 /// Minimise Σ_e w_e ‖residual_e‖₁ where each residual entry is affine in
 /// the unknowns: rows of (coefficients over unknowns, constant).
-fn l1_lp(n_vars: usize, rows: &[(Vec<(usize, f64)>, f64, f64)]) -> Result<Vec<f64>, String> {
+fn l1_lp(n_vars: usize, rows: &[L1Row]) -> Result<Vec<f64>, String> {
     // Variables: unknowns, then one slack per residual entry.
     let m = rows.len();
     let nv = n_vars + m;
@@ -111,13 +114,16 @@ pub fn project_to_so3(m: &Matrix3<f64>) -> Rotation3<f64> {
     Rotation3::from_matrix_unchecked(u * d * vt)
 }
 
+/// Each node's pose (None outside the anchor's component) and the summary.
+pub type GlobalPoses = (Vec<Option<Isometry3<f64>>>, InitSummary);
+
 /// Global poses of `n` nodes from relative edges, node `anchor` held at `anchor_pose`.
 pub fn global_poses(
     n: usize,
     edges: &[RelativeEdge],
     anchor: usize,
     anchor_pose: Isometry3<f64>,
-) -> Result<(Vec<Option<Isometry3<f64>>>, InitSummary), String> {
+) -> Result<GlobalPoses, String> {
     let inside = component(n, edges, anchor);
     let edges: Vec<&RelativeEdge> = edges.iter().filter(|e| inside[e.i] && inside[e.j] && e.i != e.j).collect();
     // Unknown index of each node (anchor and outside nodes: none).

@@ -242,10 +242,13 @@ fn save_log(path: &Path, entries: &[LogEntry]) -> Result<()> {
 }
 
 /// Run the benchmark on one scene.
+/// A listed pair's protocol, true transform and information matrix.
+type PairTruth = (PairSet, Matrix4<f64>, nalgebra::Matrix6<f64>);
+
 pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResult> {
     let n = scene.fragments;
     // The pairs: 3DMatch's, 3DLoMatch's, and with --all-pairs every other.
-    let mut truth: HashMap<(usize, usize), (PairSet, Matrix4<f64>, nalgebra::Matrix6<f64>)> = HashMap::new();
+    let mut truth: HashMap<(usize, usize), PairTruth> = HashMap::new();
     for (set, gt) in [(PairSet::ThreeDMatch, Some(&scene.gt)), (PairSet::LoMatch, scene.lo.as_ref())] {
         let Some(gt) = gt else { continue };
         let info: HashMap<(usize, usize), &InfoEntry> = gt.info.iter().map(|e| ((e.i, e.j), e)).collect();
@@ -274,7 +277,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
     let mut tc = TruthCheck::default();
     let mut worst: Vec<(usize, usize, f64)> = Vec::new();
     let mut csv = String::from("i,j,set,overlap,inlier_rmse_m,free_space,verdict\n");
-    let mut listed: Vec<(&(usize, usize), &(PairSet, Matrix4<f64>, nalgebra::Matrix6<f64>))> = truth.iter().collect();
+    let mut listed: Vec<(&(usize, usize), &PairTruth)> = truth.iter().collect();
     listed.sort_by_key(|x| *x.0);
     for (&(i, j), (set, t, _)) in listed {
         let Ok(t) = pose_from_matrix(t) else { continue };

@@ -107,6 +107,7 @@ impl Fragment {
 
     /// Place `cloud` (fragment coordinates, finite points) in the world and
     /// prepare it for patches.
+    #[allow(clippy::too_many_arguments, reason = "the fields of one fragment, each named at the call")]
     pub fn new(
         scene: &str,
         index: usize,

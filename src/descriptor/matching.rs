@@ -22,12 +22,14 @@ pub struct NearestNeighbours {
 
 /// `a` is `n × d`, `b` is `m × d`, both row-major.
 pub fn nearest(a: &[f32], b: &[f32], d: usize) -> NearestNeighbours {
-    assert!(d > 0 && a.len() % d == 0 && b.len() % d == 0);
+    assert!(d > 0 && a.len().is_multiple_of(d) && b.len().is_multiple_of(d));
     let (n, m) = (a.len() / d, b.len() / d);
     let nb: Vec<f32> = b.par_chunks(d).map(|r| r.iter().map(|v| v * v).sum()).collect();
     // Row-major n × d is column-major d × n: columns are descriptors.
     let bm = MatRef::from_column_major_slice(b, d, m);
-    let blocks: Vec<(Vec<(usize, f32, f32)>, Vec<(f32, usize)>)> = (0..n)
+    // Per block of rows: each row's (best, d1, d2), and each column's best (d, row).
+    type Block = (Vec<(usize, f32, f32)>, Vec<(f32, usize)>);
+    let blocks: Vec<Block> = (0..n)
         .step_by(BLOCK)
         .collect::<Vec<_>>()
         .into_par_iter()

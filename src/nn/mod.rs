@@ -105,7 +105,7 @@ pub fn layer_sides(convs: usize, pools: &[usize]) -> std::result::Result<Vec<usi
         }
         d -= 2;
         if pools.contains(&i) {
-            if d % 2 != 0 {
+            if !d.is_multiple_of(2) {
                 return Err(format!("the pool after conv {i} gets an odd {d}³ volume"));
             }
             d /= 2;
@@ -411,9 +411,9 @@ mod tests {
             assert!(close(grad.b[i] as f64, n, 1e-3), "db[{i}] {} vs {n}", grad.b[i]);
         }
         let mut x = input.clone();
-        for i in 0..x.len() {
+        for (i, &gi) in gin.iter().enumerate() {
             let n = numeric(&mut x, i, 1e-2, &mut |x| loss(&conv, x));
-            assert!(close(gin[i] as f64, n, 1e-3), "dx[{i}] {} vs {n}", gin[i]);
+            assert!(close(gi as f64, n, 1e-3), "dx[{i}] {gi} vs {n}");
         }
     }
 
@@ -437,9 +437,9 @@ mod tests {
         let mut gin = vec![0.0; input.len()];
         maxpool_backward(&g, &arg, &mut gin);
         let mut x = input.clone();
-        for i in 0..x.len() {
+        for (i, &gi) in gin.iter().enumerate() {
             let n = numeric(&mut x, i, 1e-3, &mut |x| loss(x));
-            assert!(close(gin[i] as f64, n, 1e-2), "dx[{i}] {} vs {n}", gin[i]);
+            assert!(close(gi as f64, n, 1e-2), "dx[{i}] {gi} vs {n}");
         }
     }
 
@@ -452,9 +452,9 @@ mod tests {
             let mut g = vec![0.0; 6];
             contrastive(&a, &b, is_match, 1.0, &mut g);
             let mut x = a.clone();
-            for i in 0..6 {
+            for (i, &gi) in g.iter().enumerate() {
                 let n = numeric(&mut x, i, 1e-3, &mut |x| contrastive(x, &b, is_match, 1.0, &mut [0.0; 6]) as f64);
-                assert!(close(g[i] as f64, n, 1e-2), "match {is_match} scale {scale}: {} vs {n}", g[i]);
+                assert!(close(gi as f64, n, 1e-2), "match {is_match} scale {scale}: {gi} vs {n}");
             }
         }
     }
@@ -554,11 +554,11 @@ mod tests {
         net.backward(&ga, &mut ws, &mut grads);
         net.backward(&gb, &mut wb, &mut grads);
         let mut checked = 0;
-        for layer in 0..net.convs.len() {
+        for (layer, grad) in grads.iter().enumerate() {
             let len = net.convs[layer].w.len();
             // Tolerances relative to the layer's gradient scale, not to 1:
             // these gradients are small.
-            let scale = grads[layer].w.iter().map(|v| v.abs() as f64).fold(0.0, f64::max).max(1e-12);
+            let scale = grad.w.iter().map(|v| v.abs() as f64).fold(0.0, f64::max).max(1e-12);
             for s in 0..6 {
                 let i = (s * 7919 + layer * 31) % len;
                 let mut w = net.convs[layer].w.clone();
@@ -567,7 +567,7 @@ mod tests {
                     nn.convs[layer].w.copy_from_slice(w);
                     loss(&nn)
                 });
-                let an = grads[layer].w[i] as f64;
+                let an = grad.w[i] as f64;
                 assert!((an - n).abs() <= 2e-2 * scale, "layer {layer} w[{i}]: {an} vs {n} (scale {scale})");
                 checked += 1;
             }
@@ -577,7 +577,7 @@ mod tests {
                 nn.convs[layer].b.copy_from_slice(b);
                 loss(&nn)
             });
-            let an = grads[layer].b[0] as f64;
+            let an = grad.b[0] as f64;
             let bscale = grads[layer].b.iter().map(|v| v.abs() as f64).fold(scale, f64::max);
             assert!((an - n).abs() <= 2e-2 * bscale, "layer {layer} b[0]: {an} vs {n}");
         }

@@ -133,10 +133,10 @@ fn build_problem(
     // Global node ids: fragment-major, geometry then colour.
     let mut offset = vec![[0u32; 2]; n];
     let mut total = 0u32;
-    for (k, f) in frags.iter().enumerate() {
-        for s in 0..2 {
-            offset[k][s] = total;
-            total += f.sources[s].map_or(0, |x| x.len() as u32);
+    for (f, off) in frags.iter().zip(offset.iter_mut()) {
+        for (o, src) in off.iter_mut().zip(&f.sources) {
+            *o = total;
+            total += src.map_or(0, |x| x.len() as u32);
         }
     }
     let mut uf = UnionFind::new(total as usize);
@@ -156,11 +156,11 @@ fn build_problem(
         }
     }
     let mut tracks: HashMap<u32, Vec<(usize, usize, usize)>> = HashMap::new();
-    for k in 0..n {
-        for s in 0..2 {
-            let len = frags[k].sources[s].map_or(0, |x| x.len());
+    for (k, (f, off)) in frags.iter().zip(&offset).enumerate() {
+        for (s, (src, &o)) in f.sources.iter().zip(off).enumerate() {
+            let len = src.map_or(0, |x| x.len());
             for i in 0..len {
-                let id = offset[k][s] + i as u32;
+                let id = o + i as u32;
                 if used[id as usize] {
                     tracks.entry(uf.find(id)).or_default().push((k, s, i));
                 }
@@ -272,13 +272,17 @@ fn build_problem(
 const EDGE_WEIGHT_INLIERS: f64 = 50.0;
 const EDGE_WEIGHT_MAX: f64 = 4.0;
 
+/// The start poses, the global initialisation's summary (None for the
+/// odometry start) and the fragments it could not reach.
+type StartPoses = (Vec<Isometry3<f64>>, Option<InitSummary>, Vec<usize>);
+
 fn start_poses(
     n: usize,
     odometry: &[Isometry3<f64>],
     pairs: &[&PairRecord],
     links: &[Link],
     cfg: &BaConfig,
-) -> Result<(Vec<Isometry3<f64>>, Option<InitSummary>, Vec<usize>), String> {
+) -> Result<StartPoses, String> {
     let mut edges: Vec<RelativeEdge> = pairs
         .iter()
         // A pair's vote grows with its support: a few dozen inliers (the level a wrong

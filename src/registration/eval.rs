@@ -104,7 +104,8 @@ pub fn rmse2(t_gt: &Matrix4<f64>, t_est: &Matrix4<f64>, info: &Matrix6<f64>) -> 
     let e = inv * t_est;
     let tr = e[(0, 0)] + e[(1, 1)] + e[(2, 2)];
     let s = 1.0 + tr;
-    if !(s > 1e-12) {
+    // NaN fails too.
+    if s.is_nan() || s <= 1e-12 {
         return None;
     }
     let qw = 0.5 * s.sqrt();
@@ -118,7 +119,7 @@ pub fn rmse2(t_gt: &Matrix4<f64>, t_est: &Matrix4<f64>, info: &Matrix6<f64>) -> 
     ];
     let xi = Vector6::new(e[(0, 3)], e[(1, 3)], e[(2, 3)], q[0], q[1], q[2]);
     let n = info[(0, 0)];
-    if !(n > 0.0) {
+    if n.is_nan() || n <= 0.0 {
         return None;
     }
     let p = (xi.transpose() * info * xi)[(0, 0)] / n;

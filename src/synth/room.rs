@@ -70,6 +70,7 @@ impl Builder<'_> {
 
 /// A wall along one side, as slabs around optional rectangular openings
 /// `(start, end, bottom, top)` measured along the wall.
+#[allow(clippy::too_many_arguments, reason = "a wall's geometry, each value named at the call")]
 fn wall_with_openings(
     b: &mut Builder,
     along_x: bool,

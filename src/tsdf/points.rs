@@ -9,7 +9,8 @@ use rayon::prelude::*;
 /// 3DMatch's surface points (fuseSceneFragments: |tsdf| < 0.2, weight > 1).
 pub fn surface_points(vol: &TsdfVolume, max_abs_tsdf: f32, min_weight: f32) -> Mesh {
     let vs = vol.params.voxel_size_m as f32;
-    let parts: Vec<(Vec<[f32; 3]>, Vec<[u8; 3]>)> = (0..vol.block_count())
+    type Part = (Vec<[f32; 3]>, Vec<[u8; 3]>);
+    let parts: Vec<Part> = (0..vol.block_count())
         .into_par_iter()
         .map(|b| {
             let key = vol.meta[b].key;
