@@ -70,7 +70,7 @@ pub fn warp_pair(ds: &Dataset, i: usize, j: usize, tolerance_m: f64) -> Result<(
         }
     }
     let within = dz.iter().filter(|&&e| (e as f64) <= tolerance_m).count();
-    let median = median_of(&mut dz.clone());
+    let median = crate::util::stats::median_f32(&mut dz.clone());
     Ok((
         PairConsistency {
             i,
@@ -84,15 +84,6 @@ pub fn warp_pair(ds: &Dataset, i: usize, j: usize, tolerance_m: f64) -> Result<(
         },
         dz,
     ))
-}
-
-fn median_of(v: &mut [f32]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    let m = v.len() / 2;
-    v.select_nth_unstable_by(m, |a, b| a.total_cmp(b));
-    v[m] as f64
 }
 
 /// Replace frame poses with those of `.log` files (headers `i i n`, `i` the
@@ -162,7 +153,7 @@ pub fn check(ds: &Dataset, gap: usize, every: usize, tolerance_m: f64) -> Result
             ds.len()
         )));
     }
-    let pb = crate::synth::progress_bar(pairs.len() as u64, "warp");
+    let pb = crate::util::progress_bar(pairs.len() as u64, "warp");
     let results: Vec<(PairConsistency, Vec<f32>)> = pairs
         .par_iter()
         .map(|&(i, j)| {
@@ -191,7 +182,7 @@ pub fn check(ds: &Dataset, gap: usize, every: usize, tolerance_m: f64) -> Result
             sequence: name.clone(),
             pairs: n,
             fraction,
-            median_abs_dz_m: median_of(&mut dz),
+            median_abs_dz_m: crate::util::stats::median_f32(&mut dz),
         });
     }
     let (c, w) = results.iter().fold((0usize, 0usize), |(c, w), (p, _)| (c + p.compared, w + p.within));

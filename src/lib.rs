@@ -1,8 +1,10 @@
 //! matchfuse: offline RGB-D reconstruction built around the 3DMatch local
 //! geometric descriptor (Zeng et al., CVPR 2017).
 //!
-//! Layers, lowest first; nothing imports upward:
-//! `util → geometry → io → datasets → config → synth → stages → (bin)`.
+//! Layers, lowest first; nothing imports upward (outside tests):
+//! `error → util → geometry → io → datasets → config → synth → tsdf →
+//! tracking → stages → descriptor/nn → registration → sift → consistency →
+//! report → ba → pipeline → bench/fuzz → (bin)`.
 
 pub mod ba;
 pub mod bench;

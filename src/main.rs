@@ -506,10 +506,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Fragments { scene } => {
             let scene = config::load_scene(&scene)?;
-            if let Source::Synthetic { spec, dir } = &scene.source {
-                matchfuse::synth::ensure(spec, dir)?;
-            }
-            let ds = matchfuse::stages::ingest::open_dataset(&scene)?;
+            let ds = matchfuse::stages::ingest::open_scene_dataset(&scene)?;
             let r = matchfuse::stages::fragments::run(&scene, &ds)?;
             for l in matchfuse::stages::fragments::summary_lines(&r) {
                 println!("{l}");
@@ -1019,10 +1016,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 )?;
                 check_value(ratio > 0.0 && ratio <= 1.0, "--ratio", ratio, "a ratio in (0, 1]")?;
                 let scene = config::load_scene(&scene)?;
-                if let Source::Synthetic { spec, dir } = &scene.source {
-                    matchfuse::synth::ensure(spec, dir)?;
-                }
-                let ds = matchfuse::stages::ingest::open_dataset(&scene)?;
+                let ds = matchfuse::stages::ingest::open_scene_dataset(&scene)?;
                 let b = bs::SiftBench { pairs, gap, features, ratio, contrast, upsample, tolerance_px: tolerance };
                 if let Some(l) = list {
                     bs::write_pair_list(&ds, &b, &l)?;

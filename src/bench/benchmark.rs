@@ -262,7 +262,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
     }
     pairs.sort_unstable();
     let used: BTreeSet<usize> = pairs.iter().flat_map(|&(i, j)| [i, j]).collect();
-    let pb = crate::synth::progress_bar(used.len() as u64, "surfaces");
+    let pb = crate::util::progress_bar(used.len() as u64, "surfaces");
     let mut clouds: HashMap<usize, Vec<[f32; 3]>> = HashMap::new();
     let mut surfaces: HashMap<usize, Surface> = HashMap::new();
     for &k in &used {
@@ -296,7 +296,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
 
     let mut methods = Vec::new();
     for &m in run.methods {
-        let pb = crate::synth::progress_bar(used.len() as u64, &format!("{} describe", m.name()));
+        let pb = crate::util::progress_bar(used.len() as u64, &format!("{} describe", m.name()));
         let mut feats: HashMap<usize, Features> = HashMap::new();
         for &k in &used {
             let c = &clouds[&k];
@@ -304,7 +304,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
             pb.inc(1);
         }
         pb.finish_and_clear();
-        let pb = crate::synth::progress_bar(pairs.len() as u64, &format!("{} pairs", m.name()));
+        let pb = crate::util::progress_bar(pairs.len() as u64, &format!("{} pairs", m.name()));
         let mut outcomes = Vec::with_capacity(pairs.len());
         for &(i, j) in &pairs {
             let params = RegisterParams {

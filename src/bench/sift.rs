@@ -73,7 +73,7 @@ impl SiftScore {
         self.precision = self.correct as f64 / self.matches.max(1) as f64;
         self.recall = self.correct as f64 / self.repeatable.max(1) as f64;
         self.keypoints_per_image = self.keypoints as f64 / (2 * self.pairs).max(1) as f64;
-        self.ms_per_image = crate::stages::fuse::median(times);
+        self.ms_per_image = crate::util::stats::median(times);
         self
     }
 }

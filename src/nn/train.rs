@@ -681,7 +681,7 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         writeln!(log, "iteration,loss,validation_fpr95,validation_fmr,validation_inlier_ratio,seconds")
             .map_err(|e| Error::io(&log_path, e))?;
     }
-    let pb = crate::synth::progress_bar(cfg.iterations, "train");
+    let pb = crate::util::progress_bar(cfg.iterations, "train");
     pb.set_style(
         ProgressStyle::with_template("train {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}")
             .expect("template"),

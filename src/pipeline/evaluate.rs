@@ -80,7 +80,7 @@ pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError>
     Some(TrajectoryError {
         frames: est.len(),
         ate_rmse_m: ate,
-        ate_median_m: crate::stages::fuse::median(&mut errs.clone()),
+        ate_median_m: crate::util::stats::median(&mut errs.clone()),
         ate_max_m: errs.iter().cloned().fold(0.0, f64::max),
         rpe_trans_m: (t2 / m).sqrt(),
         rpe_rot_deg: (r2 / m).sqrt(),
@@ -100,14 +100,6 @@ pub struct MeshError {
     pub completeness_median_m: f64,
     pub completeness_p95_m: f64,
     pub truth_samples: usize,
-}
-
-fn percentile(v: &mut [f64], q: f64) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
 /// Uniform samples on a mesh's triangles, one per `area_per_sample` m² (seeded).
@@ -176,12 +168,12 @@ pub fn mesh_error(
     let completeness = within as f64 / comp.len().max(1) as f64;
     Some(MeshError {
         vertices,
-        accuracy_median_m: percentile(&mut acc, 0.5),
-        accuracy_p95_m: percentile(&mut acc, 0.95),
+        accuracy_median_m: crate::util::stats::percentile(&mut acc, 0.5),
+        accuracy_p95_m: crate::util::stats::percentile(&mut acc, 0.95),
         completeness,
         completeness_threshold_m: threshold,
-        completeness_median_m: percentile(&mut comp, 0.5),
-        completeness_p95_m: percentile(&mut comp, 0.95),
+        completeness_median_m: crate::util::stats::percentile(&mut comp, 0.5),
+        completeness_p95_m: crate::util::stats::percentile(&mut comp, 0.95),
         truth_samples: comp.len(),
     })
 }

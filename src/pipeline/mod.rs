@@ -238,7 +238,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                 skipped = false;
                 let net = net.as_ref().expect("loaded in geometry mode");
                 let bases = read_bases(&frag_dir)?;
-                let pb = crate::synth::progress_bar(n_frag as u64, "geometry");
+                let pb = crate::util::progress_bar(n_frag as u64, "geometry");
                 let secs: Vec<f64> = (0..n_frag)
                     .map(|k| {
                         let orientation = if p.features.common_orientation {
@@ -269,7 +269,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             Some(v) => v,
             None => {
                 skipped = false;
-                let pb = crate::synth::progress_bar(n_frag as u64, "colour");
+                let pb = crate::util::progress_bar(n_frag as u64, "colour");
                 let res: Vec<(usize, f64)> = (0..n_frag)
                     .into_par_iter()
                     .progress_with(pb.clone())
@@ -332,7 +332,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                 let ratio = p.colour.ratio as f32;
                 let cands = matching::candidates(&inputs, &p.matching, ratio);
                 let retrieval_seconds = t_ret.elapsed().as_secs_f64();
-                let pb = crate::synth::progress_bar(cands.len() as u64, "pairs");
+                let pb = crate::util::progress_bar(cands.len() as u64, "pairs");
                 let recs: Vec<PairRecord> = cands
                     .par_iter()
                     .progress_with(pb.clone())
@@ -793,7 +793,7 @@ fn fuse_global(
     let sel: Vec<usize> = (0..frames.len()).step_by(g.frame_step).collect();
     let f_sel: Vec<usize> = sel.iter().map(|&i| frames[i]).collect();
     let p_sel: Vec<Pose> = sel.iter().map(|&i| poses[i]).collect();
-    let pb = crate::synth::progress_bar(f_sel.len() as u64, label);
+    let pb = crate::util::progress_bar(f_sel.len() as u64, label);
     let (vol, stats) = crate::stages::fuse::fuse_frames(ds, &f_sel, &p_sel, params, Some(&pb))?;
     pb.finish_and_clear();
     Ok((vol, stats, f_sel.len()))

@@ -501,7 +501,7 @@ fn switch_off(
     // closures disagree with the odometry by that much; a wrong closure
     // disagrees by far more.
     let first = linegraph::optimise(&start, 0, &edges, &params);
-    let median = crate::stages::fuse::median(&mut first.residual_m[first_pair..].to_vec());
+    let median = crate::util::stats::median(&mut first.residual_m[first_pair..].to_vec());
     let params = LineProcessParams { scale_m: params.scale_m.max(SCALE_PER_MEDIAN * median), ..params };
     let r =
         if params.scale_m > cfg.line_process_scale_m { linegraph::optimise(&start, 0, &edges, &params) } else { first };

@@ -187,7 +187,7 @@ pub fn run(scene: &Scene, ds: &Dataset) -> Result<FragmentsReport> {
     let params = TsdfParams::from_config(&scene.pipeline.tsdf, &scene.pipeline.ingest);
     let plan = plan(ds.len(), fc.frames, fc.overlap);
     let dir = scene.output.join("fragments");
-    let pb = crate::synth::progress_bar(plan.len() as u64, "fragments");
+    let pb = crate::util::progress_bar(plan.len() as u64, "fragments");
     let built: Vec<Built> = write_dir(&dir, |tmp| {
         // As many fragments in flight as their TSDF budgets fit in
         // FRAGMENT_MEMORY_BYTES (each TSDF stops at its own budget).

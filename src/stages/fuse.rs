@@ -27,14 +27,6 @@ pub struct FuseStats {
     pub decode_seconds: f64,
 }
 
-pub fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(|a, b| a.total_cmp(b));
-    v[v.len() / 2]
-}
-
 /// Integrate `frames` (indices into `ds`) with `world_from_camera` poses.
 pub fn fuse_frames(
     ds: &Dataset,
@@ -64,7 +56,7 @@ pub fn fuse_frames(
         blocks: vol.block_count(),
         memory_mb: vol.memory_bytes() as f64 / (1024.0 * 1024.0),
         integrate_ms_mean: total / times.len().max(1) as f64,
-        integrate_ms_median: median(&mut times),
+        integrate_ms_median: crate::util::stats::median(&mut times),
         frames_per_second: frames.len() as f64 / (total / 1e3).max(1e-9),
         decode_seconds: decode,
     };

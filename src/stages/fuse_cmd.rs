@@ -38,10 +38,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
     super::fuse::mesh_is_obj(&o.out)?;
     let (ds, pipeline) = if input.is_file() {
         let scene = config::load_scene(input)?;
-        if let config::Source::Synthetic { spec, dir } = &scene.source {
-            crate::synth::ensure(spec, dir)?;
-        }
-        (super::ingest::open_dataset(&scene)?, scene.pipeline.clone())
+        (super::ingest::open_scene_dataset(&scene)?, scene.pipeline.clone())
     } else {
         (Dataset::open(input, None, None)?, PipelineConfig::default())
     };
@@ -94,7 +91,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
         }
         other => return Err(Error::Usage(format!("--poses {other}: expected given or track"))),
     };
-    let pb = crate::synth::progress_bar(frames.len() as u64, "fuse");
+    let pb = crate::util::progress_bar(frames.len() as u64, "fuse");
     let (vol, stats) = fuse_frames(&ds, &frames, &poses, params, Some(&pb))?;
     pb.finish_and_clear();
     let t = Instant::now();

@@ -100,6 +100,15 @@ pub struct IngestSummary {
     pub frames_per_second: f64,
 }
 
+/// Open a scene's dataset, synthesising a synthetic scene's sequence first
+/// when it is not on disk.
+pub fn open_scene_dataset(scene: &Scene) -> Result<Dataset> {
+    if let crate::config::Source::Synthetic { spec, dir } = &scene.source {
+        crate::synth::ensure(spec, dir)?;
+    }
+    open_dataset(scene)
+}
+
 /// Open the dataset a scene points at (after synthesis, for synthetic scenes).
 pub fn open_dataset(scene: &Scene) -> Result<Dataset> {
     let (path, layout) = match &scene.source {
@@ -129,7 +138,7 @@ pub fn open_dataset(scene: &Scene) -> Result<Dataset> {
 pub fn run(scene: &Scene, ds: &Dataset) -> Result<IngestSummary> {
     let start = std::time::Instant::now();
     let (lo, hi) = (scene.pipeline.ingest.depth_min_m as f32, scene.pipeline.ingest.depth_max_m as f32);
-    let pb = crate::synth::progress_bar(ds.len() as u64, "ingest");
+    let pb = crate::util::progress_bar(ds.len() as u64, "ingest");
     #[derive(Default)]
     struct Acc {
         hist: DepthHistogram,

@@ -19,7 +19,7 @@ use crate::io::ply::{write_mesh, Mesh, PlyFormat};
 use crate::io::trajectory::{trajectory_to_log, write_log};
 use crate::util::atomic::{write_bytes, write_dir, write_file};
 use crate::util::rng::Rng;
-use indicatif::{ParallelProgressIterator, ProgressBar, ProgressStyle};
+use indicatif::ParallelProgressIterator;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
@@ -95,18 +95,6 @@ impl SynthScene {
     }
 }
 
-pub fn progress_bar(len: u64, what: &str) -> ProgressBar {
-    let pb =
-        if std::env::var_os("MATCHFUSE_NO_PROGRESS").is_some() { ProgressBar::hidden() } else { ProgressBar::new(len) };
-    pb.set_style(
-        ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} {per_sec} eta {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> "),
-    );
-    pb.set_prefix(what.to_string());
-    pb
-}
-
 /// Write the whole sequence to `dir` (atomically: a temp folder renamed at the end).
 pub fn synthesize(spec: &SynthSpec, dir: &Path) -> Result<SynthReport> {
     let start = Instant::now();
@@ -117,7 +105,7 @@ pub fn synthesize(spec: &SynthSpec, dir: &Path) -> Result<SynthReport> {
         write_intrinsics(tmp, &k)?;
         let seq = sequence_dir(tmp, 1);
         std::fs::create_dir_all(&seq).map_err(|e| Error::io(&seq, e))?;
-        let pb = progress_bar(spec.frames as u64, "synth");
+        let pb = crate::util::progress_bar(spec.frames as u64, "synth");
         let render_ns = std::sync::atomic::AtomicU64::new(0);
         (0..spec.frames).into_par_iter().progress_with(pb.clone()).try_for_each(|i| -> Result<()> {
             let t = Instant::now();
