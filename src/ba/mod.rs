@@ -106,6 +106,36 @@ impl Default for BaParams {
     }
 }
 
+/// Why a solve stopped (serialised as the words of its `Display`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub enum Termination {
+    #[serde(rename = "nothing to optimise")]
+    NothingToOptimise,
+    #[serde(rename = "maximum iterations")]
+    MaxIterations,
+    #[serde(rename = "system not positive definite")]
+    NotPositiveDefinite,
+    #[serde(rename = "function tolerance")]
+    FunctionTolerance,
+    #[serde(rename = "parameter tolerance")]
+    ParameterTolerance,
+    #[serde(rename = "no step lowers the cost")]
+    NoDescent,
+}
+
+impl std::fmt::Display for Termination {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Termination::NothingToOptimise => "nothing to optimise",
+            Termination::MaxIterations => "maximum iterations",
+            Termination::NotPositiveDefinite => "system not positive definite",
+            Termination::FunctionTolerance => "function tolerance",
+            Termination::ParameterTolerance => "parameter tolerance",
+            Termination::NoDescent => "no step lowers the cost",
+        })
+    }
+}
+
 /// What a solve did.
 #[derive(Debug, Clone, Serialize)]
 pub struct Summary {
@@ -114,7 +144,7 @@ pub struct Summary {
     /// Linearisations (accepted + rejected steps).
     pub iterations: usize,
     pub accepted: usize,
-    pub termination: String,
+    pub termination: Termination,
     pub seconds: f64,
     pub symbolic_seconds: f64,
     pub seconds_per_iteration: f64,
@@ -297,7 +327,7 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
         final_cost: cost,
         iterations: 0,
         accepted: 0,
-        termination: String::new(),
+        termination: Termination::MaxIterations,
         seconds: 0.0,
         symbolic_seconds,
         seconds_per_iteration: 0.0,
@@ -306,7 +336,7 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
         observations: p.observations.len(),
     };
     if n == 0 || p.observations.is_empty() {
-        summary.termination = "nothing to optimise".into();
+        summary.termination = Termination::NothingToOptimise;
         summary.seconds = t0.elapsed().as_secs_f64();
         return Ok(summary);
     }
@@ -330,7 +360,7 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
     let mut fr: Vec<(usize, usize)> = Vec::new();
     loop {
         if summary.iterations >= params.max_iterations {
-            summary.termination = "maximum iterations".into();
+            summary.termination = Termination::MaxIterations;
             break;
         }
         summary.iterations += 1;
@@ -422,7 +452,7 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
         let Ok(llt) = llt else {
             lambda *= 10.0;
             if lambda > 1e12 {
-                summary.termination = "system not positive definite".into();
+                summary.termination = Termination::NotPositiveDefinite;
                 break;
             }
             continue;
@@ -470,21 +500,21 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
             lambda = (lambda / 3.0).max(1e-12);
             linearised = false;
             if decrease < params.function_tolerance {
-                summary.termination = "function tolerance".into();
+                summary.termination = Termination::FunctionTolerance;
                 break;
             }
             if step2.sqrt() < params.parameter_tolerance * (scale2.sqrt() + params.parameter_tolerance) {
-                summary.termination = "parameter tolerance".into();
+                summary.termination = Termination::ParameterTolerance;
                 break;
             }
         } else {
             lambda *= 4.0;
             if step2.sqrt() < params.parameter_tolerance * (scale2.sqrt() + params.parameter_tolerance) {
-                summary.termination = "parameter tolerance".into();
+                summary.termination = Termination::ParameterTolerance;
                 break;
             }
             if lambda > 1e12 {
-                summary.termination = "no step lowers the cost".into();
+                summary.termination = Termination::NoDescent;
                 break;
             }
         }
@@ -882,6 +912,7 @@ mod tests {
         }
         p.observations.clear();
         let s = solve(&mut p, &BaParams::default()).unwrap();
-        assert_eq!(s.termination, "nothing to optimise");
+        assert_eq!(s.termination, Termination::NothingToOptimise);
+        assert_eq!(serde_json::to_value(s.termination).unwrap(), "nothing to optimise");
     }
 }

@@ -92,6 +92,41 @@ pub struct ModalityResult {
 }
 
 /// A registered fragment pair.
+/// Which model a pair keeps (serialised as in `pairs.json`: `""`,
+/// `geometry`, `colour`, `both`, `conflict:geometry`, `conflict:colour`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Kept {
+    /// Neither modality verified the pair.
+    #[serde(rename = "")]
+    None,
+    #[serde(rename = "geometry")]
+    Geometry,
+    #[serde(rename = "colour")]
+    Colour,
+    /// Both verified and agreed (the colour model is kept).
+    #[serde(rename = "both")]
+    Both,
+    /// Both verified but disagreed; the named model was kept.
+    #[serde(rename = "conflict:geometry")]
+    ConflictGeometry,
+    #[serde(rename = "conflict:colour")]
+    ConflictColour,
+}
+
+impl Kept {
+    pub fn is_conflict(self) -> bool {
+        matches!(self, Kept::ConflictGeometry | Kept::ConflictColour)
+    }
+    /// The pair's correspondences include the geometric ones.
+    pub fn uses_geometry(self) -> bool {
+        matches!(self, Kept::Geometry | Kept::Both | Kept::ConflictGeometry)
+    }
+    /// The pair's correspondences include the colour ones.
+    pub fn uses_colour(self) -> bool {
+        matches!(self, Kept::Colour | Kept::Both | Kept::ConflictColour)
+    }
+}
+
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PairRecord {
     pub a: usize,
@@ -101,8 +136,7 @@ pub struct PairRecord {
     pub colour: Option<ModalityResult>,
     /// The pair is an edge of the pose graph.
     pub verified: bool,
-    /// `geometry`, `colour`, `both`, or `conflict:geometry` / `conflict:colour` (the models disagreed; the named one was kept).
-    pub kept: String,
+    pub kept: Kept,
     pub transform: [f64; 16],
     /// Where both modalities verified the pair and agreed: `transform`
     /// refined by point-to-plane ICP between the fragment surfaces.
@@ -304,15 +338,15 @@ pub fn register_pair(
     let gv = geo.as_ref().is_some_and(|g| g.0.verified);
     let cv = col.as_ref().is_some_and(|c| c.0.verified);
     let (kept, transform) = match (gv, cv) {
-        (false, false) => (String::new(), Isometry3::identity()),
-        (true, false) => ("geometry".to_string(), from_array(&geo.as_ref().unwrap().0.transform)),
-        (false, true) => ("colour".to_string(), from_array(&col.as_ref().unwrap().0.transform)),
+        (false, false) => (Kept::None, Isometry3::identity()),
+        (true, false) => (Kept::Geometry, from_array(&geo.as_ref().unwrap().0.transform)),
+        (false, true) => (Kept::Colour, from_array(&col.as_ref().unwrap().0.transform)),
         (true, true) => {
             let (g, c) = (&geo.as_ref().unwrap().0, &col.as_ref().unwrap().0);
             let (tg, tc) = (from_array(&g.transform), from_array(&c.transform));
             if agree(&tg, &tc, cfg) {
                 // Colour inliers are the more precise (pixel-accurate keypoints); keep its model as the pair's.
-                ("both".to_string(), tc)
+                (Kept::Both, tc)
             } else {
                 // The models disagree: keep the one the other modality's matches support more, each
                 // modality's support counted relative to its own best model (a wrong model explains
@@ -326,9 +360,9 @@ pub fn register_pair(
                     g.min(1.0) + c.min(1.0)
                 };
                 if support(&tg) > support(&tc) {
-                    ("conflict:geometry".to_string(), tg)
+                    (Kept::ConflictGeometry, tg)
                 } else {
-                    ("conflict:colour".to_string(), tc)
+                    (Kept::ConflictColour, tc)
                 }
             }
         }
@@ -336,8 +370,8 @@ pub fn register_pair(
     let verified = gv || cv;
     // Two independent modalities agreeing make the pair trustworthy enough
     // for a dense refinement (a wrong pair would pull the map the harder).
-    let refined = match kept.as_str() {
-        "both" => {
+    let refined = match kept {
+        Kept::Both => {
             let coarse = crate::registration::pair::icp(&fa.surface, &fb.surface, transform, 0.05, 15);
             let fine = crate::registration::pair::icp(&fa.surface, &fb.surface, coarse, 0.02, 15);
             agree(&transform, &fine, cfg).then(|| to_array(&fine))
@@ -346,8 +380,8 @@ pub fn register_pair(
     };
     let mut correspondences = Vec::new();
     if verified {
-        let use_geo = gv && (kept == "geometry" || kept == "both" || kept == "conflict:geometry");
-        let use_col = cv && (kept == "colour" || kept == "both" || kept == "conflict:colour");
+        let use_geo = gv && kept.uses_geometry();
+        let use_col = cv && kept.uses_colour();
         if use_geo {
             let (ga, gb) = (fa.geometry.as_ref().unwrap(), fb.geometry.as_ref().unwrap());
             correspondences.extend(

@@ -352,7 +352,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
                     "verified_by": {
                         "geometry": recs.iter().filter(|r| r.geometry.as_ref().is_some_and(|g| g.verified)).count(),
                         "colour": recs.iter().filter(|r| r.colour.as_ref().is_some_and(|g| g.verified)).count(),
-                        "conflicts": recs.iter().filter(|r| r.kept.starts_with("conflict")).count(),
+                        "conflicts": recs.iter().filter(|r| r.kept.is_conflict()).count(),
                     },
                     "correspondences": recs.iter().map(|r| r.correspondences.len()).sum::<usize>(),
                     "retrieval_seconds": retrieval_seconds,

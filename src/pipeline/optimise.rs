@@ -31,7 +31,7 @@ pub struct FragmentObs<'a> {
 pub struct RejectedEdge {
     pub a: usize,
     pub b: usize,
-    pub kept: String,
+    pub kept: super::matching::Kept,
     pub median_residual_m: f64,
 }
 
@@ -40,7 +40,7 @@ pub struct RejectedEdge {
 pub struct SwitchedEdge {
     pub a: usize,
     pub b: usize,
-    pub kept: String,
+    pub kept: super::matching::Kept,
     /// Its final line-process weight (below the prune threshold).
     pub line: f64,
     /// RMS displacement of its points between its transform and the graph's poses (m).
@@ -120,15 +120,39 @@ pub struct Link {
     pub ok: bool,
 }
 
+/// Where a BA observation comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum ObsSource {
+    /// A track of geometric (3DMatch) keypoint matches.
+    Geometry,
+    /// A track of colour (SIFT) matches.
+    Colour,
+    /// A virtual correspondence along an odometry link.
+    Odometry,
+    /// A virtual correspondence of a pair refined by dense ICP.
+    Refined,
+}
+
+impl ObsSource {
+    /// The feature source of index `s` of `FragmentObs::sources`.
+    fn feature(s: usize) -> ObsSource {
+        if s == 0 {
+            ObsSource::Geometry
+        } else {
+            ObsSource::Colour
+        }
+    }
+}
+
 /// Tracks → a BA problem at the given starting poses. Returns the problem
-/// and, per observation, the source (0 geometry, 1 colour, 2 odometry, 3 refined pair).
+/// and, per observation, its source.
 fn build_problem(
     frags: &[FragmentObs],
     pairs: &[&PairRecord],
     links: &[Link],
     start: &[Isometry3<f64>],
     cfg: &BaConfig,
-) -> (Problem, Vec<u8>, usize) {
+) -> (Problem, Vec<ObsSource>, usize) {
     let n = frags.len();
     // Global node ids: fragment-major, geometry then colour.
     let mut offset = vec![[0u32; 2]; n];
@@ -175,13 +199,13 @@ fn build_problem(
     for r in roots {
         let members = &tracks[&r];
         // One observation per fragment: the mean of its members, if they agree.
-        let mut per: Vec<(usize, Vector3<f64>, f64, usize, u8)> = Vec::new();
+        let mut per: Vec<(usize, Vector3<f64>, f64, usize, ObsSource)> = Vec::new();
         let mut ok = true;
         let mut k_prev = usize::MAX;
-        let mut group: Vec<(Vector3<f64>, f64, u8)> = Vec::new();
+        let mut group: Vec<(Vector3<f64>, f64, ObsSource)> = Vec::new();
         let flush = |k: usize,
-                     group: &mut Vec<(Vector3<f64>, f64, u8)>,
-                     per: &mut Vec<(usize, Vector3<f64>, f64, usize, u8)>,
+                     group: &mut Vec<(Vector3<f64>, f64, ObsSource)>,
+                     per: &mut Vec<(usize, Vector3<f64>, f64, usize, ObsSource)>,
                      ok: &mut bool| {
             if group.is_empty() {
                 return;
@@ -201,7 +225,7 @@ fn build_problem(
                 k_prev = k;
             }
             let f = frags[k].sources[s].unwrap();
-            group.push((f.point(i), f.sigma[i] as f64, s as u8));
+            group.push((f.point(i), f.sigma[i] as f64, ObsSource::feature(s)));
         }
         flush(k_prev, &mut group, &mut per, &mut ok);
         if !ok {
@@ -241,8 +265,8 @@ fn build_problem(
                     sigma: cfg.odometry_sigma_m,
                 });
                 problem.observations.push(Observation { pose: k, landmark: l, point: q, sigma: cfg.odometry_sigma_m });
-                sources.push(2);
-                sources.push(2);
+                sources.push(ObsSource::Odometry);
+                sources.push(ObsSource::Odometry);
             }
         }
     }
@@ -259,8 +283,8 @@ fn build_problem(
             problem.landmarks.push((start[p.b] * Point3::from(pb)).coords);
             problem.observations.push(Observation { pose: p.b, landmark: l, point: pb, sigma: cfg.odometry_sigma_m });
             problem.observations.push(Observation { pose: p.a, landmark: l, point: qa, sigma: cfg.odometry_sigma_m });
-            sources.push(3);
-            sources.push(3);
+            sources.push(ObsSource::Refined);
+            sources.push(ObsSource::Refined);
         }
     }
     (problem, sources, inconsistent)
@@ -412,10 +436,10 @@ pub fn optimise(
         match worst {
             Some((i, r)) if rejected.len() < cfg.max_rejections => {
                 let p = active.remove(i);
-                rejected.push(RejectedEdge { a: p.a, b: p.b, kept: p.kept.clone(), median_residual_m: r });
+                rejected.push(RejectedEdge { a: p.a, b: p.b, kept: p.kept, median_residual_m: r });
             }
             _ => {
-                let count = |x: u8| sources.iter().filter(|&&s| s == x).count();
+                let count = |x: ObsSource| sources.iter().filter(|&&s| s == x).count();
                 let report = OptimiseReport {
                     init: match cfg.init {
                         BaInit::Global => "global".into(),
@@ -427,10 +451,10 @@ pub fn optimise(
                     odometry_edges: if cfg.odometry { links.iter().filter(|l| l.ok).count() } else { 0 },
                     landmarks: problem.landmarks.len(),
                     observations: problem.observations.len(),
-                    observations_geometry: count(0),
-                    observations_colour: count(1),
-                    observations_odometry: count(2),
-                    observations_refined: count(3),
+                    observations_geometry: count(ObsSource::Geometry),
+                    observations_colour: count(ObsSource::Colour),
+                    observations_odometry: count(ObsSource::Odometry),
+                    observations_refined: count(ObsSource::Refined),
                     inconsistent_tracks: inconsistent,
                     unconnected,
                     rounds,
@@ -517,7 +541,7 @@ fn switch_off(
             switched_off.push(SwitchedEdge {
                 a: p.a,
                 b: p.b,
-                kept: p.kept.clone(),
+                kept: p.kept,
                 line: r.line[e],
                 residual_m: r.residual_m[e],
             });

@@ -266,7 +266,11 @@ pub fn summary_lines(r: &FragmentsReport) -> Vec<String> {
                 s.push_str(&format!(", vs given poses mean {:.2} cm max {:.2} cm", 100.0 * m, 100.0 * x));
             }
             for ft in &f.failed {
-                s.push_str(&format!("\n    frame {} failed: {}", ft.frame, ft.reason.as_deref().unwrap_or("?")));
+                s.push_str(&format!(
+                    "\n    frame {} failed: {}",
+                    ft.frame,
+                    ft.reason.map_or("?".to_string(), |r| r.to_string())
+                ));
             }
             s
         })

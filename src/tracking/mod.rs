@@ -14,13 +14,51 @@ use crate::tsdf::{raycast, TsdfParams, TsdfVolume};
 use icp::{IcpOutcome, IcpParams, ModelLevel};
 use serde::Serialize;
 
+/// Why a frame failed to track (reported in words).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TrackFailure {
+    NoValidDepth,
+    /// This share of pixels matched the model, below the configured minimum.
+    FewInliers {
+        fraction: f64,
+        min: f64,
+    },
+    /// A step longer than `tracking.max_step_m` (metres).
+    Jump {
+        m: f64,
+    },
+    /// A turn beyond `tracking.max_step_deg` (degrees).
+    Turn {
+        deg: f64,
+    },
+}
+
+impl std::fmt::Display for TrackFailure {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            TrackFailure::NoValidDepth => write!(f, "no valid depth"),
+            TrackFailure::FewInliers { fraction, min } => {
+                write!(f, "only {:.0}% of pixels matched the model (< {:.0}%)", 100.0 * fraction, 100.0 * min)
+            }
+            TrackFailure::Jump { m } => write!(f, "implausible jump of {m:.2} m"),
+            TrackFailure::Turn { deg } => write!(f, "implausible turn of {deg:.1}°"),
+        }
+    }
+}
+
+impl Serialize for TrackFailure {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.collect_str(self)
+    }
+}
+
 #[derive(Debug, Clone, Serialize)]
 pub struct FrameTrack {
     pub frame: usize,
     pub ok: bool,
     pub inlier_fraction: f64,
     pub rmse_m: f64,
-    pub reason: Option<String>,
+    pub reason: Option<TrackFailure>,
 }
 
 /// Poses (`first_camera_from_camera`, the first frame is the identity) and per-frame outcomes.
@@ -159,7 +197,7 @@ impl Tracker {
     }
 
     /// Align a frame without fusing it (e.g. the next fragment's first frame).
-    pub fn align(&self, depth: &[f32], color: &[u8]) -> (Pose, IcpOutcome, Option<String>) {
+    pub fn align(&self, depth: &[f32], color: &[u8]) -> (Pose, IcpOutcome, Option<TrackFailure>) {
         // Start from the last pose, as KinectFusion does. (A constant-velocity
         // prediction made the model and the pose drift together where the
         // geometry constrains a direction only weakly: measured on test-01,
@@ -169,7 +207,12 @@ impl Tracker {
     }
 
     /// Align a frame starting from `predicted`.
-    pub fn align_from(&self, depth: &[f32], color: &[u8], predicted: &Pose) -> (Pose, IcpOutcome, Option<String>) {
+    pub fn align_from(
+        &self,
+        depth: &[f32],
+        color: &[u8],
+        predicted: &Pose,
+    ) -> (Pose, IcpOutcome, Option<TrackFailure>) {
         let predicted = *predicted;
         let levels = self.cfg.iterations.len();
         let inten = if color.is_empty() || self.cfg.photometric_weight == 0.0 {
@@ -203,17 +246,13 @@ impl Tracker {
         let step = self.last_pose.inverse() * pose;
         let frac = out.inliers as f64 / out.valid.max(1) as f64;
         let reason = if out.valid == 0 {
-            Some("no valid depth".to_string())
+            Some(TrackFailure::NoValidDepth)
         } else if frac < self.cfg.min_inlier_fraction {
-            Some(format!(
-                "only {:.0}% of pixels matched the model (< {:.0}%)",
-                100.0 * frac,
-                100.0 * self.cfg.min_inlier_fraction
-            ))
+            Some(TrackFailure::FewInliers { fraction: frac, min: self.cfg.min_inlier_fraction })
         } else if step.translation.vector.norm() > self.cfg.max_step_m {
-            Some(format!("implausible jump of {:.2} m", step.translation.vector.norm()))
+            Some(TrackFailure::Jump { m: step.translation.vector.norm() })
         } else if step.rotation.angle().to_degrees() > self.cfg.max_step_deg {
-            Some(format!("implausible turn of {:.1}°", step.rotation.angle().to_degrees()))
+            Some(TrackFailure::Turn { deg: step.rotation.angle().to_degrees() })
         } else {
             None
         };
