@@ -4,10 +4,11 @@
 //! Layers, lowest first; nothing imports upward (outside tests):
 //! `error → util → geometry → io → datasets → config → synth → tsdf →
 //! tracking → stages → descriptor/nn → registration → sift → consistency →
-//! report → ba → pipeline → bench/fuzz → (bin)`.
+//! report → ba → pipeline → bench/fuzz → cli → (bin)`.
 
 pub mod ba;
 pub mod bench;
+pub mod cli;
 pub mod config;
 pub mod consistency;
 pub mod datasets;

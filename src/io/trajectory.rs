@@ -29,17 +29,41 @@ pub fn parse_log(text: &str, path: &Path) -> Result<Vec<LogEntry>> {
 /// [`parse_log`] with the line of each block's header (for later checks'
 /// messages).
 pub fn parse_log_lines(text: &str, path: &Path) -> Result<Vec<(usize, LogEntry)>> {
+    Ok(parse_blocks(text, path, 4)?
+        .into_iter()
+        .map(|b| (b.line, LogEntry { i: b.i, j: b.j, n: b.n, matrix: Matrix4::from_row_slice(&b.values) }))
+        .collect())
+}
+
+/// One block of a `.log`-style file: a header `i j n` and a `size`×`size`
+/// matrix (row-major), with the header's line.
+pub struct Block {
+    pub line: usize,
+    pub i: usize,
+    pub j: usize,
+    pub n: usize,
+    pub values: Vec<f64>,
+}
+
+/// Parse blocks of `1 + size` non-empty lines: the header `i j n` of
+/// non-negative integers, then `size` rows of `size` finite numbers (`.log`:
+/// 4, `.info`: 6). Errors name the line.
+pub fn parse_blocks(text: &str, path: &Path, size: usize) -> Result<Vec<Block>> {
+    let per = size + 1;
     let lines: Vec<(usize, &str)> =
         text.lines().enumerate().map(|(k, l)| (k + 1, l.trim())).filter(|(_, l)| !l.is_empty()).collect();
-    if !lines.len().is_multiple_of(5) {
+    if !lines.len().is_multiple_of(per) {
         return Err(Error::input_at(
             path,
             lines.last().map(|l| l.0).unwrap_or(1),
-            format!("expected blocks of 5 lines (`i j n` then a 4x4 matrix), found {} non-empty lines", lines.len()),
+            format!(
+                "expected blocks of {per} lines (`i j n` then a {size}x{size} matrix), found {} non-empty lines",
+                lines.len()
+            ),
         ));
     }
-    let mut out = Vec::with_capacity(lines.len() / 5);
-    for block in lines.chunks(5) {
+    let mut out = Vec::with_capacity(lines.len() / per);
+    for block in lines.chunks(per) {
         let (hl, header) = block[0];
         let ids: Vec<&str> = header.split_whitespace().collect();
         let parse_id = |s: &str| -> Result<usize> {
@@ -55,25 +79,26 @@ pub fn parse_log_lines(text: &str, path: &Path) -> Result<Vec<(usize, LogEntry)>
             return Err(Error::input_at(path, hl, format!("expected a block header `i j n`, found `{header}`")));
         }
         let (i, j, n) = (parse_id(ids[0])?, parse_id(ids[1])?, parse_id(ids[2])?);
-        let mut m = Matrix4::zeros();
-        for (r, &(ln, row)) in block[1..].iter().enumerate() {
+        let mut values = Vec::with_capacity(size * size);
+        for &(ln, row) in &block[1..] {
             let vals: Vec<&str> = row.split_whitespace().collect();
-            if vals.len() != 4 {
+            if vals.len() != size {
                 return Err(Error::input_at(
                     path,
                     ln,
-                    format!("expected 4 numbers in a matrix row, found {}", vals.len()),
+                    format!("expected {size} numbers in a matrix row, found {}", vals.len()),
                 ));
             }
-            for (c, v) in vals.iter().enumerate() {
-                m[(r, c)] = v
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|x| x.is_finite())
-                    .ok_or_else(|| Error::input_at(path, ln, format!("expected a number, found `{v}`")))?;
+            for v in vals {
+                values.push(
+                    v.parse::<f64>()
+                        .ok()
+                        .filter(|x| x.is_finite())
+                        .ok_or_else(|| Error::input_at(path, ln, format!("expected a number, found `{v}`")))?,
+                );
             }
         }
-        out.push((hl, LogEntry { i, j, n, matrix: m }));
+        out.push(Block { line: hl, i, j, n, values });
     }
     Ok(out)
 }

@@ -38,48 +38,17 @@ pub fn parse_info(text: &str, path: &Path) -> Result<Vec<InfoEntry>> {
 
 /// [`parse_info`] with the line of each block's header.
 pub fn parse_info_lines(text: &str, path: &Path) -> Result<Vec<(usize, InfoEntry)>> {
-    let lines: Vec<(usize, &str)> =
-        text.lines().enumerate().map(|(k, l)| (k + 1, l.trim())).filter(|(_, l)| !l.is_empty()).collect();
-    if !lines.len().is_multiple_of(7) {
-        return Err(Error::input_at(
-            path,
-            lines.last().map(|l| l.0).unwrap_or(1),
-            format!("expected blocks of 7 lines (`i j n` then a 6x6 matrix), found {} non-empty lines", lines.len()),
-        ));
-    }
-    let mut out = Vec::with_capacity(lines.len() / 7);
-    for block in lines.chunks(7) {
-        let (hl, header) = block[0];
-        let ids: Vec<usize> = header.split_whitespace().filter_map(|s| s.parse().ok()).collect();
-        if ids.len() != 3 || header.split_whitespace().count() != 3 {
-            return Err(Error::input_at(path, hl, format!("expected a block header `i j n`, found `{header}`")));
-        }
-        let mut m = Matrix6::zeros();
-        for (r, &(ln, row)) in block[1..].iter().enumerate() {
-            let vals: Vec<&str> = row.split_whitespace().collect();
-            if vals.len() != 6 {
-                return Err(Error::input_at(
-                    path,
-                    ln,
-                    format!("expected 6 numbers in a matrix row, found {}", vals.len()),
-                ));
-            }
-            for (c, v) in vals.iter().enumerate() {
-                m[(r, c)] = v
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|x| x.is_finite())
-                    .ok_or_else(|| Error::input_at(path, ln, format!("expected a number, found `{v}`")))?;
-            }
-        }
+    let mut out = Vec::new();
+    for b in crate::io::trajectory::parse_blocks(text, path, 6)? {
+        let m = Matrix6::from_row_slice(&b.values);
         if (m - m.transpose()).abs().max() > 1e-6 * m.abs().max().max(1.0) || m[(0, 0)] < 0.0 {
             return Err(Error::input_at(
                 path,
-                hl,
+                b.line,
                 "expected a symmetric information matrix with a non-negative first entry (the correspondence count)",
             ));
         }
-        out.push((hl, InfoEntry { i: ids[0], j: ids[1], n: ids[2], info: m }));
+        out.push((b.line, InfoEntry { i: b.i, j: b.j, n: b.n, info: m }));
     }
     Ok(out)
 }

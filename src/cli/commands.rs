@@ -1,0 +1,437 @@
+//! One function per top-level command (the bench commands are in `bench`).
+
+use super::args::*;
+use super::{parse_layout, parse_mode};
+use crate::config::pipeline::MatchingMode;
+use crate::config::{self, Source};
+use crate::datasets::Dataset;
+use crate::Error;
+use anyhow::Context;
+
+/// `matchfuse run`: Run the pipeline on a scene: synth (if synthetic and not on disk) → ingest → fragments → features → matching → BA → global TSDF → export; up-to-date stages are skipped
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let RunArgs { scene, mode, stop_after } = args;
+    let scene = config::load_scene(&scene)?;
+    let mode = mode.as_deref().map(parse_mode).transpose()?;
+    let s = crate::pipeline::run(&scene, &crate::pipeline::RunOptions { result_dir: None, mode, stop_after })?;
+    println!("{}", s.line);
+    Ok(())
+}
+
+/// `matchfuse compare`: Run the scene with matching geometry, colour and both (into <output>/compare/<mode>/) and print one table
+pub fn compare(args: CompareArgs) -> anyhow::Result<()> {
+    let CompareArgs { scene, modes } = args;
+    let scene = config::load_scene(&scene)?;
+    let modes: Vec<MatchingMode> = modes.split(',').map(|m| parse_mode(m.trim())).collect::<Result<_, _>>()?;
+    let mut rows = Vec::new();
+    for m in modes {
+        let dir = scene.output.join("compare").join(m.name());
+        let s = crate::pipeline::run(
+            &scene,
+            &crate::pipeline::RunOptions { result_dir: Some(dir), mode: Some(m), stop_after: None },
+        )?;
+        eprintln!("{}", s.line);
+        rows.push((m, s.metrics));
+    }
+    let cm = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{:.2}", 100.0 * x));
+    println!("{}: matching compared", scene.name);
+    println!("| matching | ATE (cm) | RPE (cm) | mesh accuracy median (cm) | completeness | registered pairs | recall | seconds |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (m, x) in &rows {
+        println!(
+            "| {} | {} | {} | {} | {} | {}/{} | {} | {:.1} |",
+            m.name(),
+            cm(x.ate_rmse_m),
+            cm(x.rpe_trans_m),
+            cm(x.mesh_accuracy_median_m),
+            x.mesh_completeness.map_or("n/a".to_string(), |c| format!("{:.1}%", 100.0 * c)),
+            x.registered_pairs,
+            x.candidate_pairs,
+            x.registration_recall.map_or("n/a".to_string(), |c| format!("{:.1}%", 100.0 * c)),
+            x.seconds
+        );
+    }
+    let j: Vec<serde_json::Value> =
+        rows.iter().map(|(m, x)| serde_json::json!({ "matching": m.name(), "metrics": x })).collect();
+    let path = scene.output.join("compare").join("compare.json");
+    crate::util::atomic::write_bytes(&path, serde_json::to_string_pretty(&j)?.as_bytes())?;
+    Ok(())
+}
+
+/// `matchfuse ba`: Solve a bundle-adjustment problem file (as `run` writes to ba_problem.txt), or write a synthetic one
+pub fn ba(args: BaArgs) -> anyhow::Result<()> {
+    let BaArgs { problem, generate, iterations, out } = args;
+    use crate::ba;
+    if let Some(g) = generate {
+        let v: Vec<usize> =
+            g.split(',').map(|x| x.trim().parse::<usize>()).collect::<Result<_, _>>().map_err(|_| {
+                Error::Usage(format!("--generate {g}: expected POSES,LANDMARKS,OBSERVATIONS_PER_LANDMARK"))
+            })?;
+        if v.len() != 3 || v[0] < 2 || v[2] < 2 {
+            return Err(Error::Usage(format!(
+                "--generate {g}: expected POSES,LANDMARKS,OBSERVATIONS_PER_LANDMARK (≥ 2 poses, ≥ 2 per landmark)"
+            ))
+            .into());
+        }
+        if v[2] > v[0] {
+            return Err(Error::Usage(format!(
+                "--generate {g}: {} observations per landmark from {} poses: expected at most one per pose",
+                v[2], v[0]
+            ))
+            .into());
+        }
+        let need = ba::synthetic_problem_bytes(v[0], v[1], v[2]);
+        let free = crate::util::memory::available_bytes().map_or(usize::MAX, |b| b / 10 * 9);
+        if need > free {
+            return Err(Error::Usage(format!(
+                "--generate {g}: the problem needs about {} MiB, more than the {} MiB this machine has free",
+                crate::util::memory::mib(need),
+                crate::util::memory::mib(free)
+            ))
+            .into());
+        }
+        let p = ba::synthetic_problem(v[0], v[1], v[2], 1);
+        let params = ba::BaParams::default();
+        crate::util::atomic::write_file(&problem, |w| {
+            ba::write_text(&p, &params, w).map_err(|e| Error::io(&problem, e))
+        })?;
+        println!(
+            "wrote {} poses, {} landmarks, {} observations to {}",
+            p.poses.len(),
+            p.landmarks.len(),
+            p.observations.len(),
+            problem.display()
+        );
+        return Ok(());
+    }
+    let text = crate::io::text::read_text(&problem)?;
+    let (mut p, kernel, kernel_scale) = ba::read_text(&text).map_err(|e| Error::input(&problem, e))?;
+    let params = ba::BaParams { kernel, kernel_scale, max_iterations: iterations, ..Default::default() };
+    let s = ba::solve(&mut p, &params).map_err(Error::Internal)?;
+    if let Some(out) = out {
+        use crate::io::trajectory::{write_tum, Stamped};
+        let stamped: Vec<Stamped> =
+            p.poses.iter().enumerate().map(|(i, &pose)| Stamped { timestamp: i as f64, pose }).collect();
+        crate::util::atomic::write_file(&out, |w| write_tum(w, &stamped).map_err(|e| Error::io(&out, e)))?;
+    }
+    println!("{}", serde_json::to_string(&s)?);
+    Ok(())
+}
+
+/// `matchfuse fragments`: Build the scene's fragments (tracked or given poses) into <output>/fragments
+pub fn fragments(args: FragmentsArgs) -> anyhow::Result<()> {
+    let FragmentsArgs { scene } = args;
+    let scene = config::load_scene(&scene)?;
+    let ds = crate::stages::ingest::open_scene_dataset(&scene)?;
+    let r = crate::stages::fragments::run(&scene, &ds)?;
+    for l in crate::stages::fragments::summary_lines(&r) {
+        println!("{l}");
+    }
+    println!(
+        "{}: {} fragments of {} frames ({:?} poses), {} frames failed, {:.1} s -> {}",
+        scene.name,
+        r.fragments.len(),
+        r.frames_per_fragment,
+        r.poses,
+        r.failed_frames,
+        r.seconds,
+        scene.output.join("fragments").display()
+    );
+    Ok(())
+}
+
+/// `matchfuse synth`: Write a synthetic RGB-D sequence with exact ground truth
+pub fn synth(args: SynthArgs) -> anyhow::Result<()> {
+    let SynthArgs { scene, out } = args;
+    let sc = config::load_scene(&scene)?;
+    let Source::Synthetic { spec, dir } = &sc.source else {
+        return Err(Error::input(&scene, "source is a dataset, not `synthetic:`: nothing to synthesise").into());
+    };
+    let dir = out.unwrap_or_else(|| dir.clone());
+    let r = crate::synth::synthesize(spec, &dir)?;
+    println!(
+        "synth {}: {} frames, {} triangles, {} furniture pieces in {:.1} s ({:.1} frames/s; render {:.1} ms/frame/core) -> {}",
+        sc.name, r.frames, r.triangles, r.furniture.len(), r.seconds, r.frames_per_second, r.render_ms_per_frame_one_core, dir.display()
+    );
+    Ok(())
+}
+
+/// `matchfuse info`: Detect a dataset folder's layout and print what it holds
+pub fn info(args: InfoArgs) -> anyhow::Result<()> {
+    let InfoArgs { dir, layout, samples, json } = args;
+    let ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
+    if samples == 0 {
+        return Err(Error::Usage("--samples 0: expected at least 1 frame to sample".into()).into());
+    }
+    let stats = crate::stages::ingest::sample_depth_stats(&ds, samples)?;
+    let k = ds.intrinsics;
+    let v = serde_json::json!({
+        "path": ds.root.display().to_string(),
+        "layout": ds.layout.name(),
+        "frames": ds.len(),
+        "sequences": ds.sequences,
+        "width": k.width,
+        "height": k.height,
+        "intrinsics": [k.fx, k.fy, k.cx, k.cy],
+        "intrinsics_source": ds.intrinsics_source,
+        "depth_encoding": ds.depth_encoding.name(),
+        "has_poses": ds.has_poses(),
+        "has_color": ds.frames.iter().all(|f| f.color.is_some()),
+        "depth_valid_fraction": stats.valid_fraction,
+        "depth_min_m": stats.min_m,
+        "depth_median_m": stats.median_m,
+        "depth_max_m": stats.max_m,
+        "depth_sampled_frames": samples.min(ds.len()),
+    });
+    if json {
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        println!("{}", ds.root.display());
+        println!("  layout      {}", ds.layout.name());
+        println!("  frames      {} in {} sequence(s): {}", ds.len(), ds.sequences.len(), ds.sequences.join(", "));
+        println!("  resolution  {}x{}", k.width, k.height);
+        println!(
+            "  intrinsics  fx {:.3} fy {:.3} cx {:.3} cy {:.3} ({})",
+            k.fx, k.fy, k.cx, k.cy, ds.intrinsics_source
+        );
+        println!(
+            "  depth       {} | valid {:.1}% | min {:.3} m, median {:.3} m, max {:.3} m (over {} frames)",
+            ds.depth_encoding.name(),
+            100.0 * stats.valid_fraction,
+            stats.min_m,
+            stats.median_m,
+            stats.max_m,
+            samples.min(ds.len())
+        );
+        let missing = ds.missing_poses();
+        println!("  poses       {}", if missing.is_empty() { "yes".to_string() } else { format!("no: {missing}") });
+    }
+    Ok(())
+}
+
+/// `matchfuse check-poses`: Check poses: warp depth into a frame GAP steps later, count agreement within a tolerance
+pub fn check_poses(args: CheckPosesArgs) -> anyhow::Result<()> {
+    let CheckPosesArgs { dir, gap, tolerance, every, poses, layout, json } = args;
+    if gap == 0 {
+        return Err(Error::Usage("--gap must be >= 1".into()).into());
+    }
+    let mut ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
+    if !poses.is_empty() {
+        crate::consistency::override_poses(&mut ds, &poses)?;
+    }
+    let r = crate::consistency::check(&ds, gap, every, tolerance)?;
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        for s in &r.sequences {
+            println!(
+                "{} [{}] {}: {} pairs {} apart, {:.1}% of warped pixels within {:.0} cm, median |dz| {:.1} cm",
+                ds.root.display(),
+                ds.layout.name(),
+                s.sequence,
+                s.pairs,
+                if ds.natural_pairs.is_some() { "(natural pairs)".to_string() } else { format!("{gap} frames") },
+                100.0 * s.fraction,
+                100.0 * tolerance,
+                100.0 * s.median_abs_dz_m
+            );
+        }
+        if ds.natural_pairs.is_some() {
+            for p in &r.pairs {
+                println!(
+                    "  {} -> {}: {:.1}% within {:.0} cm, median |dz| {:.1} mm",
+                    p.name_i,
+                    p.name_j,
+                    100.0 * p.fraction,
+                    100.0 * tolerance,
+                    1000.0 * p.median_abs_dz_m
+                );
+            }
+        }
+        println!(
+            "all: {:.1}% of warped pixels within {:.0} cm over {} pairs",
+            100.0 * r.fraction,
+            100.0 * tolerance,
+            r.pairs.len()
+        );
+    }
+    Ok(())
+}
+
+/// `matchfuse fuse`: Fuse a sequence into one TSDF mesh (+ PNG preview) with given or tracked poses
+pub fn fuse(args: FuseArgs) -> anyhow::Result<()> {
+    let FuseArgs { input, frames, voxel, trunc, poses, out, json } = args;
+    let opts = crate::stages::fuse_cmd::FuseOptions { frames, voxel, trunc, poses, out, json };
+    crate::stages::fuse_cmd::run(&input, &opts)?;
+    Ok(())
+}
+
+/// `matchfuse ply-info`: Read a PLY mesh or point cloud and print its counts and bounds as JSON
+pub fn ply_info(args: PlyInfoArgs) -> anyhow::Result<()> {
+    let PlyInfoArgs { file } = args;
+    let bytes = std::fs::read(&file).map_err(|e| Error::io(&file, e))?;
+    let m = crate::io::ply::read_mesh(&bytes).map_err(|e| Error::input(&file, e))?;
+    let b = crate::stages::fuse::bounds(&m);
+    let v = serde_json::json!({
+        "file": file.display().to_string(),
+        "vertices": m.vertices.len(),
+        "triangles": m.triangles.len(),
+        "has_colors": !m.colors.is_empty(),
+        "has_normals": !m.normals.is_empty(),
+        "bounds_p1_p99": b.map(|(lo, hi)| [lo.as_slice().to_vec(), hi.as_slice().to_vec()]),
+    });
+    println!("{v}");
+    Ok(())
+}
+
+/// `matchfuse register`: Register two fragment clouds (B onto A): keypoints, descriptors, matches, RANSAC, ICP, the verifier
+pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
+    let RegisterArgs {
+        a,
+        b,
+        descriptor,
+        keypoints,
+        seed,
+        weights,
+        out,
+        truth,
+        pair: ab,
+        sampling,
+        camera,
+        correspondences,
+    } = args;
+    use crate::registration::pair;
+    let method = crate::descriptor::Method::parse(&descriptor)
+        .ok_or_else(|| Error::Usage(format!("--descriptor {descriptor}: expected 3dmatch, fpfh or spin")))?;
+    if keypoints < 3 {
+        return Err(Error::Usage("--keypoints must be >= 3".into()).into());
+    }
+    let net = crate::nn::load_or_shipped(weights.as_deref())?;
+    let camera = camera.as_deref().map(crate::io::camera::parse_camera_flag).transpose().map_err(Error::Usage)?;
+    let sampling = pair::KeypointSampling::parse(&sampling)
+        .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
+    let correspondences = pair::Correspondences::parse(&correspondences)
+        .ok_or_else(|| Error::Usage(format!("--correspondences {correspondences}: expected both or mutual")))?;
+    if ab.is_some() && truth.is_none() {
+        return Err(Error::Usage("--pair chooses A and B in the --truth trajectory: give --truth too".into()).into());
+    }
+    let ab = ab.unwrap_or_else(|| vec![0, 1]);
+    if ab.len() != 2 || ab[0] == ab[1] {
+        return Err(Error::Usage(format!("--pair: expected two different indices like 0,1, got {ab:?}")).into());
+    }
+
+    let truth = match &truth {
+        None => None,
+        Some(t) => {
+            use crate::io::trajectory::{log_to_trajectory, read_log};
+            let poses = log_to_trajectory(&read_log(t)?, t)?;
+            Some(match poses.len() {
+                1 => poses[0],
+                n if ab[0] < n && ab[1] < n => poses[ab[0]].inverse() * poses[ab[1]],
+                n => {
+                    return Err(
+                        Error::input(t, format!("--pair {},{}: the trajectory has {n} poses", ab[0], ab[1])).into()
+                    )
+                }
+            })
+        }
+    };
+    let t0 = std::time::Instant::now();
+    let (ca, cb) = (pair::read_cloud(&a)?, pair::read_cloud(&b)?);
+    let (sa, sb) = (pair::Surface::of_file(&ca, &a, camera)?, pair::Surface::of_file(&cb, &b, camera)?);
+    let fa = pair::describe(&ca, pair::keypoints(&ca, &sa, keypoints, sampling, seed), method, &net);
+    let fb = pair::describe(&cb, pair::keypoints(&cb, &sb, keypoints, sampling, seed + 1), method, &net);
+    let params = pair::RegisterParams { seed, correspondences, ..Default::default() };
+    let verify_params = params.verify;
+    let r = pair::register(&fa, &fb, &sa, &sb, &params);
+    let m = r.transform.to_homogeneous();
+    for row in 0..4 {
+        println!("{:>12.6} {:>12.6} {:>12.6} {:>12.6}", m[(row, 0)], m[(row, 1)], m[(row, 2)], m[(row, 3)]);
+    }
+    let entry = crate::io::trajectory::LogEntry { i: 0, j: 1, n: 2, matrix: m };
+    crate::util::atomic::write_file(&out, |w| {
+        crate::io::trajectory::write_log(w, &[entry]).map_err(|e| Error::io(&out, e))
+    })?;
+    println!(
+        "register {} ({} keypoints each): {}; {} mutual matches, {} correspondences ({:.3} s), {} inliers after {} RANSAC trials ({:.3} s), overlap {:.1}% (inlier RMSE {:.2} cm), {:.1}% in free space ({:.3} s); describe {:.2} + {:.2} s, {:.2} s in all -> {}",
+        method.name(),
+        keypoints,
+        match r.verification.verdict {
+            crate::registration::verify::Verdict::Accepted => "registered".to_string(),
+            crate::registration::verify::Verdict::NoTransform => "FAILED (no consistent transform)".to_string(),
+            v => format!("REJECTED ({})", v.reason()),
+        },
+        r.matches,
+        r.correspondences,
+        r.matching_seconds,
+        r.inliers,
+        r.trials,
+        r.ransac_seconds,
+        100.0 * r.verification.overlap,
+        100.0 * r.verification.inlier_rmse_m,
+        100.0 * r.verification.free_space,
+        r.verify_seconds,
+        fa.seconds,
+        fb.seconds,
+        t0.elapsed().as_secs_f64(),
+        out.display()
+    );
+    if let Some(t) = truth {
+        let e = pair::pose_error(&r, &t, &sb);
+        println!(
+            "matches within 5 cm under the truth: {} of {} ({:.1}%)",
+            e.supported_matches,
+            r.matches,
+            100.0 * e.supported_matches as f64 / r.matches.max(1) as f64
+        );
+        let v = crate::registration::verify::verify(&sa, &sb, &t, &verify_params);
+        println!(
+            "the truth's alignment: overlap {:.1}%, {:.1}% in free space, verdict: {}",
+            100.0 * v.overlap,
+            100.0 * v.free_space,
+            v.verdict.reason()
+        );
+        println!(
+            "error against the truth: rotation {:.2} deg, translation {:.2} cm, RMS over B's points {:.2} cm",
+            e.rotation_rad.to_degrees(),
+            100.0 * e.translation_m,
+            100.0 * e.rms_m
+        );
+    }
+    Ok(())
+}
+
+/// `matchfuse train`: Train the 3DMatch descriptor network (self-supervised, from training scenes' fragments)
+pub fn train(args: TrainArgs) -> anyhow::Result<()> {
+    let TrainArgs { config } = args;
+    let r = crate::nn::train::run(&config)?;
+    println!(
+        "train: {} iterations, loss {:.4}, validation FPR@95 {}, {} parameters, {:.0} s -> {}",
+        r.iterations,
+        r.final_loss,
+        r.validation_fpr95.map(|f| format!("{:.2}%", 100.0 * f)).unwrap_or_else(|| "n/a".into()),
+        r.params,
+        r.seconds,
+        r.model.display()
+    );
+    Ok(())
+}
+
+/// `matchfuse check`: Load and validate a scene or pipeline config and print the resolved values
+pub fn check(args: CheckArgs) -> anyhow::Result<()> {
+    let CheckArgs { file, pipeline } = args;
+    if pipeline {
+        let p = config::load_pipeline(&file)?;
+        println!("{}: ok\n{}", file.display(), serde_json::to_string_pretty(&p)?);
+    } else {
+        let s = config::load_scene(&file).with_context(|| format!("checking {}", file.display()))?;
+        println!(
+            "{}: ok (scene `{}`, output {}, pipeline {})",
+            file.display(),
+            s.name,
+            s.output.display(),
+            s.pipeline_file.display()
+        );
+    }
+    Ok(())
+}
