@@ -131,324 +131,41 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         scene.pipeline.matching.mode = m;
     }
     let scene = &scene;
-    let mode = scene.pipeline.matching.mode;
     let result_dir = opts.result_dir.clone().unwrap_or_else(|| scene.output.clone());
-    let mut report = Report::new(&scene.name, &scene.file);
+    let mut runner = Runner {
+        report: Report::new(&scene.name, &scene.file),
+        opts,
+        cache: StageCache { dir: scene.output.join("stages") },
+        rcache: StageCache { dir: result_dir.join("stages") },
+    };
     // What an interrupted earlier run left half-written is removed first.
     let swept = crate::util::atomic::sweep_stale(&scene.output, 3) + crate::util::atomic::sweep_stale(&result_dir, 3);
     if swept > 0 {
         eprintln!("removed {swept} temporary file(s) an interrupted run left in {}", scene.output.display());
     }
-    // synth
-    if let Source::Synthetic { spec, dir } = &scene.source {
-        let t = Instant::now();
-        if let Some(s) = crate::synth::ensure(spec, dir)? {
-            eprintln!(
-                "synth: {} frames in {:.1} s ({:.1} frames/s) -> {}",
-                s.frames,
-                s.seconds,
-                s.frames_per_second,
-                dir.display()
-            );
-            report.section("synth", &s);
-        }
-        report.stage("synth", t.elapsed().as_secs_f64());
-    }
+    synth_stage(&mut runner, scene)?;
     let ds = crate::stages::ingest::open_dataset(scene)?;
-    report.source = serde_json::json!({
-        "path": ds.root.display().to_string(),
-        "layout": ds.layout.name(),
-        "frames": ds.len(),
-        "intrinsics": ds.intrinsics.as_array(),
-        "intrinsics_source": ds.intrinsics_source,
-        "width": ds.intrinsics.width,
-        "height": ds.intrinsics.height,
-        "has_poses": ds.has_poses(),
-        "depth_encoding": ds.depth_encoding.name(),
-    });
-    let data_id = format!("{}|{}|{}|{:?}", ds.root.display(), ds.len(), ds.layout.name(), ds.intrinsics.as_array());
-    let cache = StageCache { dir: scene.output.join("stages") };
-    let rcache = StageCache { dir: result_dir.join("stages") };
-    let p = &scene.pipeline;
-
-    // ingest
-    let t = Instant::now();
-    let key_ingest = stage_key(&["ingest", &data_id, &json(&p.ingest)]);
-    let ingest = match cache.fresh("ingest", &key_ingest, &[]) {
-        Some(v) => timed(&mut report, "ingest", true, t, v),
-        None => {
-            let ing = crate::stages::ingest::run(scene, &ds)?;
-            let v = serde_json::json!({ "frames": ing.frames, "depth": ing.depth, "ingest": ing });
-            cache.mark("ingest", &key_ingest, &v)?;
-            timed(&mut report, "ingest", false, t, v)
-        }
+    runner.report.source = source_section(&ds);
+    let cx = Ctx {
+        scene,
+        ds: &ds,
+        p: &scene.pipeline,
+        mode: scene.pipeline.matching.mode,
+        frag_dir: scene.output.join("fragments"),
+        feat_dir: scene.output.join("features"),
+        result_dir: &result_dir,
     };
-    for k in ["frames", "depth", "ingest"] {
-        report.section(k, &ingest[k]);
-    }
-    stop_check(opts, "ingest")?;
-
-    // fragments
-    let t = Instant::now();
-    let frag_dir = scene.output.join("fragments");
-    let key_frag = stage_key(&[
-        "fragments",
-        &key_ingest,
-        &json(&p.fragment),
-        &json(&p.tsdf),
-        &json(&p.tracking),
-        &format!("{:?}", scene.frames),
-    ]);
-    let frag_section = match cache.fresh("fragments", &key_frag, &[frag_dir.join("fragments.log")]) {
-        Some(v) => timed(&mut report, "fragments", true, t, v),
-        None => {
-            let fr = crate::stages::fragments::run(scene, &ds)?;
-            for l in crate::stages::fragments::summary_lines(&fr) {
-                eprintln!("{l}");
-            }
-            let v = serde_json::to_value(&fr).expect("json");
-            cache.mark("fragments", &key_frag, &v)?;
-            timed(&mut report, "fragments", false, t, v)
-        }
-    };
-    report.section("fragments", &frag_section);
-    stop_check(opts, "fragments")?;
-    let n_frag = frag_section["fragments"].as_array().map_or(0, |a| a.len());
-    let links_ok: Vec<bool> = frag_section["fragments"]
-        .as_array()
-        .map(|a| a.iter().map(|f| f["link_ok"].as_bool().unwrap_or(true)).collect())
-        .unwrap_or_default();
-
-    // features
-    let t = Instant::now();
-    let feat_dir = scene.output.join("features");
-    // The descriptor weights' content is part of the key (a new shipped
-    // model, or a weights file rewritten in place, recomputes features).
-    let net = if mode.geometry() { Some(load_network(scene)?) } else { None };
-    let net_id = net.as_ref().map(|n| bytes_key(&crate::nn::weights::to_bytes(n))).unwrap_or_default();
-    let key_geo = stage_key(&["features-geometry", &key_frag, &json(&p.features), &net_id]);
-    let key_col = stage_key(&["features-colour", &key_frag, &json(&p.colour)]);
-    let mut feat_section = serde_json::Map::new();
-    let mut skipped = true;
-    if mode.geometry() {
-        let outs: Vec<PathBuf> = (0..n_frag).map(|k| features::geometry_path(&feat_dir, k)).collect();
-        let v = match cache.fresh("features-geometry", &key_geo, &outs) {
-            Some(v) => v,
-            None => {
-                skipped = false;
-                let net = net.as_ref().expect("loaded in geometry mode");
-                let bases = read_bases(&frag_dir)?;
-                let pb = crate::util::progress_bar(n_frag as u64, "geometry");
-                let secs: Vec<f64> = (0..n_frag)
-                    .map(|k| {
-                        let orientation = if p.features.common_orientation {
-                            (bases[0].inverse() * bases[k]).rotation
-                        } else {
-                            nalgebra::UnitQuaternion::identity()
-                        };
-                        let (f, s) = features::geometry(scene, &frag_dir, k, net, &orientation)?;
-                        features::write(&outs[k], &f)?;
-                        pb.inc(1);
-                        Ok(s)
-                    })
-                    .collect::<Result<_>>()?;
-                pb.finish_and_clear();
-                let v = serde_json::json!({
-                    "descriptor": p.features.descriptor, "keypoints": p.features.keypoints,
-                    "seconds_per_fragment": secs,
-                });
-                cache.mark("features-geometry", &key_geo, &v)?;
-                v
-            }
-        };
-        feat_section.insert("geometry".into(), v);
-    }
-    if mode.colour() {
-        let outs: Vec<PathBuf> = (0..n_frag).map(|k| features::colour_path(&feat_dir, k)).collect();
-        let v = match cache.fresh("features-colour", &key_col, &outs) {
-            Some(v) => v,
-            None => {
-                skipped = false;
-                let pb = crate::util::progress_bar(n_frag as u64, "colour");
-                let res: Vec<(usize, f64)> = (0..n_frag)
-                    .into_par_iter()
-                    .progress_with(pb.clone())
-                    .map(|k| {
-                        let (f, s) = features::colour(scene, &ds, &frag_dir, k)?;
-                        features::write(&outs[k], &f)?;
-                        Ok((f.len(), s))
-                    })
-                    .collect::<Result<_>>()?;
-                pb.finish_and_clear();
-                let v = serde_json::json!({
-                    "features_per_fragment": res.iter().map(|r| r.0).collect::<Vec<_>>(),
-                    "seconds_per_fragment": res.iter().map(|r| r.1).collect::<Vec<_>>(),
-                });
-                cache.mark("features-colour", &key_col, &v)?;
-                v
-            }
-        };
-        feat_section.insert("colour".into(), v);
-    }
-    timed(&mut report, "features", skipped, t, ());
-    report.section("features", &feat_section);
-    stop_check(opts, "features")?;
-
-    // Per-fragment inputs of matching and BA.
-    let load = |k: usize| -> Result<(Option<features::FragmentFeatures>, Option<features::FragmentFeatures>)> {
-        let g = if mode.geometry() { Some(features::read(&features::geometry_path(&feat_dir, k))?) } else { None };
-        let c = if mode.colour() { Some(features::read(&features::colour_path(&feat_dir, k))?) } else { None };
-        Ok((g, c))
-    };
-
-    // matching
-    let t = Instant::now();
-    let pairs_path = result_dir.join("pairs.json");
-    let key_match = stage_key(&[
-        "matching",
-        if mode.geometry() { &key_geo } else { "" },
-        if mode.colour() { &key_col } else { "" },
-        &json(&p.matching),
-        &format!("{}", p.colour.ratio),
-    ]);
-    let (records, match_section): (Vec<PairRecord>, serde_json::Value) =
-        match rcache.fresh("matching", &key_match, std::slice::from_ref(&pairs_path)) {
-            Some(v) => {
-                let recs = read_pairs(&pairs_path)?;
-                timed(&mut report, "matching", true, t, (recs, v))
-            }
-            None => {
-                let inputs: Vec<FragmentInput> = (0..n_frag)
-                    .into_par_iter()
-                    .map(|k| {
-                        let (g, c) = load(k)?;
-                        let cloud = features::read_cloud(&frag_dir, k)?;
-                        let path = frag_dir.join(format!("cloud_bin_{k}.ply"));
-                        let surface = crate::registration::pair::Surface::of_file(&cloud, &path, None)?;
-                        Ok(FragmentInput { geometry: g, colour: c, surface })
-                    })
-                    .collect::<Result<_>>()?;
-                let t_ret = Instant::now();
-                let ratio = p.colour.ratio as f32;
-                let cands = matching::candidates(&inputs, &p.matching, ratio);
-                let retrieval_seconds = t_ret.elapsed().as_secs_f64();
-                let pb = crate::util::progress_bar(cands.len() as u64, "pairs");
-                let recs: Vec<PairRecord> = cands
-                    .par_iter()
-                    .progress_with(pb.clone())
-                    .map(|&(a, b, s)| {
-                        matching::register_pair(&inputs[a], &inputs[b], (a, b, s), mode, &p.matching, ratio)
-                    })
-                    .collect();
-                pb.finish_and_clear();
-                write_bytes(&pairs_path, serde_json::to_string(&recs).expect("json").as_bytes())?;
-                let verified = recs.iter().filter(|r| r.verified).count();
-                let v = serde_json::json!({
-                    "mode": mode.name(),
-                    "fragments": n_frag,
-                    "all_pairs": n_frag * n_frag.saturating_sub(1) / 2,
-                    "candidate_pairs": recs.len(),
-                    "verified_pairs": verified,
-                    "verified_by": {
-                        "geometry": recs.iter().filter(|r| r.geometry.as_ref().is_some_and(|g| g.verified)).count(),
-                        "colour": recs.iter().filter(|r| r.colour.as_ref().is_some_and(|g| g.verified)).count(),
-                        "conflicts": recs.iter().filter(|r| r.kept.is_conflict()).count(),
-                    },
-                    "correspondences": recs.iter().map(|r| r.correspondences.len()).sum::<usize>(),
-                    "retrieval_seconds": retrieval_seconds,
-                    "seconds_per_pair": recs.iter().map(|r| r.seconds).sum::<f64>() / recs.len().max(1) as f64,
-                });
-                rcache.mark("matching", &key_match, &v)?;
-                timed(&mut report, "matching", false, t, (recs, v))
-            }
-        };
-    report.section("matching", &match_section);
-    stop_check(opts, "matching")?;
-
-    // Odometry: the fragment stage's chained bases and links.
-    let bases = read_bases(&frag_dir)?;
-    let links: Vec<optimise::Link> = (0..n_frag.saturating_sub(1))
-        .map(|k| optimise::Link {
-            relative: bases[k].inverse() * bases[k + 1],
-            ok: links_ok.get(k).copied().unwrap_or(true),
-        })
-        .collect();
-
-    // bundle adjustment
-    let t = Instant::now();
-    let opt_path = result_dir.join("fragments_optimised.log");
-    let key_ba = stage_key(&["ba", &key_match, &json(&p.ba)]);
-    let (poses, ba_section): (Vec<Pose>, serde_json::Value) = match rcache.fresh(
-        "ba",
-        &key_ba,
-        std::slice::from_ref(&opt_path),
-    ) {
-        Some(v) => {
-            let poses = log_to_trajectory(&read_log(&opt_path)?, &opt_path)?;
-            timed(&mut report, "ba", true, t, (poses, v))
-        }
-        None => {
-            let loaded: Vec<(Option<features::FragmentFeatures>, Option<features::FragmentFeatures>)> =
-                (0..n_frag).map(load).collect::<Result<_>>()?;
-            let frags: Vec<optimise::FragmentObs> =
-                loaded.iter().map(|(g, c)| optimise::FragmentObs { sources: [g.as_ref(), c.as_ref()] }).collect();
-            let (poses, rep) = optimise::optimise(&frags, &records, &bases, &links, &p.ba).map_err(Error::Internal)?;
-            // The problem itself, for tools/bench_ba.
-            let problem =
-                optimise::final_problem(&frags, &records, &bases, &links, &p.ba, &rep).map_err(Error::Internal)?;
-            let params =
-                crate::ba::BaParams { kernel: p.ba.kernel, kernel_scale: p.ba.kernel_scale, ..Default::default() };
-            let bp = result_dir.join("ba_problem.txt");
-            write_file(&bp, |w| crate::ba::write_text(&problem, &params, w).map_err(|e| Error::io(&bp, e)))?;
-            let mut v = serde_json::to_value(&rep).expect("json");
-            // BA from the other start, for comparison, when the truth can say which is better.
-            if let Some(truth) = fragment_truth(&ds, &frag_dir, n_frag)? {
-                let mut other = p.ba.clone();
-                other.init = match p.ba.init {
-                    crate::config::pipeline::BaInit::Global => crate::config::pipeline::BaInit::Odometry,
-                    crate::config::pipeline::BaInit::Odometry => crate::config::pipeline::BaInit::Global,
-                };
-                let (alt, alt_rep) =
-                    optimise::optimise(&frags, &records, &bases, &links, &other).map_err(Error::Internal)?;
-                let err = |ps: &[Pose]| evaluate::trajectory_error(ps, &truth).map(|e| e.ate_rmse_m);
-                v["init_comparison"] = serde_json::json!({
-                    "fragment_ate_rmse_m": { rep.init.clone(): err(&poses), alt_rep.init.clone(): err(&alt),
-                                             "odometry_without_ba": err(&bases) },
-                    "rejected_edges": { rep.init.clone(): rep.rejected.len(), alt_rep.init.clone(): alt_rep.rejected.len() },
-                });
-            }
-            write_file(&opt_path, |w| write_log(w, &trajectory_to_log(&poses)).map_err(|e| Error::io(&opt_path, e)))?;
-            // Later stages take the poses as a resumed run reads them, so
-            // both give the same bytes.
-            let poses = log_to_trajectory(&read_log(&opt_path)?, &opt_path)?;
-            write_bytes(&result_dir.join("ba.json"), serde_json::to_string_pretty(&v).expect("json").as_bytes())?;
-            rcache.mark("ba", &key_ba, &v)?;
-            if let Some(l) = &rep.line_process {
-                let off: Vec<String> = l.switched_off.iter().map(|e| format!("({}, {})", e.a, e.b)).collect();
-                eprintln!(
-                    "line process: {} of {} pair edges switched off{}",
-                    off.len(),
-                    l.pair_edges,
-                    if off.is_empty() { String::new() } else { format!(": {}", off.join(" ")) }
-                );
-            }
-            if let Some(r) = rep.rounds.last() {
-                eprintln!(
-                        "ba: {} poses, {} landmarks, {} observations; cost {:.4e} -> {:.4e} in {} iterations ({}), {} edges rejected",
-                        r.poses, r.landmarks, r.observations, r.initial_cost, r.final_cost, r.iterations, r.termination, rep.rejected.len()
-                    );
-            }
-            timed(&mut report, "ba", false, t, (poses, v))
-        }
-    };
-    report.section("ba", &ba_section);
-    stop_check(opts, "ba")?;
+    let key_ingest = ingest_stage(&mut runner, &cx)?;
+    let (key_frag, n_frag, links_ok) = fragments_stage(&mut runner, &cx, &key_ingest)?;
+    let (key_geo, key_col) = features_stage(&mut runner, &cx, &key_frag, n_frag)?;
+    let (key_match, records) = matching_stage(&mut runner, &cx, &key_geo, &key_col, n_frag)?;
+    let (key_ba, poses, ba) = ba_stage(&mut runner, &cx, &key_match, n_frag, &links_ok, &records)?;
 
     // Per-frame poses: world_from_fragment · fragment_from_frame.
     let mut frames: Vec<usize> = Vec::new();
     let mut frame_poses: Vec<Pose> = Vec::new();
     for (k, base) in poses.iter().enumerate() {
-        let path = frag_dir.join(format!("fragment_{k}.log"));
+        let path = cx.frag_dir.join(format!("fragment_{k}.log"));
         let log = read_log(&path)?;
         for (e, local) in log.iter().zip(log_to_trajectory(&log, &path)?) {
             if frames.last().is_some_and(|&f| f >= e.i) {
@@ -460,31 +177,476 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     }
 
     // global TSDF and export
-    let t = Instant::now();
+    let key_fuse = stage_key(&["fuse", &key_ba, &json(&cx.p.global), &json(&cx.p.ingest)]);
     let mesh_path = result_dir.join("mesh.ply");
-    let key_fuse = stage_key(&["fuse", &key_ba, &json(&p.global), &json(&p.ingest)]);
-    let fuse_section = match rcache.fresh("fuse", &key_fuse, std::slice::from_ref(&mesh_path)) {
-        Some(v) => timed(&mut report, "fuse", true, t, v),
-        None => {
-            let v = fuse_and_export(scene, &ds, &frames, &frame_poses, &result_dir)?;
-            rcache.mark("fuse", &key_fuse, &v)?;
-            timed(&mut report, "fuse", false, t, v)
-        }
-    };
-    report.section("fuse", &fuse_section);
+    let fuse_section: serde_json::Value =
+        runner.stage(Cache::Result, "fuse", &key_fuse, std::slice::from_ref(&mesh_path), || {
+            fuse_and_export(scene, &ds, &frames, &frame_poses, &result_dir)
+        })?;
+    runner.report.section("fuse", &fuse_section);
 
-    // evaluation (always recomputed: cheap, and reads only outputs)
+    let evaluated = Evaluated { key_ingest: &key_ingest, n_frag, records: &records, ba: &ba, frames: &frames };
+    let mut summary = evaluate_stage(&mut runner, &cx, &evaluated, &frame_poses)?;
+    summary.metrics.seconds = t_all.elapsed().as_secs_f64();
+    runner.report.section("total_seconds", summary.metrics.seconds);
+    std::fs::create_dir_all(&result_dir).map_err(|e| Error::io(&result_dir, e))?;
+    let report_path = result_dir.join("report.json");
+    runner.report.write(&report_path)?;
+    let line = summary_line(scene, n_frag, frames.len(), &summary.metrics, &report_path, &ba.unconnected);
+    Ok(RunSummary { report: runner.report, line, metrics: summary.metrics })
+}
+
+/// What every stage of one run reads: the scene, its dataset and folders.
+struct Ctx<'a> {
+    scene: &'a Scene,
+    ds: &'a Dataset,
+    p: &'a crate::config::PipelineConfig,
+    mode: MatchingMode,
+    frag_dir: PathBuf,
+    feat_dir: PathBuf,
+    result_dir: &'a Path,
+}
+
+/// Which stage cache: the scene's output (fragments and features, shared by
+/// `compare`'s modes) or the result folder (matching onwards).
+#[derive(Clone, Copy)]
+enum Cache {
+    Scene,
+    Result,
+}
+
+/// Runs stages: skips a stage whose key and outputs are on disk, else
+/// computes and records it; times every stage into the report and honours
+/// `--stop-after`.
+struct Runner<'a> {
+    report: Report,
+    opts: &'a RunOptions,
+    cache: StageCache,
+    rcache: StageCache,
+}
+
+impl Runner<'_> {
+    /// A stage's section (as the cache holds it), skipping the work when
+    /// fresh. The value handed on is always the one read from the section's
+    /// JSON, so a fresh run and a resumed one see the same.
+    fn stage<S: Serialize, H: serde::de::DeserializeOwned>(
+        &mut self,
+        cache: Cache,
+        name: &str,
+        key: &str,
+        outputs: &[PathBuf],
+        compute: impl FnOnce() -> Result<S>,
+    ) -> Result<H> {
+        let t = Instant::now();
+        let (v, skipped) = self.cached(cache, name, key, outputs, compute)?;
+        timed(&mut self.report, name, skipped, t, ());
+        stop_check(self.opts, name)?;
+        Ok(v)
+    }
+
+    /// [`Runner::stage`] without the timing (for stages of several parts).
+    fn cached<S: Serialize, H: serde::de::DeserializeOwned>(
+        &mut self,
+        cache: Cache,
+        name: &str,
+        key: &str,
+        outputs: &[PathBuf],
+        compute: impl FnOnce() -> Result<S>,
+    ) -> Result<(H, bool)> {
+        let c = match cache {
+            Cache::Scene => &self.cache,
+            Cache::Result => &self.rcache,
+        };
+        if let Some(h) = c.fresh(name, key, outputs).and_then(|v| serde_json::from_value(v).ok()) {
+            return Ok((h, true));
+        }
+        let v = serde_json::to_value(compute()?).expect("sections serialise");
+        c.mark(name, key, &v)?;
+        let h = serde_json::from_value(v)
+            .map_err(|e| Error::Internal(format!("stage {name}: its section does not read back: {e}")))?;
+        Ok((h, false))
+    }
+}
+
+fn synth_stage(runner: &mut Runner, scene: &Scene) -> Result<()> {
+    if let Source::Synthetic { spec, dir } = &scene.source {
+        let t = Instant::now();
+        if let Some(s) = crate::synth::ensure(spec, dir)? {
+            eprintln!(
+                "synth: {} frames in {:.1} s ({:.1} frames/s) -> {}",
+                s.frames,
+                s.seconds,
+                s.frames_per_second,
+                dir.display()
+            );
+            runner.report.section("synth", &s);
+        }
+        runner.report.stage("synth", t.elapsed().as_secs_f64());
+    }
+    Ok(())
+}
+
+fn source_section(ds: &Dataset) -> serde_json::Value {
+    serde_json::json!({
+        "path": ds.root.display().to_string(),
+        "layout": ds.layout.name(),
+        "frames": ds.len(),
+        "intrinsics": ds.intrinsics.as_array(),
+        "intrinsics_source": ds.intrinsics_source,
+        "width": ds.intrinsics.width,
+        "height": ds.intrinsics.height,
+        "has_poses": ds.has_poses(),
+        "depth_encoding": ds.depth_encoding.name(),
+    })
+}
+
+/// The ingest stage's section: frame count, depth statistics, the summary.
+#[derive(Serialize, serde::Deserialize)]
+struct IngestSection {
+    depth: crate::stages::ingest::DepthStats,
+    frames: usize,
+    ingest: crate::stages::ingest::IngestSummary,
+}
+
+/// Returns the stage key.
+fn ingest_stage(runner: &mut Runner, cx: &Ctx) -> Result<String> {
+    let ds = cx.ds;
+    let data_id = format!("{}|{}|{}|{:?}", ds.root.display(), ds.len(), ds.layout.name(), ds.intrinsics.as_array());
+    let key = stage_key(&["ingest", &data_id, &json(&cx.p.ingest)]);
+    let s: IngestSection = runner.stage(Cache::Scene, "ingest", &key, &[], || {
+        let ing = crate::stages::ingest::run(cx.scene, ds)?;
+        Ok(IngestSection { depth: ing.depth.clone(), frames: ing.frames, ingest: ing })
+    })?;
+    runner.report.section("frames", s.frames);
+    runner.report.section("depth", &s.depth);
+    runner.report.section("ingest", &s.ingest);
+    Ok(key)
+}
+
+/// What later stages read of the fragments section.
+#[derive(serde::Deserialize)]
+struct FragmentLinks {
+    fragments: Vec<FragmentLink>,
+}
+
+#[derive(serde::Deserialize)]
+struct FragmentLink {
+    link_ok: Option<bool>,
+}
+
+/// Returns the stage key, the number of fragments and which odometry links held.
+fn fragments_stage(runner: &mut Runner, cx: &Ctx, key_ingest: &str) -> Result<(String, usize, Vec<bool>)> {
+    let p = cx.p;
+    let key = stage_key(&[
+        "fragments",
+        key_ingest,
+        &json(&p.fragment),
+        &json(&p.tsdf),
+        &json(&p.tracking),
+        &format!("{:?}", cx.scene.frames),
+    ]);
+    let section: serde_json::Value =
+        runner.stage(Cache::Scene, "fragments", &key, &[cx.frag_dir.join("fragments.log")], || {
+            let fr = crate::stages::fragments::run(cx.scene, cx.ds)?;
+            for l in crate::stages::fragments::summary_lines(&fr) {
+                eprintln!("{l}");
+            }
+            Ok(fr)
+        })?;
+    let links: FragmentLinks =
+        serde_json::from_value(section.clone()).map_err(|e| Error::Internal(format!("fragments section: {e}")))?;
+    runner.report.section("fragments", &section);
+    let links_ok = links.fragments.iter().map(|f| f.link_ok.unwrap_or(true)).collect();
+    Ok((key, links.fragments.len(), links_ok))
+}
+
+/// Returns the geometry and colour feature keys.
+fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_frag: usize) -> Result<(String, String)> {
+    let (p, mode, scene) = (cx.p, cx.mode, cx.scene);
     let t = Instant::now();
+    // The descriptor weights' content is part of the key (a new shipped
+    // model, or a weights file rewritten in place, recomputes features).
+    let net = if mode.geometry() { Some(load_network(scene)?) } else { None };
+    let net_id = net.as_ref().map(|n| bytes_key(&crate::nn::weights::to_bytes(n))).unwrap_or_default();
+    let key_geo = stage_key(&["features-geometry", key_frag, &json(&p.features), &net_id]);
+    let key_col = stage_key(&["features-colour", key_frag, &json(&p.colour)]);
+    let mut section = serde_json::Map::new();
+    let mut skipped = true;
+    if let Some(net) = &net {
+        let outs: Vec<PathBuf> = (0..n_frag).map(|k| features::geometry_path(&cx.feat_dir, k)).collect();
+        let (v, s): (serde_json::Value, bool) =
+            runner.cached(Cache::Scene, "features-geometry", &key_geo, &outs, || {
+                let bases = read_bases(&cx.frag_dir)?;
+                let pb = crate::util::progress_bar(n_frag as u64, "geometry");
+                let secs: Vec<f64> = (0..n_frag)
+                    .map(|k| {
+                        let orientation = if p.features.common_orientation {
+                            (bases[0].inverse() * bases[k]).rotation
+                        } else {
+                            nalgebra::UnitQuaternion::identity()
+                        };
+                        let (f, s) = features::geometry(scene, &cx.frag_dir, k, net, &orientation)?;
+                        features::write(&outs[k], &f)?;
+                        pb.inc(1);
+                        Ok(s)
+                    })
+                    .collect::<Result<_>>()?;
+                pb.finish_and_clear();
+                Ok(serde_json::json!({
+                    "descriptor": p.features.descriptor, "keypoints": p.features.keypoints,
+                    "seconds_per_fragment": secs,
+                }))
+            })?;
+        skipped &= s;
+        section.insert("geometry".into(), v);
+    }
+    if mode.colour() {
+        let outs: Vec<PathBuf> = (0..n_frag).map(|k| features::colour_path(&cx.feat_dir, k)).collect();
+        let (v, s): (serde_json::Value, bool) =
+            runner.cached(Cache::Scene, "features-colour", &key_col, &outs, || {
+                let pb = crate::util::progress_bar(n_frag as u64, "colour");
+                let res: Vec<(usize, f64)> = (0..n_frag)
+                    .into_par_iter()
+                    .progress_with(pb.clone())
+                    .map(|k| {
+                        let (f, s) = features::colour(scene, cx.ds, &cx.frag_dir, k)?;
+                        features::write(&outs[k], &f)?;
+                        Ok((f.len(), s))
+                    })
+                    .collect::<Result<_>>()?;
+                pb.finish_and_clear();
+                Ok(serde_json::json!({
+                    "features_per_fragment": res.iter().map(|r| r.0).collect::<Vec<_>>(),
+                    "seconds_per_fragment": res.iter().map(|r| r.1).collect::<Vec<_>>(),
+                }))
+            })?;
+        skipped &= s;
+        section.insert("colour".into(), v);
+    }
+    timed(&mut runner.report, "features", skipped, t, ());
+    runner.report.section("features", &section);
+    stop_check(runner.opts, "features")?;
+    Ok((key_geo, key_col))
+}
+
+/// A fragment's features of the run's modalities.
+fn load_features(
+    cx: &Ctx,
+    k: usize,
+) -> Result<(Option<features::FragmentFeatures>, Option<features::FragmentFeatures>)> {
+    let g = if cx.mode.geometry() { Some(features::read(&features::geometry_path(&cx.feat_dir, k))?) } else { None };
+    let c = if cx.mode.colour() { Some(features::read(&features::colour_path(&cx.feat_dir, k))?) } else { None };
+    Ok((g, c))
+}
+
+/// Returns the stage key and the pair records (as `pairs.json` holds them).
+fn matching_stage(
+    runner: &mut Runner,
+    cx: &Ctx,
+    key_geo: &str,
+    key_col: &str,
+    n_frag: usize,
+) -> Result<(String, Vec<PairRecord>)> {
+    let (p, mode) = (cx.p, cx.mode);
+    let pairs_path = cx.result_dir.join("pairs.json");
+    let key = stage_key(&[
+        "matching",
+        if mode.geometry() { key_geo } else { "" },
+        if mode.colour() { key_col } else { "" },
+        &json(&p.matching),
+        &format!("{}", p.colour.ratio),
+    ]);
+    let section: serde_json::Value =
+        runner.stage(Cache::Result, "matching", &key, std::slice::from_ref(&pairs_path), || {
+            let inputs: Vec<FragmentInput> = (0..n_frag)
+                .into_par_iter()
+                .map(|k| {
+                    let (g, c) = load_features(cx, k)?;
+                    let cloud = features::read_cloud(&cx.frag_dir, k)?;
+                    let path = cx.frag_dir.join(format!("cloud_bin_{k}.ply"));
+                    let surface = crate::registration::pair::Surface::of_file(&cloud, &path, None)?;
+                    Ok(FragmentInput { geometry: g, colour: c, surface })
+                })
+                .collect::<Result<_>>()?;
+            let t_ret = Instant::now();
+            let ratio = p.colour.ratio as f32;
+            let cands = matching::candidates(&inputs, &p.matching, ratio);
+            let retrieval_seconds = t_ret.elapsed().as_secs_f64();
+            let pb = crate::util::progress_bar(cands.len() as u64, "pairs");
+            let recs: Vec<PairRecord> = cands
+                .par_iter()
+                .progress_with(pb.clone())
+                .map(|&(a, b, s)| matching::register_pair(&inputs[a], &inputs[b], (a, b, s), mode, &p.matching, ratio))
+                .collect();
+            pb.finish_and_clear();
+            write_bytes(&pairs_path, serde_json::to_string(&recs).expect("json").as_bytes())?;
+            let verified = recs.iter().filter(|r| r.verified).count();
+            Ok(serde_json::json!({
+                "mode": mode.name(),
+                "fragments": n_frag,
+                "all_pairs": n_frag * n_frag.saturating_sub(1) / 2,
+                "candidate_pairs": recs.len(),
+                "verified_pairs": verified,
+                "verified_by": {
+                    "geometry": recs.iter().filter(|r| r.geometry.as_ref().is_some_and(|g| g.verified)).count(),
+                    "colour": recs.iter().filter(|r| r.colour.as_ref().is_some_and(|g| g.verified)).count(),
+                    "conflicts": recs.iter().filter(|r| r.kept.is_conflict()).count(),
+                },
+                "correspondences": recs.iter().map(|r| r.correspondences.len()).sum::<usize>(),
+                "retrieval_seconds": retrieval_seconds,
+                "seconds_per_pair": recs.iter().map(|r| r.seconds).sum::<f64>() / recs.len().max(1) as f64,
+            }))
+        })?;
+    runner.report.section("matching", &section);
+    // Read back, as a resumed run does.
+    Ok((key, read_pairs(&pairs_path)?))
+}
+
+/// What later stages read of the BA section.
+#[derive(serde::Deserialize)]
+struct BaHandoff {
+    rejected: Vec<PairRef>,
+    line_process: Option<SwitchedOff>,
+    unconnected: Vec<usize>,
+}
+
+#[derive(serde::Deserialize)]
+struct SwitchedOff {
+    switched_off: Vec<PairRef>,
+}
+
+#[derive(serde::Deserialize)]
+struct PairRef {
+    a: usize,
+    b: usize,
+}
+
+impl BaHandoff {
+    fn rejected(&self) -> Vec<[usize; 2]> {
+        self.rejected.iter().map(|e| [e.a, e.b]).collect()
+    }
+    fn switched_off(&self) -> Vec<[usize; 2]> {
+        self.line_process.iter().flat_map(|l| &l.switched_off).map(|e| [e.a, e.b]).collect()
+    }
+}
+
+/// Returns the stage key, the optimised fragment poses (as
+/// `fragments_optimised.log` holds them) and what evaluation reads of BA.
+fn ba_stage(
+    runner: &mut Runner,
+    cx: &Ctx,
+    key_match: &str,
+    n_frag: usize,
+    links_ok: &[bool],
+    records: &[PairRecord],
+) -> Result<(String, Vec<Pose>, BaHandoff)> {
+    let p = cx.p;
+    // Odometry: the fragment stage's chained bases and links.
+    let bases = read_bases(&cx.frag_dir)?;
+    let links: Vec<optimise::Link> = (0..n_frag.saturating_sub(1))
+        .map(|k| optimise::Link {
+            relative: bases[k].inverse() * bases[k + 1],
+            ok: links_ok.get(k).copied().unwrap_or(true),
+        })
+        .collect();
+    let opt_path = cx.result_dir.join("fragments_optimised.log");
+    let key = stage_key(&["ba", key_match, &json(&p.ba)]);
+    let section: serde_json::Value =
+        runner.stage(Cache::Result, "ba", &key, std::slice::from_ref(&opt_path), || {
+            bundle_adjust(cx, n_frag, records, &bases, &links, &opt_path)
+        })?;
+    let handoff: BaHandoff =
+        serde_json::from_value(section.clone()).map_err(|e| Error::Internal(format!("ba section: {e}")))?;
+    runner.report.section("ba", &section);
+    let poses = log_to_trajectory(&read_log(&opt_path)?, &opt_path)?;
+    Ok((key, poses, handoff))
+}
+
+/// Optimise, write `fragments_optimised.log`, `ba_problem.txt`, `ba.json`,
+/// and return the section.
+fn bundle_adjust(
+    cx: &Ctx,
+    n_frag: usize,
+    records: &[PairRecord],
+    bases: &[Pose],
+    links: &[optimise::Link],
+    opt_path: &Path,
+) -> Result<serde_json::Value> {
+    let p = cx.p;
+    let loaded: Vec<(Option<features::FragmentFeatures>, Option<features::FragmentFeatures>)> =
+        (0..n_frag).map(|k| load_features(cx, k)).collect::<Result<_>>()?;
+    let frags: Vec<optimise::FragmentObs> =
+        loaded.iter().map(|(g, c)| optimise::FragmentObs { sources: [g.as_ref(), c.as_ref()] }).collect();
+    let (poses, rep) = optimise::optimise(&frags, records, bases, links, &p.ba).map_err(Error::Internal)?;
+    // The problem itself, for tools/bench_ba.
+    let problem = optimise::final_problem(&frags, records, bases, links, &p.ba, &rep).map_err(Error::Internal)?;
+    let params = crate::ba::BaParams { kernel: p.ba.kernel, kernel_scale: p.ba.kernel_scale, ..Default::default() };
+    let bp = cx.result_dir.join("ba_problem.txt");
+    write_file(&bp, |w| crate::ba::write_text(&problem, &params, w).map_err(|e| Error::io(&bp, e)))?;
+    let mut v = serde_json::to_value(&rep).expect("json");
+    // BA from the other start, for comparison, when the truth can say which is better.
+    if let Some(truth) = fragment_truth(cx.ds, &cx.frag_dir, n_frag)? {
+        let mut other = p.ba.clone();
+        other.init = match p.ba.init {
+            crate::config::pipeline::BaInit::Global => crate::config::pipeline::BaInit::Odometry,
+            crate::config::pipeline::BaInit::Odometry => crate::config::pipeline::BaInit::Global,
+        };
+        let (alt, alt_rep) = optimise::optimise(&frags, records, bases, links, &other).map_err(Error::Internal)?;
+        let err = |ps: &[Pose]| evaluate::trajectory_error(ps, &truth).map(|e| e.ate_rmse_m);
+        v["init_comparison"] = serde_json::json!({
+            "fragment_ate_rmse_m": { rep.init.clone(): err(&poses), alt_rep.init.clone(): err(&alt),
+                                     "odometry_without_ba": err(bases) },
+            "rejected_edges": { rep.init.clone(): rep.rejected.len(), alt_rep.init.clone(): alt_rep.rejected.len() },
+        });
+    }
+    write_file(opt_path, |w| write_log(w, &trajectory_to_log(&poses)).map_err(|e| Error::io(opt_path, e)))?;
+    write_bytes(&cx.result_dir.join("ba.json"), serde_json::to_string_pretty(&v).expect("json").as_bytes())?;
+    if let Some(l) = &rep.line_process {
+        let off: Vec<String> = l.switched_off.iter().map(|e| format!("({}, {})", e.a, e.b)).collect();
+        eprintln!(
+            "line process: {} of {} pair edges switched off{}",
+            off.len(),
+            l.pair_edges,
+            if off.is_empty() { String::new() } else { format!(": {}", off.join(" ")) }
+        );
+    }
+    if let Some(r) = rep.rounds.last() {
+        eprintln!(
+            "ba: {} poses, {} landmarks, {} observations; cost {:.4e} -> {:.4e} in {} iterations ({}), {} edges rejected",
+            r.poses, r.landmarks, r.observations, r.initial_cost, r.final_cost, r.iterations, r.termination, rep.rejected.len()
+        );
+    }
+    Ok(v)
+}
+
+/// What the evaluation reads of the earlier stages.
+struct Evaluated<'a> {
+    key_ingest: &'a str,
+    n_frag: usize,
+    records: &'a [PairRecord],
+    ba: &'a BaHandoff,
+    frames: &'a [usize],
+}
+
+struct Evaluation {
+    metrics: Metrics,
+}
+
+/// Trajectory, mesh and registration against whatever truth the dataset
+/// has (always recomputed: cheap, and reads only outputs).
+fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, frame_poses: &[Pose]) -> Result<Evaluation> {
+    let t = Instant::now();
+    let (ds, frames) = (cx.ds, e.frames);
     let mut metrics = Metrics {
-        registered_pairs: records.iter().filter(|r| r.verified).count(),
-        candidate_pairs: records.len(),
+        registered_pairs: e.records.iter().filter(|r| r.verified).count(),
+        candidate_pairs: e.records.len(),
         ..Default::default()
     };
-    let truth = given_poses(&ds, &frames)?;
-    let traj = truth.as_ref().and_then(|t| evaluate::trajectory_error(&frame_poses, t));
+    let truth = given_poses(ds, frames)?;
+    let traj = truth.as_ref().and_then(|t| evaluate::trajectory_error(frame_poses, t));
     metrics.ate_rmse_m = traj.as_ref().map(|t| t.ate_rmse_m);
     metrics.rpe_trans_m = traj.as_ref().map(|t| t.rpe_trans_m);
-    report.section(
+    runner.report.section(
         "trajectory",
         serde_json::json!({
             "frames": frames.len(),
@@ -493,35 +655,17 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             "detail": traj,
         }),
     );
+    let mesh_path = cx.result_dir.join("mesh.ply");
     let gt_mesh_path = ds.root.join("gt_mesh.ply");
     let mesh_err = if gt_mesh_path.exists() {
         let truth_mesh = read_mesh_file(&gt_mesh_path)?;
         let est = read_mesh_file(&mesh_path)?;
-        let seen = SeenTest::new(&ds, &frames, 10)?;
+        let seen = SeenTest::new(ds, frames, 10)?;
         evaluate::mesh_error(&est, &truth_mesh, 0.02, |p| seen.seen(p))
     } else if let Some(truth) = truth.as_ref() {
-        // Real data: the reference is the mesh fused the same way from the
-        // dataset's poses, ours moved onto it by the poses' alignment.
-        let align = evaluate::pose_alignment(&frame_poses, truth).expect("poses of the same frames");
-        // Fused once per dataset, frames and fusion settings (not per run).
-        let ref_path = result_dir.join("mesh_given_poses.ply");
-        let frame_list: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
-        let key_ref =
-            stage_key(&["reference-mesh", &key_ingest, &frame_list.join(","), &json(&p.global), &json(&p.tsdf)]);
-        let reference = match rcache.fresh("reference-mesh", &key_ref, std::slice::from_ref(&ref_path)) {
-            Some(_) => read_mesh_file(&ref_path)?,
-            None => {
-                let (vol, _, _) = fuse_global(scene, &ds, &frames, truth, "reference mesh")?;
-                let m = crate::tsdf::marching_cubes::extract_checked(&vol)?;
-                crate::stages::fuse::write_mesh_file(&ref_path, &m)?;
-                rcache.mark(
-                    "reference-mesh",
-                    &key_ref,
-                    &serde_json::json!({ "path": ref_path.display().to_string() }),
-                )?;
-                m
-            }
-        };
+        let reference = reference_mesh(runner, cx, e.key_ingest, frames, truth)?;
+        // Real data: ours moved onto the mesh of the dataset's poses by the poses' alignment.
+        let align = evaluate::pose_alignment(frame_poses, truth).expect("poses of the same frames");
         let mut est = read_mesh_file(&mesh_path)?;
         for v in &mut est.vertices {
             let q = align * nalgebra::Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
@@ -533,7 +677,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     };
     metrics.mesh_accuracy_median_m = mesh_err.as_ref().map(|m| m.accuracy_median_m);
     metrics.mesh_completeness = mesh_err.as_ref().map(|m| m.completeness);
-    report.section(
+    runner.report.section(
         "mesh",
         serde_json::json!({
             "path": mesh_path.display().to_string(),
@@ -543,16 +687,9 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             "detail": mesh_err,
         }),
     );
-    let pairs_of = |v: &serde_json::Value| -> Vec<[usize; 2]> {
-        v.as_array()
-            .map(|v| v.iter().filter_map(|e| Some([e["a"].as_u64()? as usize, e["b"].as_u64()? as usize])).collect())
-            .unwrap_or_default()
-    };
-    let ba_rejected = pairs_of(&ba_section["rejected"]);
-    let switched_off = pairs_of(&ba_section["line_process"]["switched_off"]);
-    let recall = registration_recall(&ds, &frag_dir, n_frag, &records, &ba_rejected, &switched_off)?;
+    let recall = registration_recall(ds, &cx.frag_dir, e.n_frag, e.records, &e.ba.rejected(), &e.ba.switched_off())?;
     metrics.registration_recall = recall.as_ref().map(|r| r.recall);
-    report.section(
+    runner.report.section(
         "registration",
         serde_json::json!({
             "recall": metrics.registration_recall,
@@ -561,18 +698,47 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             "detail": recall,
         }),
     );
-    report.stage("evaluate", t.elapsed().as_secs_f64());
-    metrics.seconds = t_all.elapsed().as_secs_f64();
-    report.section("total_seconds", metrics.seconds);
-    std::fs::create_dir_all(&result_dir).map_err(|e| Error::io(&result_dir, e))?;
-    let report_path = result_dir.join("report.json");
-    report.write(&report_path)?;
+    runner.report.stage("evaluate", t.elapsed().as_secs_f64());
+    Ok(Evaluation { metrics })
+}
+
+/// The mesh fused from the dataset's poses (the reference on real data),
+/// cached once per dataset, frames and fusion settings.
+fn reference_mesh(
+    runner: &mut Runner,
+    cx: &Ctx,
+    key_ingest: &str,
+    frames: &[usize],
+    truth: &[Pose],
+) -> Result<crate::io::ply::Mesh> {
+    let ref_path = cx.result_dir.join("mesh_given_poses.ply");
+    let frame_list: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
+    let key = stage_key(&["reference-mesh", key_ingest, &frame_list.join(","), &json(&cx.p.global), &json(&cx.p.tsdf)]);
+    let _: (serde_json::Value, bool) =
+        runner.cached(Cache::Result, "reference-mesh", &key, std::slice::from_ref(&ref_path), || {
+            let (vol, _, _) = fuse_global(cx.scene, cx.ds, frames, truth, "reference mesh")?;
+            let m = crate::tsdf::marching_cubes::extract_checked(&vol)?;
+            crate::stages::fuse::write_mesh_file(&ref_path, &m)?;
+            Ok(serde_json::json!({ "path": ref_path.display().to_string() }))
+        })?;
+    read_mesh_file(&ref_path)
+}
+
+/// The run's one-line summary.
+fn summary_line(
+    scene: &Scene,
+    n_frag: usize,
+    frames: usize,
+    metrics: &Metrics,
+    report_path: &Path,
+    unconnected: &[usize],
+) -> String {
     let fmt_cm = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{:.2} cm", 100.0 * x));
     let mut line = format!(
         "{} [{}]: {} frames, {} fragments, {}/{} pairs registered; ATE {}, RPE {}, mesh accuracy (median) {}, completeness {}; {:.1} s; {}",
         scene.name,
-        mode.name(),
-        frames.len(),
+        scene.pipeline.matching.mode.name(),
+        frames,
         n_frag,
         metrics.registered_pairs,
         metrics.candidate_pairs,
@@ -583,8 +749,6 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         metrics.seconds,
         report_path.display()
     );
-    let unconnected: Vec<u64> =
-        ba_section["unconnected"].as_array().map(|v| v.iter().filter_map(|x| x.as_u64()).collect()).unwrap_or_default();
     if !unconnected.is_empty() {
         line.push_str(&format!(
             "; fragments {unconnected:?} are linked to fragment 0 by no verified pair or odometry (placed by chaining: the trajectory error across them is not meaningful)"
@@ -598,7 +762,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
             " — ATE ≤ 2 cm and accuracy ≤ 1 cm: NOT met"
         });
     }
-    Ok(RunSummary { report, line, metrics })
+    line
 }
 
 fn load_network(scene: &Scene) -> Result<crate::nn::Network> {

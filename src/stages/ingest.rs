@@ -79,7 +79,7 @@ impl DepthHistogram {
     }
 }
 
-#[derive(Debug, Clone, Serialize, PartialEq)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
 pub struct DepthStats {
     pub valid_fraction: f64,
     pub min_m: f64,
@@ -87,7 +87,7 @@ pub struct DepthStats {
     pub max_m: f64,
 }
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, serde::Deserialize)]
 pub struct IngestSummary {
     pub frames: usize,
     pub with_color: usize,
