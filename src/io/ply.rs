@@ -368,26 +368,7 @@ impl Body<'_> {
 pub fn read_mesh(bytes: &[u8]) -> Result<Mesh, String> {
     let h = parse_header(bytes)?;
     let data = &bytes[h.body..];
-    // Items of no property carry no data; the others must fit the body.
-    let mut need = 0usize;
-    for e in &h.elements {
-        let per = e.min_item(h.binary);
-        let total = e.count.checked_mul(per).and_then(|n| need.checked_add(n));
-        // An ASCII value is at least one character and one separator.
-        let room = if h.binary { data.len() } else { data.len() / 2 + 1 };
-        match total {
-            Some(t) if t <= room => need = t,
-            _ => {
-                return Err(format!(
-                    "header line {}: {} `{}` elements cannot fit in the {} bytes of the body",
-                    e.line,
-                    e.count,
-                    e.name,
-                    data.len()
-                ))
-            }
-        }
-    }
+    check_counts(&h, data)?;
     let mut body = Body { data, pos: 0, binary: h.binary, line: h.body_line };
     let mut mesh = Mesh::default();
     let mut faces_read = false;
@@ -520,6 +501,31 @@ pub fn read_mesh(bytes: &[u8]) -> Result<Mesh, String> {
         return Err(format!("triangle {t} has vertex index {bad}; the file has {} vertices", mesh.vertices.len()));
     }
     Ok(mesh)
+}
+
+/// Every element's count against the body's length (before anything is
+/// allocated): items of no property carry no data; the others must fit.
+fn check_counts(h: &Header, data: &[u8]) -> Result<(), String> {
+    let mut need = 0usize;
+    for e in &h.elements {
+        let per = e.min_item(h.binary);
+        let total = e.count.checked_mul(per).and_then(|n| need.checked_add(n));
+        // An ASCII value is at least one character and one separator.
+        let room = if h.binary { data.len() } else { data.len() / 2 + 1 };
+        match total {
+            Some(t) if t <= room => need = t,
+            _ => {
+                return Err(format!(
+                    "header line {}: {} `{}` elements cannot fit in the {} bytes of the body",
+                    e.line,
+                    e.count,
+                    e.name,
+                    data.len()
+                ))
+            }
+        }
+    }
+    Ok(())
 }
 
 /// A colour channel as a byte: integer types 0–255, float types 0–1.

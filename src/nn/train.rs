@@ -611,6 +611,33 @@ pub fn feature_match_inlier_ratio(net: &Network, a: &Fragment, b: &Fragment, key
     mutual_inlier_ratio(&da, &db, net.descriptor_dim(), near).1
 }
 
+/// The checkpoint's network, momentum and iteration when both files are
+/// there (and match the config's layers), else `fresh` from iteration 0.
+fn resume_or_start(ckpt: &Path, vel_path: &Path, fresh: Network) -> Result<(Network, Vec<Conv3>, u64)> {
+    if ckpt.is_file() && vel_path.is_file() {
+        let net = weights::load(ckpt)?;
+        let vel = weights::load(vel_path)?;
+        let shape =
+            |n: &Network| (n.convs.iter().map(|c| c.cout).collect::<Vec<_>>(), n.pools.clone(), n.frame, n.patch);
+        if shape(&net) != shape(&fresh) {
+            return Err(Error::input(
+                ckpt,
+                format!(
+                    "checkpoint layers / patch frame / patch {:?} differ from the config's {:?}: remove the output folder to start over",
+                    shape(&net),
+                    shape(&fresh)
+                ),
+            ));
+        }
+        let it = net.provenance.iterations;
+        eprintln!("train: resuming from {} at iteration {it}", ckpt.display());
+        Ok((net, vel.convs, it))
+    } else {
+        let vel = fresh.zeros_like();
+        Ok((fresh, vel, 0))
+    }
+}
+
 /// Run (or resume) training.
 pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     let cfg = load_config(cfg_path)?;
@@ -640,28 +667,7 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
     std::fs::create_dir_all(&cfg.output).map_err(|e| Error::io(&cfg.output, e))?;
     let ckpt = cfg.output.join("checkpoint.mfnet");
     let vel_path = cfg.output.join("checkpoint-momentum.mfnet");
-    let (mut net, mut vel, start) = if ckpt.is_file() && vel_path.is_file() {
-        let net = weights::load(&ckpt)?;
-        let vel = weights::load(&vel_path)?;
-        let shape =
-            |n: &Network| (n.convs.iter().map(|c| c.cout).collect::<Vec<_>>(), n.pools.clone(), n.frame, n.patch);
-        if shape(&net) != shape(&fresh) {
-            return Err(Error::input(
-                &ckpt,
-                format!(
-                    "checkpoint layers / patch frame / patch {:?} differ from the config's {:?}: remove the output folder to start over",
-                    shape(&net),
-                    shape(&fresh)
-                ),
-            ));
-        }
-        let it = net.provenance.iterations;
-        eprintln!("train: resuming from {} at iteration {it}", ckpt.display());
-        (net, vel.convs, it)
-    } else {
-        let vel = fresh.zeros_like();
-        (fresh, vel, 0)
-    };
+    let (mut net, mut vel, start) = resume_or_start(&ckpt, &vel_path, fresh)?;
     let names = |v: &[PathBuf]| v.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ");
     let provenance_data = format!(
         "{} fragments: scenes [{}] (ground-truth poses), real fragment sets [{}]; {:.0} % of each batch real; \
