@@ -119,6 +119,31 @@ impl Footprint {
     }
 }
 
+/// One to three posters on wall `side` (of length `len`) of a `w × l × h`
+/// room, skipping any that would overlap an opening.
+fn posters(b: &mut Builder, side: usize, len: f64, (w, l, h): (f64, f64, f64), openings: &[(f64, f64, f64, f64)]) {
+    let n = 1 + b.rng.below(3);
+    for _ in 0..n {
+        let pw = b.rng.range(0.4, 0.9);
+        let ph = b.rng.range(0.3, 0.7);
+        let s = b.rng.range(0.2, (len - pw - 0.2).max(0.21));
+        let z = b.rng.range(1.1, (h - ph - 0.15).max(1.11));
+        if openings.iter().any(|o| s < o.1 + 0.1 && o.0 < s + pw + 0.1) {
+            continue;
+        }
+        let sc = b.rng.range(0.08, 0.2) as f32;
+        let pm = b.material(Pattern::Poster, Surface::Textured, sc);
+        let t = 0.012;
+        let (lo, hi) = match side {
+            0 => (v(s, 0.0, z), v(s + pw, t, z + ph)),
+            1 => (v(w - t, s, z), v(w, s + pw, z + ph)),
+            2 => (v(s, l - t, z), v(s + pw, l, z + ph)),
+            _ => (v(0.0, s, z), v(t, s + pw, z + ph)),
+        };
+        b.boxed(lo, hi, 0.0, Vector3::zeros(), pm);
+    }
+}
+
 /// Distance from a point to the camera loop (sampled ellipse).
 fn distance_to_loop(x: f64, y: f64, c: (f64, f64), axes: (f64, f64)) -> f64 {
     (0..256)
@@ -235,26 +260,7 @@ pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
         wall_with_openings(&mut b, along_x, fixed, outward, len, h, &openings, m);
         // Posters: thin slabs on textured walls, away from the openings.
         if spec.walls == Surface::Textured {
-            let n = 1 + b.rng.below(3);
-            for _ in 0..n {
-                let pw = b.rng.range(0.4, 0.9);
-                let ph = b.rng.range(0.3, 0.7);
-                let s = b.rng.range(0.2, (len - pw - 0.2).max(0.21));
-                let z = b.rng.range(1.1, (h - ph - 0.15).max(1.11));
-                if openings.iter().any(|o| s < o.1 + 0.1 && o.0 < s + pw + 0.1) {
-                    continue;
-                }
-                let sc = b.rng.range(0.08, 0.2) as f32;
-                let pm = b.material(Pattern::Poster, Surface::Textured, sc);
-                let t = 0.012;
-                let (lo, hi) = match side {
-                    0 => (v(s, 0.0, z), v(s + pw, t, z + ph)),
-                    1 => (v(w - t, s, z), v(w, s + pw, z + ph)),
-                    2 => (v(s, l - t, z), v(s + pw, l, z + ph)),
-                    _ => (v(0.0, s, z), v(t, s + pw, z + ph)),
-                };
-                b.boxed(lo, hi, 0.0, Vector3::zeros(), pm);
-            }
+            posters(&mut b, side, len, (w, l, h), &openings);
         }
     }
     // Exterior seen through the openings: ground and a facade 3 m out.
