@@ -116,11 +116,9 @@ pub fn read(path: &Path) -> Result<FragmentFeatures> {
     FragmentFeatures::from_bytes(&b, path)
 }
 
-/// The fragment's surface points.
+/// The surface points of fragment `k` (`cloud_bin_K.ply`).
 pub fn read_cloud(fragments: &Path, k: usize) -> Result<Vec<[f32; 3]>> {
-    let p = fragments.join(format!("cloud_bin_{k}.ply"));
-    let b = std::fs::read(&p).map_err(|e| Error::io(&p, e))?;
-    Ok(crate::io::ply::read_mesh(&b).map_err(|e| Error::input(&p, e))?.vertices)
+    crate::registration::pair::read_points(&fragments.join(format!("cloud_bin_{k}.ply")))
 }
 
 /// Median distance from each point to its nearest other point (a sample of up to 2000).

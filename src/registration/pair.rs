@@ -220,20 +220,20 @@ impl Surface {
     }
 }
 
-/// A fragment cloud from any PLY file (vertices only: colour, normals and
-/// faces are ignored): its finite points, at least 3.
-pub fn read_cloud(path: &std::path::Path) -> crate::Result<Vec<[f32; 3]>> {
+/// The vertices of any PLY file (colour, normals and faces are ignored;
+/// the reader refuses non-finite coordinates).
+pub fn read_points(path: &std::path::Path) -> crate::Result<Vec<[f32; 3]>> {
     let bytes = std::fs::read(path).map_err(|e| crate::Error::io(path, e))?;
-    let m = crate::io::ply::read_mesh(&bytes).map_err(|e| crate::Error::input(path, e))?;
-    let total = m.vertices.len();
-    let finite: Vec<[f32; 3]> = m.vertices.into_iter().filter(|p| p.iter().all(|v| v.is_finite())).collect();
-    if finite.len() < 3 {
-        return Err(crate::Error::input(
-            path,
-            format!("{} finite points of {total}: a fragment needs at least 3", finite.len()),
-        ));
+    Ok(crate::io::ply::read_mesh(&bytes).map_err(|e| crate::Error::input(path, e))?.vertices)
+}
+
+/// A fragment cloud to register: [`read_points`], at least 3 of them.
+pub fn read_cloud(path: &std::path::Path) -> crate::Result<Vec<[f32; 3]>> {
+    let points = read_points(path)?;
+    if points.len() < 3 {
+        return Err(crate::Error::input(path, format!("{} points: a fragment needs at least 3", points.len())));
     }
-    Ok(finite)
+    Ok(points)
 }
 
 impl Surface {
