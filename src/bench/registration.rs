@@ -114,7 +114,7 @@ pub fn run_scene(
                 ransac_s += r.ransac_seconds;
                 matching_s += r.matching_seconds;
                 pairs += 1;
-                let ok = r.registered();
+                let ok = r.accepted();
                 let v = &r.verification;
                 let report = ok && v.overlap > REPORT_OVERLAP;
                 csv += &format!(

@@ -339,7 +339,7 @@ pub struct PairResult {
 
 impl PairResult {
     /// RANSAC found a transform and the verifier accepted it.
-    pub fn registered(&self) -> bool {
+    pub fn accepted(&self) -> bool {
         self.verification.accepted()
     }
 }
@@ -644,7 +644,7 @@ mod tests {
         let fb = describe(&b, sample_keypoints(&b, 1500, 2), Method::Fpfh, &net);
         let (sa, sb) = (Surface::new(&a), Surface::new(&b));
         let r = register(&fa, &fb, &sa, &sb, &RegisterParams::default());
-        assert!(r.registered(), "{r:?}");
+        assert!(r.accepted(), "{r:?}");
         let err = r.transform.inverse() * truth;
         assert!(err.translation.vector.norm() < 0.01, "translation error {}", err.translation.vector.norm());
         assert!(err.rotation.angle() < 0.01, "rotation error {}", err.rotation.angle());
@@ -656,7 +656,7 @@ mod tests {
         // the same alignment; the reported matches are the mutual ones either way.
         let mutual = RegisterParams { correspondences: Correspondences::Mutual, ..Default::default() };
         let rb = register(&fa, &fb, &sa, &sb, &mutual);
-        assert!(rb.registered() && rb.matches == r.matches && rb.correspondences == rb.matches, "{rb:?}");
+        assert!(rb.accepted() && rb.matches == r.matches && rb.correspondences == rb.matches, "{rb:?}");
         assert!(r.correspondences > r.matches, "{r:?}");
         let eb = rb.transform.inverse() * truth;
         assert!(eb.translation.vector.norm() < 0.01 && eb.rotation.angle() < 0.01, "{eb:?}");
