@@ -179,8 +179,8 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     // global TSDF and export
     let key_fuse = stage_key(&["fuse", &key_ba, &json(&cx.p.global), &json(&cx.p.ingest)]);
     let mesh_path = result_dir.join("mesh.ply");
-    let fuse_section: serde_json::Value =
-        runner.stage(Cache::Result, "fuse", &key_fuse, std::slice::from_ref(&mesh_path), || {
+    let fuse_section: serde_json::Value = runner
+        .stage(Cache::Result.stage("fuse", &key_fuse, std::slice::from_ref(&mesh_path)), || {
             fuse_and_export(scene, &ds, &frames, &frame_poses, &result_dir)
         })?;
     runner.report.section("fuse", &fuse_section);
@@ -225,20 +225,33 @@ struct Runner<'a> {
     rcache: StageCache,
 }
 
+/// One stage's identity: which cache, its name, key and the outputs that
+/// must exist for it to count as done.
+struct StageId<'k> {
+    cache: Cache,
+    name: &'k str,
+    key: &'k str,
+    outputs: &'k [PathBuf],
+}
+
+impl Cache {
+    fn stage<'k>(self, name: &'k str, key: &'k str, outputs: &'k [PathBuf]) -> StageId<'k> {
+        StageId { cache: self, name, key, outputs }
+    }
+}
+
 impl Runner<'_> {
     /// A stage's section (as the cache holds it), skipping the work when
     /// fresh. The value handed on is always the one read from the section's
     /// JSON, so a fresh run and a resumed one see the same.
     fn stage<S: Serialize, H: serde::de::DeserializeOwned>(
         &mut self,
-        cache: Cache,
-        name: &str,
-        key: &str,
-        outputs: &[PathBuf],
+        id: StageId,
         compute: impl FnOnce() -> Result<S>,
     ) -> Result<H> {
         let t = Instant::now();
-        let (v, skipped) = self.cached(cache, name, key, outputs, compute)?;
+        let name = id.name;
+        let (v, skipped) = self.cached(id, compute)?;
         timed(&mut self.report, name, skipped, t, ());
         stop_check(self.opts, name)?;
         Ok(v)
@@ -247,23 +260,20 @@ impl Runner<'_> {
     /// [`Runner::stage`] without the timing (for stages of several parts).
     fn cached<S: Serialize, H: serde::de::DeserializeOwned>(
         &mut self,
-        cache: Cache,
-        name: &str,
-        key: &str,
-        outputs: &[PathBuf],
+        id: StageId,
         compute: impl FnOnce() -> Result<S>,
     ) -> Result<(H, bool)> {
-        let c = match cache {
+        let c = match id.cache {
             Cache::Scene => &self.cache,
             Cache::Result => &self.rcache,
         };
-        if let Some(h) = c.fresh(name, key, outputs).and_then(|v| serde_json::from_value(v).ok()) {
+        if let Some(h) = c.fresh(id.name, id.key, id.outputs).and_then(|v| serde_json::from_value(v).ok()) {
             return Ok((h, true));
         }
         let v = serde_json::to_value(compute()?).expect("sections serialise");
-        c.mark(name, key, &v)?;
+        c.mark(id.name, id.key, &v)?;
         let h = serde_json::from_value(v)
-            .map_err(|e| Error::Internal(format!("stage {name}: its section does not read back: {e}")))?;
+            .map_err(|e| Error::Internal(format!("stage {}: its section does not read back: {e}", id.name)))?;
         Ok((h, false))
     }
 }
@@ -313,7 +323,7 @@ fn ingest_stage(runner: &mut Runner, cx: &Ctx) -> Result<String> {
     let ds = cx.ds;
     let data_id = format!("{}|{}|{}|{:?}", ds.root.display(), ds.len(), ds.layout.name(), ds.intrinsics.as_array());
     let key = stage_key(&["ingest", &data_id, &json(&cx.p.ingest)]);
-    let s: IngestSection = runner.stage(Cache::Scene, "ingest", &key, &[], || {
+    let s: IngestSection = runner.stage(Cache::Scene.stage("ingest", &key, &[]), || {
         let ing = crate::stages::ingest::run(cx.scene, ds)?;
         Ok(IngestSection { depth: ing.depth.clone(), frames: ing.frames, ingest: ing })
     })?;
@@ -346,7 +356,7 @@ fn fragments_stage(runner: &mut Runner, cx: &Ctx, key_ingest: &str) -> Result<(S
         &format!("{:?}", cx.scene.frames),
     ]);
     let section: serde_json::Value =
-        runner.stage(Cache::Scene, "fragments", &key, &[cx.frag_dir.join("fragments.log")], || {
+        runner.stage(Cache::Scene.stage("fragments", &key, &[cx.frag_dir.join("fragments.log")]), || {
             let fr = crate::stages::fragments::run(cx.scene, cx.ds)?;
             for l in crate::stages::fragments::summary_lines(&fr) {
                 eprintln!("{l}");
@@ -375,7 +385,7 @@ fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_frag: usize) 
     if let Some(net) = &net {
         let outs: Vec<PathBuf> = (0..n_frag).map(|k| features::geometry_path(&cx.feat_dir, k)).collect();
         let (v, s): (serde_json::Value, bool) =
-            runner.cached(Cache::Scene, "features-geometry", &key_geo, &outs, || {
+            runner.cached(Cache::Scene.stage("features-geometry", &key_geo, &outs), || {
                 let bases = read_bases(&cx.frag_dir)?;
                 let pb = crate::util::progress_bar(n_frag as u64, "geometry");
                 let secs: Vec<f64> = (0..n_frag)
@@ -403,7 +413,7 @@ fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_frag: usize) 
     if mode.colour() {
         let outs: Vec<PathBuf> = (0..n_frag).map(|k| features::colour_path(&cx.feat_dir, k)).collect();
         let (v, s): (serde_json::Value, bool) =
-            runner.cached(Cache::Scene, "features-colour", &key_col, &outs, || {
+            runner.cached(Cache::Scene.stage("features-colour", &key_col, &outs), || {
                 let pb = crate::util::progress_bar(n_frag as u64, "colour");
                 let res: Vec<(usize, f64)> = (0..n_frag)
                     .into_par_iter()
@@ -457,7 +467,7 @@ fn matching_stage(
         &format!("{}", p.colour.ratio),
     ]);
     let section: serde_json::Value =
-        runner.stage(Cache::Result, "matching", &key, std::slice::from_ref(&pairs_path), || {
+        runner.stage(Cache::Result.stage("matching", &key, std::slice::from_ref(&pairs_path)), || {
             let inputs: Vec<FragmentInput> = (0..n_frag)
                 .into_par_iter()
                 .map(|k| {
@@ -551,8 +561,8 @@ fn ba_stage(
         .collect();
     let opt_path = cx.result_dir.join("fragments_optimised.log");
     let key = stage_key(&["ba", key_match, &json(&p.ba)]);
-    let section: serde_json::Value =
-        runner.stage(Cache::Result, "ba", &key, std::slice::from_ref(&opt_path), || {
+    let section: serde_json::Value = runner
+        .stage(Cache::Result.stage("ba", &key, std::slice::from_ref(&opt_path)), || {
             bundle_adjust(cx, n_frag, records, &bases, &links, &opt_path)
         })?;
     let handoff: BaHandoff =
@@ -715,7 +725,7 @@ fn reference_mesh(
     let frame_list: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
     let key = stage_key(&["reference-mesh", key_ingest, &frame_list.join(","), &json(&cx.p.global), &json(&cx.p.tsdf)]);
     let _: (serde_json::Value, bool) =
-        runner.cached(Cache::Result, "reference-mesh", &key, std::slice::from_ref(&ref_path), || {
+        runner.cached(Cache::Result.stage("reference-mesh", &key, std::slice::from_ref(&ref_path)), || {
             let (vol, _, _) = fuse_global(cx.scene, cx.ds, frames, truth, "reference mesh")?;
             let m = crate::tsdf::marching_cubes::extract_checked(&vol)?;
             crate::stages::fuse::write_mesh_file(&ref_path, &m)?;
