@@ -36,8 +36,9 @@ use crate::geometry::pose::pose_from_matrix;
 use crate::geometry::Intrinsics;
 use crate::io::trajectory::{write_log, LogEntry};
 use crate::nn::Network;
+use crate::registration::compose::FragmentCloud;
 use crate::registration::eval::{read_ground_truth, rmse2, score, InfoEntry, SceneScore, SUCCESS_RMSE2};
-use crate::registration::pair::{describe, read_cloud, register, sample_keypoints, Features, RegisterParams, Surface};
+use crate::registration::pair::{register, Features, KeypointSampling, RegisterParams};
 use crate::registration::verify::{verify, Verdict, VerifyParams};
 use crate::util::atomic::{write_bytes, write_file};
 use nalgebra::{Matrix4, Point3};
@@ -263,15 +264,12 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
     pairs.sort_unstable();
     let used: BTreeSet<usize> = pairs.iter().flat_map(|&(i, j)| [i, j]).collect();
     let pb = crate::util::progress_bar(used.len() as u64, "surfaces");
-    let mut clouds: HashMap<usize, Vec<[f32; 3]>> = HashMap::new();
-    let mut surfaces: HashMap<usize, Surface> = HashMap::new();
+    let mut fragments: HashMap<usize, FragmentCloud> = HashMap::new();
     for &k in &used {
-        let path = scene.dir.join(format!("cloud_bin_{k}.ply"));
-        let cloud = read_cloud(&path)?;
-        surfaces.insert(k, Surface::of_file(&cloud, &path, run.camera)?);
-        clouds.insert(k, cloud);
+        fragments.insert(k, FragmentCloud::load(&scene.dir.join(format!("cloud_bin_{k}.ply")), run.camera)?);
         pb.inc(1);
     }
+    let surface = |k: usize| &fragments[&k].surface;
     pb.finish_and_clear();
     // The verifier on the true alignments.
     let mut tc = TruthCheck::default();
@@ -281,7 +279,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
     listed.sort_by_key(|x| *x.0);
     for (&(i, j), (set, t, _)) in listed {
         let Ok(t) = pose_from_matrix(t) else { continue };
-        let v = verify(&surfaces[&i], &surfaces[&j], &t, &run.verify);
+        let v = verify(surface(i), surface(j), &t, &run.verify);
         csv +=
             &format!("{i},{j},{set:?},{:.4},{:.4},{:.4},{:?}\n", v.overlap, v.inlier_rmse_m, v.free_space, v.verdict);
         tc.pairs += 1;
@@ -299,8 +297,8 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
         let pb = crate::util::progress_bar(used.len() as u64, &format!("{} describe", m.name()));
         let mut feats: HashMap<usize, Features> = HashMap::new();
         for &k in &used {
-            let c = &clouds[&k];
-            feats.insert(k, describe(c, sample_keypoints(c, run.keypoints, run.seed + k as u64), m, run.net));
+            let f = fragments[&k].features(run.keypoints, KeypointSampling::Random, run.seed + k as u64, m, run.net);
+            feats.insert(k, f);
             pb.inc(1);
         }
         pb.finish_and_clear();
@@ -312,8 +310,9 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
                 estimator: run.estimator,
                 correspondences: run.correspondences,
                 verify: run.verify,
+                ..Default::default()
             };
-            let r = register(&feats[&i], &feats[&j], &surfaces[&i], &surfaces[&j], &params);
+            let r = register(&feats[&i], &feats[&j], surface(i), surface(j), &params);
             let gt = truth.get(&(i, j));
             let est = r.transform.to_homogeneous();
             let inlier_ratio = gt.and_then(|(_, t, _)| {

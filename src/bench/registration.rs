@@ -12,11 +12,10 @@ use crate::descriptor::Method;
 use crate::error::{Error, Result};
 use crate::io::trajectory::{write_log, LogEntry};
 use crate::nn::Network;
+use crate::registration::compose::FragmentCloud;
 use crate::registration::eval::{score, write_info, InfoEntry, SceneScore};
 use crate::registration::groundtruth::ground_truth;
-use crate::registration::pair::{
-    describe, keypoints as pair_keypoints, register, KeypointSampling, RegisterParams, Surface,
-};
+use crate::registration::pair::{register, KeypointSampling, RegisterParams};
 use crate::registration::verify::VerifyParams;
 use crate::util::atomic::write_file;
 use std::path::{Path, PathBuf};
@@ -90,16 +89,18 @@ pub fn run_scene(
     save_log(&dir.join("gt-lo.log"), &gtlo)?;
     save_info(&dir.join("gt-lo.info"), &infolo)?;
     let n = frags.len();
-    let surfaces: Vec<Surface> =
-        frags.iter().map(|f| Surface::with_cameras(&f.cloud, &f.cameras, &f.intrinsics)).collect();
+    let fragments: Vec<FragmentCloud> = clouds
+        .into_iter()
+        .zip(&frags)
+        .map(|(c, f)| FragmentCloud::with_cameras(c, &f.cameras, &f.intrinsics))
+        .collect();
     let params = RegisterParams { seed, verify: *verify, ..Default::default() };
     let mut out = Vec::new();
     for &m in methods {
-        let feats: Vec<_> = clouds
+        let feats: Vec<_> = fragments
             .iter()
             .enumerate()
-            .zip(&surfaces)
-            .map(|((k, c), s)| describe(c, pair_keypoints(c, s, keypoints, sampling, seed + k as u64), m, net))
+            .map(|(k, f)| f.features(keypoints, sampling, seed + k as u64, m, net))
             .collect();
         let t0 = Instant::now();
         let mut reported = Vec::new();
@@ -110,7 +111,7 @@ pub fn run_scene(
         let mut csv = String::from("i,j,matches,inliers,trials,overlap,free_space_violation,registered,reported\n");
         for i in 0..n {
             for j in i + 1..n {
-                let r = register(&feats[i], &feats[j], &surfaces[i], &surfaces[j], &params);
+                let r = register(&feats[i], &feats[j], &fragments[i].surface, &fragments[j].surface, &params);
                 ransac_s += r.ransac_seconds;
                 matching_s += r.matching_seconds;
                 pairs += 1;

@@ -1,5 +1,10 @@
 //! The command line's arguments (clap): one `Args` struct per command.
 
+use crate::config::pipeline::MatchingMode;
+use crate::datasets::Layout;
+use crate::descriptor::Method;
+use crate::registration::pair::{Correspondences, KeypointSampling, PairEstimator};
+use crate::stages::fuse_cmd::FusePoses;
 use clap::{Args, Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -47,9 +52,9 @@ pub enum Command {
 pub struct RunArgs {
     /// Scene file (YAML)
     pub scene: PathBuf,
-    /// Override `matching.mode`: geometry, colour or both
-    #[arg(long)]
-    pub mode: Option<String>,
+    /// Override `matching.mode`
+    #[arg(long, value_enum)]
+    pub mode: Option<MatchingMode>,
     /// Stop after this stage (ingest, fragments, features, matching, ba): for testing resume
     #[arg(long, hide = true)]
     pub stop_after: Option<String>,
@@ -60,8 +65,8 @@ pub struct CompareArgs {
     /// Scene file (YAML)
     pub scene: PathBuf,
     /// Modes to run, comma-separated
-    #[arg(long, default_value = "geometry,colour,both")]
-    pub modes: String,
+    #[arg(long, value_enum, value_delimiter = ',', default_value = "geometry,colour,both")]
+    pub modes: Vec<MatchingMode>,
 }
 
 #[derive(Args)]
@@ -98,9 +103,9 @@ pub struct SynthArgs {
 pub struct InfoArgs {
     /// Dataset folder
     pub dir: PathBuf,
-    /// Force a layout instead of detecting it (3dmatch, sun3d, tum, redwood, apc, tum-pairs)
-    #[arg(long)]
-    pub layout: Option<String>,
+    /// Force a layout instead of detecting it
+    #[arg(long, value_enum)]
+    pub layout: Option<Layout>,
     /// Frames sampled for the depth statistics
     #[arg(allow_negative_numbers = true, long, default_value_t = 16)]
     pub samples: usize,
@@ -127,8 +132,8 @@ pub struct CheckPosesArgs {
     #[arg(long, num_args = 1..)]
     pub poses: Vec<PathBuf>,
     /// Force a layout instead of detecting it
-    #[arg(long)]
-    pub layout: Option<String>,
+    #[arg(long, value_enum)]
+    pub layout: Option<Layout>,
     /// Print one JSON object
     #[arg(long)]
     pub json: bool,
@@ -147,9 +152,9 @@ pub struct FuseArgs {
     /// Truncation in metres (default: the pipeline's tsdf.truncation_m)
     #[arg(allow_negative_numbers = true, long)]
     pub trunc: Option<f64>,
-    /// given | track
-    #[arg(long, default_value = "given")]
-    pub poses: String,
+    /// The dataset's poses, or our own tracking
+    #[arg(long, value_enum, default_value = "given")]
+    pub poses: FusePoses,
     /// Output mesh (.ply or .obj); the preview is written beside it
     #[arg(long, default_value = "mesh.ply")]
     pub out: PathBuf,
@@ -170,9 +175,9 @@ pub struct RegisterArgs {
     pub a: PathBuf,
     /// Fragment B
     pub b: PathBuf,
-    /// Descriptor: 3dmatch, fpfh or spin
-    #[arg(long, default_value = "3dmatch")]
-    pub descriptor: String,
+    /// Descriptor
+    #[arg(long, value_enum, default_value = "3dmatch")]
+    pub descriptor: Method,
     /// Keypoints per fragment
     #[arg(allow_negative_numbers = true, long, default_value_t = 5000)]
     pub keypoints: usize,
@@ -189,8 +194,8 @@ pub struct RegisterArgs {
     #[arg(long)]
     pub truth: Option<PathBuf>,
     /// Keypoint sampling: random (the paper) or salient (the most curved quarter of the surface)
-    #[arg(long, default_value = "random")]
-    pub sampling: String,
+    #[arg(long, value_enum, default_value = "random")]
+    pub sampling: KeypointSampling,
     /// Indices of A and B in the --truth trajectory
     #[arg(long, value_delimiter = ',')]
     pub pair: Option<Vec<usize>>,
@@ -200,8 +205,8 @@ pub struct RegisterArgs {
     pub camera: Option<String>,
     /// The matches RANSAC sees: both (each keypoint's nearest neighbour, both ways) or mutual
     /// (mutual nearest neighbours only, the paper's)
-    #[arg(long, default_value = "both")]
-    pub correspondences: String,
+    #[arg(long, value_enum, default_value = "both")]
+    pub correspondences: Correspondences,
 }
 
 #[derive(Args)]
@@ -293,12 +298,12 @@ pub struct RegistrationArgs {
     pub camera: Option<String>,
     /// With --benchmark: how a transform is estimated from the matches: ransac (the paper's) or
     /// sc2 (second-order spatial compatibility)
-    #[arg(long, default_value = "ransac", requires = "benchmark")]
-    pub estimator: String,
+    #[arg(long, value_enum, default_value = "ransac", requires = "benchmark")]
+    pub estimator: PairEstimator,
     /// With --benchmark: the matches RANSAC sees: both (each keypoint's nearest neighbour, both
     /// ways) or mutual (mutual nearest neighbours only, the paper's)
-    #[arg(long, default_value = "both", requires = "benchmark")]
-    pub correspondences: String,
+    #[arg(long, value_enum, default_value = "both", requires = "benchmark")]
+    pub correspondences: Correspondences,
     /// The verifier's free-space limit: the largest share of a fragment's tested points an accepted
     /// alignment may put in the other's free space (calibrated on real scans; clean synthetic depth
     /// allows far less, e.g. 0.01)
@@ -314,15 +319,15 @@ pub struct RegistrationArgs {
     /// Result log file name inside each folder (e.g. 3dmatch.log)
     #[arg(long)]
     pub eval: Option<String>,
-    /// Methods, comma-separated: 3dmatch, fpfh, spin
-    #[arg(long, default_value = "3dmatch,fpfh,spin", value_delimiter = ',')]
-    pub methods: Vec<String>,
+    /// Methods, comma-separated
+    #[arg(long, value_enum, default_value = "3dmatch,fpfh,spin", value_delimiter = ',')]
+    pub methods: Vec<Method>,
     /// Keypoints per fragment
     #[arg(allow_negative_numbers = true, long, default_value_t = 5000)]
     pub keypoints: usize,
     /// Keypoint sampling, the same for every method: random (the paper) or salient (the most curved quarter of the surface)
-    #[arg(long, default_value = "random")]
-    pub sampling: String,
+    #[arg(long, value_enum, default_value = "random")]
+    pub sampling: KeypointSampling,
     #[arg(allow_negative_numbers = true, long, default_value_t = 1)]
     pub seed: u64,
     /// Network weights (default: the shipped model)
@@ -345,9 +350,9 @@ pub struct KeypointsArgs {
     pub patches: usize,
     #[arg(allow_negative_numbers = true, long, default_value_t = 1)]
     pub seed: u64,
-    /// Methods, comma-separated: 3dmatch, fpfh, spin
-    #[arg(long, default_value = "3dmatch,fpfh,spin", value_delimiter = ',')]
-    pub methods: Vec<String>,
+    /// Methods, comma-separated
+    #[arg(long, value_enum, default_value = "3dmatch,fpfh,spin", value_delimiter = ',')]
+    pub methods: Vec<Method>,
     /// Network weights (default: the shipped model)
     #[arg(long)]
     pub weights: Option<PathBuf>,

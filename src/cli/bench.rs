@@ -58,7 +58,7 @@ pub fn registration(args: RegistrationArgs) -> anyhow::Result<()> {
     }
     let verify = crate::registration::verify::VerifyParams { max_free_space, ..Default::default() };
     if benchmark {
-        let methods = if truth_only { Vec::new() } else { crate::descriptor::parse_methods(&methods)? };
+        let methods = if truth_only { Vec::new() } else { methods };
         let camera = camera.as_deref().map(crate::io::camera::parse_camera_flag).transpose().map_err(Error::Usage)?;
         let net = crate::nn::load_or_shipped(weights.as_deref())?;
         let run = crate::bench::benchmark::BenchmarkRun {
@@ -66,10 +66,8 @@ pub fn registration(args: RegistrationArgs) -> anyhow::Result<()> {
             net: &net,
             keypoints,
             seed,
-            estimator: crate::registration::pair::PairEstimator::parse(&estimator)
-                .ok_or_else(|| Error::Usage(format!("--estimator {estimator}: expected ransac or sc2")))?,
-            correspondences: crate::registration::pair::Correspondences::parse(&correspondences)
-                .ok_or_else(|| Error::Usage(format!("--correspondences {correspondences}: expected both or mutual")))?,
+            estimator,
+            correspondences,
             camera,
             verify,
             all_pairs,
@@ -110,9 +108,6 @@ pub fn registration(args: RegistrationArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let methods = crate::descriptor::parse_methods(&methods)?;
-    let sampling = crate::registration::pair::KeypointSampling::parse(&sampling)
-        .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
     let net = crate::nn::load_or_shipped(weights.as_deref())?;
     let mut reports = Vec::new();
     for s in &inputs {
@@ -183,7 +178,6 @@ pub fn keypoints(args: KeypointsArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let methods = crate::descriptor::parse_methods(&methods)?;
     let scenes = if scenes.is_empty() && fragment_sets.is_empty() {
         (1..=3).map(|i| PathBuf::from(format!("scenes/test/test-0{i}.yaml"))).collect()
     } else {

@@ -1,8 +1,6 @@
 //! One function per top-level command (the bench commands are in `bench`).
 
 use super::args::*;
-use super::{parse_layout, parse_mode};
-use crate::config::pipeline::MatchingMode;
 use crate::config::{self, Source};
 use crate::datasets::Dataset;
 use crate::Error;
@@ -12,7 +10,6 @@ use anyhow::Context;
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let RunArgs { scene, mode, stop_after } = args;
     let scene = config::load_scene(&scene)?;
-    let mode = mode.as_deref().map(parse_mode).transpose()?;
     let s = crate::pipeline::run(&scene, &crate::pipeline::RunOptions { result_dir: None, mode, stop_after })?;
     println!("{}", s.line);
     Ok(())
@@ -22,7 +19,6 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 pub fn compare(args: CompareArgs) -> anyhow::Result<()> {
     let CompareArgs { scene, modes } = args;
     let scene = config::load_scene(&scene)?;
-    let modes: Vec<MatchingMode> = modes.split(',').map(|m| parse_mode(m.trim())).collect::<Result<_, _>>()?;
     let mut rows = Vec::new();
     for m in modes {
         let dir = scene.output.join("compare").join(m.name());
@@ -159,7 +155,7 @@ pub fn synth(args: SynthArgs) -> anyhow::Result<()> {
 /// `matchfuse info`: Detect a dataset folder's layout and print what it holds
 pub fn info(args: InfoArgs) -> anyhow::Result<()> {
     let InfoArgs { dir, layout, samples, json } = args;
-    let ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
+    let ds = Dataset::open(&dir, layout, None)?;
     if samples == 0 {
         return Err(Error::Usage("--samples 0: expected at least 1 frame to sample".into()).into());
     }
@@ -215,7 +211,7 @@ pub fn check_poses(args: CheckPosesArgs) -> anyhow::Result<()> {
     if gap == 0 {
         return Err(Error::Usage("--gap must be >= 1".into()).into());
     }
-    let mut ds = Dataset::open(&dir, parse_layout(&layout)?, None)?;
+    let mut ds = Dataset::open(&dir, layout, None)?;
     if !poses.is_empty() {
         crate::consistency::override_poses(&mut ds, &poses)?;
     }
@@ -289,7 +285,7 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
     let RegisterArgs {
         a,
         b,
-        descriptor,
+        descriptor: method,
         keypoints,
         seed,
         weights,
@@ -301,17 +297,11 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
         correspondences,
     } = args;
     use crate::registration::pair;
-    let method = crate::descriptor::Method::parse(&descriptor)
-        .ok_or_else(|| Error::Usage(format!("--descriptor {descriptor}: expected 3dmatch, fpfh or spin")))?;
     if keypoints < 3 {
         return Err(Error::Usage("--keypoints must be >= 3".into()).into());
     }
     let net = crate::nn::load_or_shipped(weights.as_deref())?;
     let camera = camera.as_deref().map(crate::io::camera::parse_camera_flag).transpose().map_err(Error::Usage)?;
-    let sampling = pair::KeypointSampling::parse(&sampling)
-        .ok_or_else(|| Error::Usage(format!("--sampling {sampling}: expected random or salient")))?;
-    let correspondences = pair::Correspondences::parse(&correspondences)
-        .ok_or_else(|| Error::Usage(format!("--correspondences {correspondences}: expected both or mutual")))?;
     if ab.is_some() && truth.is_none() {
         return Err(Error::Usage("--pair chooses A and B in the --truth trajectory: give --truth too".into()).into());
     }
@@ -336,15 +326,16 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
             })
         }
     };
-    let t0 = std::time::Instant::now();
-    let (ca, cb) = (pair::read_cloud(&a)?, pair::read_cloud(&b)?);
-    let (sa, sb) = (pair::Surface::of_file(&ca, &a, camera)?, pair::Surface::of_file(&cb, &b, camera)?);
-    let fa = pair::describe(&ca, pair::keypoints(&ca, &sa, keypoints, sampling, seed), method, &net);
-    let fb = pair::describe(&cb, pair::keypoints(&cb, &sb, keypoints, sampling, seed + 1), method, &net);
-    let params = pair::RegisterParams { seed, correspondences, ..Default::default() };
-    let verify_params = params.verify;
-    let r = pair::register(&fa, &fb, &sa, &sb, &params);
-    let m = r.transform.to_homogeneous();
+    let request = crate::registration::compose::RegisterRequest {
+        method,
+        keypoints,
+        sampling,
+        seed,
+        camera,
+        params: pair::RegisterParams { seed, correspondences, ..Default::default() },
+    };
+    let report = crate::registration::compose::register_files(&a, &b, &request, &net, truth.as_ref())?;
+    let m = report.result.transform.to_homogeneous();
     for row in 0..4 {
         println!("{:>12.6} {:>12.6} {:>12.6} {:>12.6}", m[(row, 0)], m[(row, 1)], m[(row, 2)], m[(row, 3)]);
     }
@@ -352,51 +343,8 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
     crate::util::atomic::write_file(&out, |w| {
         crate::io::trajectory::write_log(w, &[entry]).map_err(|e| Error::io(&out, e))
     })?;
-    println!(
-        "register {} ({} keypoints each): {}; {} mutual matches, {} correspondences ({:.3} s), {} inliers after {} RANSAC trials ({:.3} s), overlap {:.1}% (inlier RMSE {:.2} cm), {:.1}% in free space ({:.3} s); describe {:.2} + {:.2} s, {:.2} s in all -> {}",
-        method.name(),
-        keypoints,
-        match r.verification.verdict {
-            crate::registration::verify::Verdict::Accepted => "registered".to_string(),
-            crate::registration::verify::Verdict::NoTransform => "FAILED (no consistent transform)".to_string(),
-            v => format!("REJECTED ({})", v.reason()),
-        },
-        r.matches,
-        r.correspondences,
-        r.matching_seconds,
-        r.inliers,
-        r.trials,
-        r.ransac_seconds,
-        100.0 * r.verification.overlap,
-        100.0 * r.verification.inlier_rmse_m,
-        100.0 * r.verification.free_space,
-        r.verify_seconds,
-        fa.seconds,
-        fb.seconds,
-        t0.elapsed().as_secs_f64(),
-        out.display()
-    );
-    if let Some(t) = truth {
-        let e = pair::pose_error(&r, &t, &sb);
-        println!(
-            "matches within 5 cm under the truth: {} of {} ({:.1}%)",
-            e.supported_matches,
-            r.matches,
-            100.0 * e.supported_matches as f64 / r.matches.max(1) as f64
-        );
-        let v = crate::registration::verify::verify(&sa, &sb, &t, &verify_params);
-        println!(
-            "the truth's alignment: overlap {:.1}%, {:.1}% in free space, verdict: {}",
-            100.0 * v.overlap,
-            100.0 * v.free_space,
-            v.verdict.reason()
-        );
-        println!(
-            "error against the truth: rotation {:.2} deg, translation {:.2} cm, RMS over B's points {:.2} cm",
-            e.rotation_rad.to_degrees(),
-            100.0 * e.translation_m,
-            100.0 * e.rms_m
-        );
+    for line in report.lines(&out) {
+        println!("{line}");
     }
     Ok(())
 }

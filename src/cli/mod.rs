@@ -7,8 +7,6 @@ pub mod args;
 mod bench;
 mod commands;
 
-use crate::config::pipeline::MatchingMode;
-use crate::datasets::Layout;
 use crate::Error;
 pub use args::Cli;
 use args::{BenchCommand, Command};
@@ -35,24 +33,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             BenchCommand::Convnet(a) => bench::convnet(a),
         },
         Command::Check(a) => commands::check(a),
-    }
-}
-
-pub(crate) fn parse_layout(s: &Option<String>) -> Result<Option<Layout>, Error> {
-    match s {
-        None => Ok(None),
-        Some(s) => Layout::parse(s).map(Some).ok_or_else(|| {
-            Error::Usage(format!("--layout {s}: expected one of {}", Layout::ALL.map(|l| l.name()).join(", ")))
-        }),
-    }
-}
-
-pub(crate) fn parse_mode(s: &str) -> Result<MatchingMode, Error> {
-    match s {
-        "geometry" => Ok(MatchingMode::Geometry),
-        "colour" | "color" => Ok(MatchingMode::Colour),
-        "both" => Ok(MatchingMode::Both),
-        _ => Err(Error::Usage(format!("matching mode `{s}`: expected geometry, colour or both"))),
     }
 }
 

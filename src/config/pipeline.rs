@@ -85,12 +85,13 @@ impl Default for ColourConfig {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum MatchingMode {
     /// 3DMatch (or the configured descriptor) matches only.
     Geometry,
     /// SIFT matches only.
+    #[value(alias = "color")]
     Colour,
     /// Both, merged.
     Both,

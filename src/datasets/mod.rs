@@ -21,10 +21,11 @@ use crate::io::images::{read_color, read_depth, DepthEncoding};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Layout {
     #[serde(rename = "3dmatch")]
+    #[value(name = "3dmatch")]
     ThreeDMatch,
     Sun3d,
     Tum,

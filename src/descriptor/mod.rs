@@ -10,8 +10,9 @@ pub mod patch;
 pub mod tdf;
 
 /// A local descriptor method.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum Method {
+    #[value(name = "3dmatch")]
     ThreeDMatch,
     Fpfh,
     Spin,
@@ -46,17 +47,5 @@ pub fn sample_keypoints(cloud: &[[f32; 3]], count: usize, seed: u64) -> Vec<nalg
     idx[..k]
         .iter()
         .map(|&i| nalgebra::Vector3::new(cloud[i][0] as f64, cloud[i][1] as f64, cloud[i][2] as f64))
-        .collect()
-}
-
-/// Parse a comma-split method list (command-line `--methods`).
-pub fn parse_methods(names: &[String]) -> crate::Result<Vec<Method>> {
-    names
-        .iter()
-        .map(|m| {
-            Method::parse(m.trim()).ok_or_else(|| {
-                crate::Error::Usage(format!("--methods: unknown method `{m}`, expected 3dmatch, fpfh or spin"))
-            })
-        })
         .collect()
 }

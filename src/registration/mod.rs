@@ -1,5 +1,6 @@
 //! Geometric registration of fragment pairs and its evaluation.
 
+pub mod compose;
 pub mod consensus;
 pub mod eval;
 pub mod groundtruth;

@@ -4,8 +4,9 @@
 //! reported matches; by default RANSAC sees every keypoint's nearest
 //! neighbour both ways, `Correspondences`), RANSAC over the
 //! matched 3-D positions (3-point samples, 0.05 m, up to 50 000 trials,
-//! confidence 0.99), then point-to-plane ICP refinement of the winner and
-//! the verifier (`verify`: overlap and the free-space check, which rejects
+//! confidence 0.99), then ICP refinement of the winner (point-to-plane,
+//! held by its consensus set's matches where the surfaces leave a slide
+//! free: `icp_anchored`) and the verifier (`verify`: overlap and the free-space check, which rejects
 //! alignments that put one fragment's surface where the other's cameras saw
 //! empty space).
 //! A pair's transform `T` maps fragment B's points into fragment A's frame
@@ -43,7 +44,7 @@ pub struct Features {
 pub use crate::descriptor::sample_keypoints;
 
 /// How keypoints are chosen on a fragment.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 pub enum KeypointSampling {
     /// Uniformly among the surface points (the paper).
     Random,
@@ -51,16 +52,6 @@ pub enum KeypointSampling {
     /// (surface variation), so few keypoints land on walls and floors,
     /// whose patches all look alike to every descriptor.
     Salient,
-}
-
-impl KeypointSampling {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "random" => Some(Self::Random),
-            "salient" => Some(Self::Salient),
-            _ => None,
-        }
-    }
 }
 
 /// `count` keypoints of a fragment (seeded).
@@ -273,10 +264,42 @@ fn point_spacing(tree: &ImmutableKdTree<f32, 3>, pts: &[[f32; 3]]) -> f64 {
 /// Point-to-plane ICP of `src` onto `dst` from `init` (Gauss-Newton on the
 /// linearised rotation, correspondences within `max_dist`).
 pub fn icp(dst: &Surface, src: &Surface, init: Isometry3<f64>, max_dist: f64, iterations: usize) -> Isometry3<f64> {
+    icp_anchored(dst, src, init, max_dist, iterations, &Anchors::NONE)
+}
+
+/// Keypoint correspondences that hold an ICP in place along the directions
+/// the surfaces leave free: point-to-point residuals of the consensus set's
+/// matches (B's keypoint, A's keypoint), each counted while it stays within
+/// `radius` of its partner.
+pub struct Anchors<'a> {
+    pub src: &'a [Vector3<f64>],
+    pub dst: &'a [Vector3<f64>],
+    pub radius: f64,
+}
+
+impl Anchors<'_> {
+    pub const NONE: Anchors<'static> = Anchors { src: &[], dst: &[], radius: 0.0 };
+}
+
+/// [`icp`] with `anchors`: point-to-plane on the surfaces plus the
+/// point-to-point residuals of the anchors. Between two walls or a floor
+/// and a wall, point-to-plane residuals do not constrain a slide along the
+/// planes, so a plain ICP drifts there with the noise; the anchors (a few
+/// hundred at most, against thousands of surface points) weigh in where the
+/// surfaces say nothing and barely elsewhere.
+pub fn icp_anchored(
+    dst: &Surface,
+    src: &Surface,
+    init: Isometry3<f64>,
+    max_dist: f64,
+    iterations: usize,
+    anchors: &Anchors,
+) -> Isometry3<f64> {
     let mut t = init;
     // Every 4th source point: a 1 cm cloud still has tens of thousands, plenty
     // for six unknowns, at a quarter of the neighbour queries.
     let sample: Vec<Vector3<f64>> = src.points.iter().step_by(4).copied().collect();
+    let r2 = anchors.radius * anchors.radius;
     for _ in 0..iterations {
         // Fixed chunks summed in order: the result does not depend on how
         // rayon schedules them (runs and resumed runs stay byte-identical).
@@ -297,10 +320,29 @@ pub fn icp(dst: &Surface, src: &Surface, init: Isometry3<f64>, max_dist: f64, it
                 (h, g, c)
             })
             .collect();
-        let (h, g, count) =
+        let (mut h, mut g, count) =
             parts.into_iter().fold((Matrix6::zeros(), Vector6::zeros(), 0), |a, b| (a.0 + b.0, a.1 + b.1, a.2 + b.2));
         if count < 6 {
             break;
+        }
+        for (s, d) in anchors.src.iter().zip(anchors.dst) {
+            let q = (t * Point3::from(*s)).coords;
+            let e = q - d;
+            if e.norm_squared() > r2 {
+                continue;
+            }
+            // d(q)/d(translation) = I, d(q)/d(rotation ω) = −[q]×.
+            for (axis, r) in e.iter().enumerate() {
+                let mut jac = Vector6::zeros();
+                jac[axis] = 1.0;
+                let unit = Vector3::ith(axis, 1.0);
+                let jr = q.cross(&unit);
+                jac[3] = jr.x;
+                jac[4] = jr.y;
+                jac[5] = jr.z;
+                h += jac * jac.transpose();
+                g += jac * *r;
+            }
         }
         let Some(dx) = h.cholesky().map(|c| c.solve(&(-g))) else { break };
         let step = Isometry3::from_parts(
@@ -354,27 +396,18 @@ const VERIFIED_ALTERNATIVES: usize = 4;
 const RUNNER_UP_TRIALS: usize = MAX_TRIALS / VERIFIED_ALTERNATIVES;
 
 /// How a transform is estimated from the matches.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum PairEstimator {
     /// 3-point RANSAC (the paper's: 0.05 m, 50 000 trials, 0.99).
     Ransac,
     /// Second-order spatial compatibility (`consensus`, SC²-PCR).
+    #[value(name = "sc2")]
     Consensus,
 }
 
-impl PairEstimator {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "ransac" => Some(Self::Ransac),
-            "sc2" => Some(Self::Consensus),
-            _ => None,
-        }
-    }
-}
-
 /// Which descriptor matches the estimator sees.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Correspondences {
     /// Mutual nearest neighbours only (the paper's).
@@ -385,16 +418,6 @@ pub enum Correspondences {
     /// third of its inlier ratio), which finds the true alignment of more
     /// hard pairs.
     Both,
-}
-
-impl Correspondences {
-    pub fn parse(s: &str) -> Option<Self> {
-        match s {
-            "mutual" => Some(Self::Mutual),
-            "both" => Some(Self::Both),
-            _ => None,
-        }
-    }
 }
 
 /// How a pair is registered.
@@ -456,8 +479,18 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &Regi
     };
     let mut ransac_seconds = r.seconds;
     let t1 = Instant::now();
+    let anchor_radius = RansacParams::default().threshold;
     let judge = |model: Isometry3<f64>| {
-        let refined = icp(sa, sb, icp(sa, sb, model, 0.05, 10), 0.02, 10);
+        // The model's consensus set holds the ICP where the surfaces leave it
+        // free (walls and floors let a plain point-to-plane ICP slide).
+        let (s, d): (Vec<Vector3<f64>>, Vec<Vector3<f64>>) = src
+            .iter()
+            .zip(&dst)
+            .filter(|(s, d)| ((model * Point3::from(**s)).coords - **d).norm() <= anchor_radius)
+            .map(|(s, d)| (*s, *d))
+            .unzip();
+        let anchors = Anchors { src: &s, dst: &d, radius: anchor_radius };
+        let refined = icp_anchored(sa, sb, icp_anchored(sa, sb, model, 0.05, 10, &anchors), 0.02, 10, &anchors);
         (refined, verify(sa, sb, &refined, &p.verify))
     };
     let mut inliers = r.inliers.len();
@@ -663,5 +696,37 @@ mod tests {
         let off = Isometry3::from_parts(Translation3::new(0.1, 0.0, 0.0), UnitQuaternion::identity()) * truth;
         let shifted = PairResult { transform: off, ..r.clone() };
         assert!((pose_error(&shifted, &truth, &sb).rms_m - 0.1).abs() < 1e-9);
+    }
+
+    /// A floor and one wall leave a slide along their line free: plain
+    /// point-to-plane ICP cannot see it and stays where it started, the
+    /// anchored one follows the matched keypoints (1 cm noise) to the truth.
+    #[test]
+    fn anchors_hold_icp_where_the_surfaces_leave_a_slide_free() {
+        let mut a = Vec::new();
+        for i in 0..120 {
+            for k in 0..60 {
+                let (x, u) = (i as f32 * 0.01, k as f32 * 0.01);
+                a.push([x, u, 0.0]); // floor
+                a.push([x, 0.0, u + 0.01]); // wall
+            }
+        }
+        // B is the middle of A, so none of its points sees A's ends (whose
+        // normals would give the slide away).
+        let b: Vec<[f32; 3]> = a.iter().filter(|p| (0.35..0.85).contains(&p[0])).copied().collect();
+        let truth = Isometry3::identity();
+        let slid = Isometry3::from_parts(Translation3::new(0.08, 0.0, 0.0), UnitQuaternion::identity());
+        let (sa, sb) = (Surface::new(&a), Surface::new(&b));
+        let plain = icp(&sa, &sb, slid, 0.05, 10);
+        assert!((plain.translation.vector.x - 0.08).abs() < 0.01, "plain ICP moved along the free line: {plain:?}");
+        let mut rng = crate::util::rng::Rng::new(3);
+        let mut noise = || 0.01 * (rng.uniform() - 0.5);
+        let src: Vec<Vector3<f64>> = (0..60).map(|k| sb.points[k * 97 % sb.points.len()]).collect();
+        let dst: Vec<Vector3<f64>> = src.iter().map(|p| truth * p + Vector3::new(noise(), noise(), noise())).collect();
+        let anchors = Anchors { src: &src, dst: &dst, radius: 0.1 };
+        let held = icp_anchored(&sa, &sb, slid, 0.05, 10, &anchors);
+        let err = held.inverse() * truth;
+        assert!(err.translation.vector.norm() < 0.005, "anchored ICP: {held:?}");
+        assert!(err.rotation.angle() < 0.005, "anchored ICP: {held:?}");
     }
 }

@@ -10,11 +10,20 @@ use crate::tsdf::{marching_cubes, TsdfParams};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// Where the poses of the fused frames come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum FusePoses {
+    /// The dataset's own poses.
+    Given,
+    /// Our frame-to-model tracking (its trajectory is written beside the mesh).
+    Track,
+}
+
 pub struct FuseOptions {
     pub frames: Option<String>,
     pub voxel: Option<f64>,
     pub trunc: Option<f64>,
-    pub poses: String,
+    pub poses: FusePoses,
     pub out: PathBuf,
     pub json: bool,
 }
@@ -62,8 +71,8 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
     let frames: Vec<usize> = (a..b).collect();
     let params = TsdfParams::from_config(&tsdf, &pipeline.ingest);
     let mut drift = None;
-    let poses = match o.poses.as_str() {
-        "given" => {
+    let poses = match o.poses {
+        FusePoses::Given => {
             if !ds.has_poses() {
                 return Err(Error::input(
                     &ds.root,
@@ -72,7 +81,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
             }
             frames.iter().map(|&i| ds.pose(i).map(|p| p.expect("has poses"))).collect::<Result<Vec<_>>>()?
         }
-        "track" => {
+        FusePoses::Track => {
             let tr = crate::tracking::track_sequence(&ds, &frames, &pipeline.tracking, params)?;
             let given = if ds.has_poses() {
                 frames.iter().map(|&i| ds.pose(i)).collect::<Result<Vec<_>>>()?
@@ -89,7 +98,6 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
             eprintln!("tracking: {} of {} frames tracked, {} failed{vs}", tr.tracked(), frames.len(), tr.failed.len());
             tr.poses
         }
-        other => return Err(Error::Usage(format!("--poses {other}: expected given or track"))),
     };
     let pb = crate::util::progress_bar(frames.len() as u64, "fuse");
     let (vol, stats) = fuse_frames(&ds, &frames, &poses, params, Some(&pb))?;
@@ -109,7 +117,7 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
     write_mesh_file(&o.out, &mesh)?;
     let preview = o.out.with_extension("preview.png");
     write_preview(&preview, &vol, &mesh, up_from_poses(&poses))?;
-    if o.poses == "track" {
+    if o.poses == FusePoses::Track {
         // The tracked trajectory beside the mesh, block headers naming dataset frames.
         let log_path = o.out.with_extension("log");
         write_frame_log(&log_path, &frames, &poses, ds.len())?;

@@ -202,7 +202,11 @@ fn register_sees_both_ways_correspondences_unless_told_mutual() {
     assert!(cb > 2 * mb, "{cb} correspondences for {mb} mutual matches");
     let bad = run(&["--correspondences", "all"]);
     assert_eq!(bad.code, 2);
-    assert!(bad.stderr.contains("--correspondences all") && bad.stderr.contains("both or mutual"), "{}", bad.stderr);
+    assert!(
+        bad.stderr.contains("'all'") && bad.stderr.contains("--correspondences") && bad.stderr.contains("mutual, both"),
+        "{}",
+        bad.stderr
+    );
     // A missing cloud: its path and the OS's reason, said once.
     let missing = matchfuse(&["register", "no-such-a.ply", b.to_str().unwrap()], tmp.path());
     assert_eq!(missing.code, 2);

@@ -192,7 +192,7 @@ fn missing_scene_file_and_bad_flag_values() {
     assert_bad_input(
         &["info", data("tum-fr1-pairs").to_str().unwrap(), "--layout", "kinect"],
         tmp.path(),
-        &["--layout kinect", "expected one of"],
+        &["'kinect'", "--layout", "possible values: 3dmatch, sun3d"],
     );
     assert_bad_input(&["check-poses", data("tum-fr1-pairs").to_str().unwrap(), "--gap", "0"], tmp.path(), &["--gap"]);
 }

@@ -242,7 +242,7 @@ fn compare_prints_one_row_per_mode_and_bad_modes_are_errors() {
     std::fs::write(a.path().join("s.yaml"), SCENE).unwrap();
     let o = matchfuse(&["run", "s.yaml", "--mode", "sideways"], a.path());
     assert_eq!(o.code, 2);
-    assert!(o.stderr.contains("expected geometry, colour or both"), "{}", o.stderr);
+    assert!(o.stderr.contains("'sideways'") && o.stderr.contains("geometry, colour, both"), "{}", o.stderr);
     let o = matchfuse(&["compare", "s.yaml", "--modes", "colour,both"], a.path());
     assert_eq!(o.code, 0, "{}", o.stderr);
     let rows: Vec<&str> = o.stdout.lines().filter(|l| l.starts_with("| colour") || l.starts_with("| both")).collect();
