@@ -310,7 +310,6 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
                 estimator: run.estimator,
                 correspondences: run.correspondences,
                 verify: run.verify,
-                ..Default::default()
             };
             let r = register(&feats[&i], &feats[&j], surface(i), surface(j), &params);
             let gt = truth.get(&(i, j));
