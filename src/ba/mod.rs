@@ -93,6 +93,18 @@ pub struct BaParams {
     pub initial_lambda: f64,
 }
 
+impl BaParams {
+    /// The solver's settings from the pipeline's `ba` section (the rest at their defaults).
+    pub fn from_config(cfg: &crate::config::pipeline::BaConfig) -> Self {
+        BaParams {
+            kernel: cfg.kernel,
+            kernel_scale: cfg.kernel_scale,
+            max_iterations: cfg.max_iterations,
+            ..Default::default()
+        }
+    }
+}
+
 impl Default for BaParams {
     fn default() -> Self {
         BaParams {

@@ -47,8 +47,13 @@ pub fn compare(args: CompareArgs) -> anyhow::Result<()> {
             x.seconds
         );
     }
-    let j: Vec<serde_json::Value> =
-        rows.iter().map(|(m, x)| serde_json::json!({ "matching": m.name(), "metrics": x })).collect();
+    /// One row of compare.json.
+    #[derive(serde::Serialize)]
+    struct CompareRow<'a> {
+        matching: crate::config::pipeline::MatchingMode,
+        metrics: &'a crate::pipeline::Metrics,
+    }
+    let j: Vec<CompareRow> = rows.iter().map(|(m, x)| CompareRow { matching: *m, metrics: x }).collect();
     let path = scene.output.join("compare").join("compare.json");
     crate::util::atomic::write_bytes(&path, serde_json::to_string_pretty(&j)?.as_bytes())?;
     Ok(())
@@ -161,25 +166,25 @@ pub fn info(args: InfoArgs) -> anyhow::Result<()> {
     }
     let stats = crate::stages::ingest::sample_depth_stats(&ds, samples)?;
     let k = ds.intrinsics;
-    let v = serde_json::json!({
-        "path": ds.root.display().to_string(),
-        "layout": ds.layout.name(),
-        "frames": ds.len(),
-        "sequences": ds.sequences,
-        "width": k.width,
-        "height": k.height,
-        "intrinsics": [k.fx, k.fy, k.cx, k.cy],
-        "intrinsics_source": ds.intrinsics_source,
-        "depth_encoding": ds.depth_encoding.name(),
-        "has_poses": ds.has_poses(),
-        "has_color": ds.frames.iter().all(|f| f.color.is_some()),
-        "depth_valid_fraction": stats.valid_fraction,
-        "depth_min_m": stats.min_m,
-        "depth_median_m": stats.median_m,
-        "depth_max_m": stats.max_m,
-        "depth_sampled_frames": samples.min(ds.len()),
-    });
     if json {
+        #[derive(serde::Serialize)]
+        struct InfoReport {
+            #[serde(flatten)]
+            dataset: crate::datasets::DatasetSummary,
+            depth_valid_fraction: f64,
+            depth_min_m: f64,
+            depth_median_m: f64,
+            depth_max_m: f64,
+            depth_sampled_frames: usize,
+        }
+        let v = InfoReport {
+            dataset: ds.summary(),
+            depth_valid_fraction: stats.valid_fraction,
+            depth_min_m: stats.min_m,
+            depth_median_m: stats.median_m,
+            depth_max_m: stats.max_m,
+            depth_sampled_frames: samples.min(ds.len()),
+        };
         println!("{}", serde_json::to_string(&v)?);
     } else {
         println!("{}", ds.root.display());

@@ -21,6 +21,23 @@ use crate::io::images::{read_color, read_depth, DepthEncoding};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+/// A dataset's layout, size, camera and what it holds.
+#[derive(Debug, Clone, Serialize)]
+pub struct DatasetSummary {
+    pub path: String,
+    pub layout: &'static str,
+    pub frames: usize,
+    pub sequences: Vec<String>,
+    pub width: u32,
+    pub height: u32,
+    /// fx, fy, cx, cy (pixels).
+    pub intrinsics: [f64; 4],
+    pub intrinsics_source: String,
+    pub depth_encoding: &'static str,
+    pub has_poses: bool,
+    pub has_color: bool,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Layout {
@@ -166,6 +183,24 @@ impl Dataset {
 
     pub fn has_poses(&self) -> bool {
         !self.frames.is_empty() && self.frames.iter().all(|f| f.pose != PoseRef::None)
+    }
+
+    /// What the dataset is, as `info` prints it and the run report records it.
+    pub fn summary(&self) -> DatasetSummary {
+        let k = &self.intrinsics;
+        DatasetSummary {
+            path: self.root.display().to_string(),
+            layout: self.layout.name(),
+            frames: self.len(),
+            sequences: self.sequences.clone(),
+            width: k.width,
+            height: k.height,
+            intrinsics: k.as_array(),
+            intrinsics_source: self.intrinsics_source.clone(),
+            depth_encoding: self.depth_encoding.name(),
+            has_poses: self.has_poses(),
+            has_color: self.frames.iter().all(|f| f.color.is_some()),
+        }
     }
 
     /// Which frames lack a pose, for messages: `k of n frames have no pose

@@ -145,7 +145,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     }
     synth_stage(&mut runner, scene)?;
     let ds = crate::stages::ingest::open_dataset(scene)?;
-    runner.report.source = source_section(&ds);
+    runner.report.source = serde_json::to_value(ds.summary()).expect("json");
     let cx = Ctx {
         scene,
         ds: &ds,
@@ -294,20 +294,6 @@ fn synth_stage(runner: &mut Runner, scene: &Scene) -> Result<()> {
         runner.report.stage("synth", t.elapsed().as_secs_f64());
     }
     Ok(())
-}
-
-fn source_section(ds: &Dataset) -> serde_json::Value {
-    serde_json::json!({
-        "path": ds.root.display().to_string(),
-        "layout": ds.layout.name(),
-        "frames": ds.len(),
-        "intrinsics": ds.intrinsics.as_array(),
-        "intrinsics_source": ds.intrinsics_source,
-        "width": ds.intrinsics.width,
-        "height": ds.intrinsics.height,
-        "has_poses": ds.has_poses(),
-        "depth_encoding": ds.depth_encoding.name(),
-    })
 }
 
 /// The ingest stage's section: frame count, depth statistics, the summary.
@@ -590,7 +576,7 @@ fn bundle_adjust(
     let (poses, rep) = optimise::optimise(&frags, records, bases, links, &p.ba).map_err(Error::Internal)?;
     // The problem itself, for tools/bench_ba.
     let problem = optimise::final_problem(&frags, records, bases, links, &p.ba, &rep).map_err(Error::Internal)?;
-    let params = crate::ba::BaParams { kernel: p.ba.kernel, kernel_scale: p.ba.kernel_scale, ..Default::default() };
+    let params = crate::ba::BaParams::from_config(&p.ba);
     let bp = cx.result_dir.join("ba_problem.txt");
     write_file(&bp, |w| crate::ba::write_text(&problem, &params, w).map_err(|e| Error::io(&bp, e)))?;
     let mut v = serde_json::to_value(&rep).expect("json");

@@ -405,12 +405,7 @@ pub fn optimise(
 ) -> Result<(Vec<Isometry3<f64>>, OptimiseReport), String> {
     let t0 = std::time::Instant::now();
     let n = frags.len();
-    let params = BaParams {
-        kernel: cfg.kernel,
-        kernel_scale: cfg.kernel_scale,
-        max_iterations: cfg.max_iterations,
-        ..Default::default()
-    };
+    let params = BaParams::from_config(cfg);
     let mut active: Vec<&PairRecord> = records.iter().filter(|p| p.verified && !p.correspondences.is_empty()).collect();
     let line_process = if cfg.line_process {
         let lp = switch_off(frags, &mut active, odometry, links, cfg)?;
