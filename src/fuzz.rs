@@ -319,7 +319,7 @@ fn read_marvin(input: &[u8], _: &Path) -> Result<(), String> {
 }
 
 fn read_features(input: &[u8], _: &Path) -> Result<(), String> {
-    crate::pipeline::features::FragmentFeatures::from_bytes(input, Path::new("geometry_0.bin")).map(|_| ()).map_err(err)
+    crate::stages::features::FragmentFeatures::from_bytes(input, Path::new("geometry_0.bin")).map(|_| ()).map_err(err)
 }
 
 /// Binary readers hold the parsed values beside their input: 4 bytes a byte
@@ -398,7 +398,7 @@ pub fn targets(extra: &[(&str, Vec<u8>)]) -> Vec<Target> {
     let net = crate::nn::Network::new(0.125, 3);
     let weights = vec![crate::nn::weights::to_bytes(&net)];
     let marvin = vec![crate::nn::marvin::write_tensors(&crate::nn::marvin::to_tensors(&net))];
-    let feats = crate::pipeline::features::FragmentFeatures {
+    let feats = crate::stages::features::FragmentFeatures {
         points: vec![[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]],
         sigma: vec![0.01, 0.02],
         frames: vec![0, 7],

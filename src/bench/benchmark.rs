@@ -339,7 +339,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
                 matching_seconds: r.matching_seconds,
                 ransac_seconds: r.ransac_seconds,
                 verify_seconds: r.verify_seconds,
-                transform: crate::pipeline::matching::to_array(&r.transform),
+                transform: crate::stages::matching::to_array(&r.transform),
             });
             pb.inc(1);
         }

@@ -10,13 +10,14 @@
 //! frame; fusion O(frames · touched blocks · 512). Memory: one TSDF per
 //! fragment in flight (≈ 100–250 MiB at 6 mm for 50 indoor frames).
 
+use super::runner::{json, stage_key, Cache, Ctx, Runner};
 use crate::config::pipeline::FragmentPoses;
 use crate::config::Scene;
 use crate::datasets::Dataset;
 use crate::error::{Error, Result};
 use crate::geometry::Pose;
 use crate::io::ply::{write_mesh, PlyFormat};
-use crate::io::trajectory::{write_frame_log, write_log, LogEntry};
+use crate::io::trajectory::{log_to_trajectory, read_log, write_frame_log, write_log, LogEntry};
 use crate::tracking::{FrameTrack, Tracker};
 use crate::tsdf::{marching_cubes, points, TsdfParams, TsdfVolume};
 use crate::util::atomic::{write_bytes, write_dir, write_file};
@@ -275,6 +276,48 @@ pub fn summary_lines(r: &FragmentsReport) -> Vec<String> {
             s
         })
         .collect()
+}
+
+/// What later stages read of the fragments section.
+#[derive(serde::Deserialize)]
+pub(crate) struct FragmentLinks {
+    pub(crate) fragments: Vec<FragmentLink>,
+}
+
+#[derive(serde::Deserialize)]
+pub(crate) struct FragmentLink {
+    pub(crate) link_ok: Option<bool>,
+}
+
+/// Returns the stage key, the number of fragments and which odometry links held.
+pub(crate) fn fragments_stage(runner: &mut Runner, cx: &Ctx, key_ingest: &str) -> Result<(String, usize, Vec<bool>)> {
+    let p = cx.p;
+    let key = stage_key(&[
+        "fragments",
+        key_ingest,
+        &json(&p.fragment),
+        &json(&p.tsdf),
+        &json(&p.tracking),
+        &format!("{:?}", cx.scene.frames),
+    ]);
+    let section: serde_json::Value =
+        runner.stage(Cache::Scene.stage("fragments", &key, &[cx.frag_dir.join("fragments.log")]), || {
+            let fr = crate::stages::fragments::run(cx.scene, cx.ds)?;
+            for l in crate::stages::fragments::summary_lines(&fr) {
+                eprintln!("{l}");
+            }
+            Ok(fr)
+        })?;
+    let links: FragmentLinks =
+        serde_json::from_value(section.clone()).map_err(|e| Error::Internal(format!("fragments section: {e}")))?;
+    runner.report.section("fragments", &section);
+    let links_ok = links.fragments.iter().map(|f| f.link_ok.unwrap_or(true)).collect();
+    Ok((key, links.fragments.len(), links_ok))
+}
+
+pub(crate) fn read_bases(frag_dir: &Path) -> Result<Vec<Pose>> {
+    let path = frag_dir.join("fragments.log");
+    log_to_trajectory(&read_log(&path)?, &path)
 }
 
 #[cfg(test)]

@@ -3,11 +3,13 @@
 //! above and from a top corner). Used by `matchfuse fuse`, by the fragment
 //! stage, and later for the global model after bundle adjustment.
 
+use crate::config::Scene;
 use crate::datasets::Dataset;
 use crate::error::{Error, Result};
 use crate::geometry::pose::look_at;
 use crate::geometry::{Intrinsics, Pose};
 use crate::io::ply::{write_mesh, Mesh, PlyFormat};
+use crate::io::trajectory::{write_log, write_tum, LogEntry, Stamped};
 use crate::tsdf::{raycast, TsdfParams, TsdfVolume};
 use crate::util::atomic::{write_bytes, write_file};
 use nalgebra::Vector3;
@@ -143,4 +145,68 @@ pub fn up_from_poses(poses: &[Pose]) -> Vector3<f64> {
     } else {
         s.normalize()
     }
+}
+
+/// Integrate every frame with its final pose into one TSDF; write the mesh
+/// (binary PLY with colours, and OBJ), a PNG preview, and the trajectory
+/// as `.log` and TUM text.
+/// The global TSDF of every `frame_step`-th frame at its pose, and how many frames it fused.
+pub(crate) fn fuse_global(
+    scene: &Scene,
+    ds: &Dataset,
+    frames: &[usize],
+    poses: &[Pose],
+    label: &str,
+) -> Result<(crate::tsdf::TsdfVolume, crate::stages::fuse::FuseStats, usize)> {
+    let g = &scene.pipeline.global;
+    let mut tsdf_cfg = scene.pipeline.tsdf.clone();
+    tsdf_cfg.voxel_size_m = g.voxel_size_m;
+    tsdf_cfg.truncation_m = g.truncation_m;
+    let params = crate::tsdf::TsdfParams::from_config(&tsdf_cfg, &scene.pipeline.ingest);
+    let sel: Vec<usize> = (0..frames.len()).step_by(g.frame_step).collect();
+    let f_sel: Vec<usize> = sel.iter().map(|&i| frames[i]).collect();
+    let p_sel: Vec<Pose> = sel.iter().map(|&i| poses[i]).collect();
+    let pb = crate::util::progress_bar(f_sel.len() as u64, label);
+    let (vol, stats) = crate::stages::fuse::fuse_frames(ds, &f_sel, &p_sel, params, Some(&pb))?;
+    pb.finish_and_clear();
+    Ok((vol, stats, f_sel.len()))
+}
+
+pub(crate) fn fuse_and_export(
+    scene: &Scene,
+    ds: &Dataset,
+    frames: &[usize],
+    poses: &[Pose],
+    dir: &Path,
+) -> Result<serde_json::Value> {
+    let g = &scene.pipeline.global;
+    let (vol, stats, fused) = fuse_global(scene, ds, frames, poses, "fuse")?;
+    let t = Instant::now();
+    let mesh = crate::tsdf::marching_cubes::extract_checked(&vol)?;
+    let mc_seconds = t.elapsed().as_secs_f64();
+    crate::stages::fuse::write_mesh_file(&dir.join("mesh.ply"), &mesh)?;
+    crate::stages::fuse::write_mesh_file(&dir.join("mesh.obj"), &mesh)?;
+    let up = crate::stages::fuse::up_from_poses(poses);
+    crate::stages::fuse::write_preview(&dir.join("preview.png"), &vol, &mesh, up)?;
+    let entries: Vec<LogEntry> =
+        frames.iter().zip(poses).map(|(&i, p)| LogEntry { i, j: i, n: ds.len(), matrix: p.to_homogeneous() }).collect();
+    let lp = dir.join("trajectory.log");
+    write_file(&lp, |w| write_log(w, &entries).map_err(|e| Error::io(&lp, e)))?;
+    let stamped: Vec<Stamped> = frames
+        .iter()
+        .zip(poses)
+        .map(|(&i, p)| Stamped { timestamp: ds.frames[i].timestamp.unwrap_or(i as f64 / 30.0), pose: *p })
+        .collect();
+    let tp = dir.join("trajectory.tum");
+    write_file(&tp, |w| write_tum(w, &stamped).map_err(|e| Error::io(&tp, e)))?;
+    Ok(serde_json::json!({
+        "frames": fused,
+        "voxel_size_m": g.voxel_size_m,
+        "truncation_m": g.truncation_m,
+        "mesh_vertices": mesh.vertices.len(),
+        "mesh_triangles": mesh.triangles.len(),
+        "marching_cubes_seconds": mc_seconds,
+        "integrate": stats,
+        "outputs": ["mesh.ply", "mesh.obj", "preview.png", "trajectory.log", "trajectory.tum"],
+    }))
 }

@@ -2,11 +2,13 @@
 //! every selected frame in parallel — streaming, one frame per worker in
 //! memory — and gather depth statistics. Decoding errors name the file.
 
-use crate::config::Scene;
+use super::runner::{json, stage_key, Cache, Ctx, Runner};
+use crate::config::{Scene, Source};
 use crate::datasets::Dataset;
 use crate::error::Result;
 use rayon::prelude::*;
 use serde::Serialize;
+use std::time::Instant;
 
 /// Depth histogram at 1 mm resolution up to 20 m, for exact-enough medians
 /// without keeping the pixels.
@@ -205,6 +207,47 @@ pub fn sample_depth_stats(ds: &Dataset, samples: usize) -> Result<DepthStats> {
         })
         .try_reduce(DepthHistogram::default, |a, b| Ok(a.merge(&b)))?;
     Ok(h.stats())
+}
+
+pub(crate) fn synth_stage(runner: &mut Runner, scene: &Scene) -> Result<()> {
+    if let Source::Synthetic { spec, dir } = &scene.source {
+        let t = Instant::now();
+        if let Some(s) = crate::synth::ensure(spec, dir)? {
+            eprintln!(
+                "synth: {} frames in {:.1} s ({:.1} frames/s) -> {}",
+                s.frames,
+                s.seconds,
+                s.frames_per_second,
+                dir.display()
+            );
+            runner.report.section("synth", &s);
+        }
+        runner.report.stage("synth", t.elapsed().as_secs_f64());
+    }
+    Ok(())
+}
+
+/// The ingest stage's section: frame count, depth statistics, the summary.
+#[derive(Serialize, serde::Deserialize)]
+pub(crate) struct IngestSection {
+    pub(crate) depth: crate::stages::ingest::DepthStats,
+    pub(crate) frames: usize,
+    pub(crate) ingest: crate::stages::ingest::IngestSummary,
+}
+
+/// Returns the stage key.
+pub(crate) fn ingest_stage(runner: &mut Runner, cx: &Ctx) -> Result<String> {
+    let ds = cx.ds;
+    let data_id = format!("{}|{}|{}|{:?}", ds.root.display(), ds.len(), ds.layout.name(), ds.intrinsics.as_array());
+    let key = stage_key(&["ingest", &data_id, &json(&cx.p.ingest)]);
+    let s: IngestSection = runner.stage(Cache::Scene.stage("ingest", &key, &[]), || {
+        let ing = crate::stages::ingest::run(cx.scene, ds)?;
+        Ok(IngestSection { depth: ing.depth.clone(), frames: ing.frames, ingest: ing })
+    })?;
+    runner.report.section("frames", s.frames);
+    runner.report.section("depth", &s.depth);
+    runner.report.section("ingest", &s.ingest);
+    Ok(key)
 }
 
 #[cfg(test)]

@@ -1,7 +1,16 @@
-//! Pipeline stages, one module each; each is a function from a validated
-//! scene (and earlier stages' files) to its outputs and a summary.
+//! The pipeline's stages, one module each: ingest, fragments, features,
+//! matching, optimise (line process and bundle adjustment), fuse and
+//! evaluate. Each holds its work and its stage function: the typed section
+//! it records, the key it is cached under and the report section it adds;
+//! `runner` does the caching, timing and `--stop-after` for all of them.
+//! `fuse_cmd` is the stand-alone `matchfuse fuse`.
 
+pub mod evaluate;
+pub mod features;
 pub mod fragments;
 pub mod fuse;
 pub mod fuse_cmd;
 pub mod ingest;
+pub mod matching;
+pub mod optimise;
+pub mod runner;

@@ -12,16 +12,23 @@
 //! O(candidates · (keypoints² · d + keyframes² · sift² · 128)) — linear in
 //! the fragments for a fixed `candidates_per_fragment`.
 
-use super::features::FragmentFeatures;
+use super::features;
+use super::features::{load_features, FragmentFeatures};
+use super::runner::{json, stage_key, Cache, Ctx, Runner};
 use crate::config::pipeline::{MatchingConfig, MatchingMode};
 use crate::descriptor::matching::{mutual_matches, nearest};
+use crate::error::{Error, Result};
 use crate::registration::pair::Surface;
 use crate::registration::ransac::{ransac, RansacParams, RigidEstimator};
 use crate::registration::verify::{Verification, VerifyParams};
+use crate::util::atomic::write_bytes;
+use indicatif::ParallelProgressIterator;
 use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::collections::{HashMap, HashSet};
+use std::path::Path;
+use std::time::Instant;
 
 /// Occupied cells of a fragment's surface, for a cheap overlap estimate.
 pub struct OverlapGrid {
@@ -410,4 +417,72 @@ pub fn register_pair(
         correspondences,
         seconds: t0.elapsed().as_secs_f64(),
     }
+}
+
+/// Returns the stage key and the pair records (as `pairs.json` holds them).
+pub(crate) fn matching_stage(
+    runner: &mut Runner,
+    cx: &Ctx,
+    key_geo: &str,
+    key_col: &str,
+    n_frag: usize,
+) -> Result<(String, Vec<PairRecord>)> {
+    let (p, mode) = (cx.p, cx.mode);
+    let pairs_path = cx.result_dir.join("pairs.json");
+    let key = stage_key(&[
+        "matching",
+        if mode.geometry() { key_geo } else { "" },
+        if mode.colour() { key_col } else { "" },
+        &json(&p.matching),
+        &format!("{}", p.colour.ratio),
+    ]);
+    let section: serde_json::Value =
+        runner.stage(Cache::Result.stage("matching", &key, std::slice::from_ref(&pairs_path)), || {
+            let inputs: Vec<FragmentInput> = (0..n_frag)
+                .into_par_iter()
+                .map(|k| {
+                    let (g, c) = load_features(cx, k)?;
+                    let cloud = features::read_cloud(&cx.frag_dir, k)?;
+                    let path = cx.frag_dir.join(format!("cloud_bin_{k}.ply"));
+                    let surface = crate::registration::pair::Surface::of_file(&cloud, &path, None)?;
+                    Ok(FragmentInput { geometry: g, colour: c, surface })
+                })
+                .collect::<Result<_>>()?;
+            let t_ret = Instant::now();
+            let ratio = p.colour.ratio as f32;
+            let cands = candidates(&inputs, &p.matching, ratio);
+            let retrieval_seconds = t_ret.elapsed().as_secs_f64();
+            let pb = crate::util::progress_bar(cands.len() as u64, "pairs");
+            let recs: Vec<PairRecord> = cands
+                .par_iter()
+                .progress_with(pb.clone())
+                .map(|&(a, b, s)| register_pair(&inputs[a], &inputs[b], (a, b, s), mode, &p.matching, ratio))
+                .collect();
+            pb.finish_and_clear();
+            write_bytes(&pairs_path, serde_json::to_string(&recs).expect("json").as_bytes())?;
+            let verified = recs.iter().filter(|r| r.verified).count();
+            Ok(serde_json::json!({
+                "mode": mode.name(),
+                "fragments": n_frag,
+                "all_pairs": n_frag * n_frag.saturating_sub(1) / 2,
+                "candidate_pairs": recs.len(),
+                "verified_pairs": verified,
+                "verified_by": {
+                    "geometry": recs.iter().filter(|r| r.geometry.as_ref().is_some_and(|g| g.verified)).count(),
+                    "colour": recs.iter().filter(|r| r.colour.as_ref().is_some_and(|g| g.verified)).count(),
+                    "conflicts": recs.iter().filter(|r| r.kept.is_conflict()).count(),
+                },
+                "correspondences": recs.iter().map(|r| r.correspondences.len()).sum::<usize>(),
+                "retrieval_seconds": retrieval_seconds,
+                "seconds_per_pair": recs.iter().map(|r| r.seconds).sum::<f64>() / recs.len().max(1) as f64,
+            }))
+        })?;
+    runner.report.section("matching", &section);
+    // Read back, as a resumed run does.
+    Ok((key, read_pairs(&pairs_path)?))
+}
+
+pub(crate) fn read_pairs(path: &Path) -> Result<Vec<PairRecord>> {
+    let s = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+    serde_json::from_str(&s).map_err(|e| Error::input(path, format!("pairs: {e}")))
 }

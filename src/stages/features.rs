@@ -9,6 +9,8 @@
 //! the shipped model); colour O(keyframes · SIFT) (≈ 0.1–0.2 s per 640×480
 //! keyframe).
 
+use super::fragments::read_bases;
+use super::runner::{bytes_key, json, stage_key, stop_check, timed, Cache, Ctx, Runner};
 use crate::ba::depth_sigma;
 use crate::config::Scene;
 use crate::datasets::Dataset;
@@ -19,7 +21,9 @@ use crate::nn::Network;
 use crate::registration::pair::{describe, sample_keypoints};
 use crate::sift::{detect_and_describe, lift, Plane, SiftParams};
 use crate::util::atomic::write_bytes;
+use indicatif::ParallelProgressIterator;
 use nalgebra::{Point3, Vector3};
+use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -221,6 +225,92 @@ pub fn colour(scene: &Scene, ds: &Dataset, fragments: &Path, k: usize) -> Result
 
 pub fn write(path: &Path, f: &FragmentFeatures) -> Result<()> {
     write_bytes(path, &f.to_bytes())
+}
+
+/// Returns the geometry and colour feature keys.
+pub(crate) fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_frag: usize) -> Result<(String, String)> {
+    let (p, mode, scene) = (cx.p, cx.mode, cx.scene);
+    let t = Instant::now();
+    // The descriptor weights' content is part of the key (a new shipped
+    // model, or a weights file rewritten in place, recomputes features).
+    let net = if mode.geometry() { Some(load_network(scene)?) } else { None };
+    let net_id = net.as_ref().map(|n| bytes_key(&crate::nn::weights::to_bytes(n))).unwrap_or_default();
+    let key_geo = stage_key(&["features-geometry", key_frag, &json(&p.features), &net_id]);
+    let key_col = stage_key(&["features-colour", key_frag, &json(&p.colour)]);
+    let mut section = serde_json::Map::new();
+    let mut skipped = true;
+    if let Some(net) = &net {
+        let outs: Vec<PathBuf> = (0..n_frag).map(|k| geometry_path(&cx.feat_dir, k)).collect();
+        let (v, s): (serde_json::Value, bool) =
+            runner.cached(Cache::Scene.stage("features-geometry", &key_geo, &outs), || {
+                let bases = read_bases(&cx.frag_dir)?;
+                let pb = crate::util::progress_bar(n_frag as u64, "geometry");
+                let secs: Vec<f64> = (0..n_frag)
+                    .map(|k| {
+                        let orientation = if p.features.common_orientation {
+                            (bases[0].inverse() * bases[k]).rotation
+                        } else {
+                            nalgebra::UnitQuaternion::identity()
+                        };
+                        let (f, s) = geometry(scene, &cx.frag_dir, k, net, &orientation)?;
+                        write(&outs[k], &f)?;
+                        pb.inc(1);
+                        Ok(s)
+                    })
+                    .collect::<Result<_>>()?;
+                pb.finish_and_clear();
+                Ok(serde_json::json!({
+                    "descriptor": p.features.descriptor, "keypoints": p.features.keypoints,
+                    "seconds_per_fragment": secs,
+                }))
+            })?;
+        skipped &= s;
+        section.insert("geometry".into(), v);
+    }
+    if mode.colour() {
+        let outs: Vec<PathBuf> = (0..n_frag).map(|k| colour_path(&cx.feat_dir, k)).collect();
+        let (v, s): (serde_json::Value, bool) =
+            runner.cached(Cache::Scene.stage("features-colour", &key_col, &outs), || {
+                let pb = crate::util::progress_bar(n_frag as u64, "colour");
+                let res: Vec<(usize, f64)> = (0..n_frag)
+                    .into_par_iter()
+                    .progress_with(pb.clone())
+                    .map(|k| {
+                        let (f, s) = colour(scene, cx.ds, &cx.frag_dir, k)?;
+                        write(&outs[k], &f)?;
+                        Ok((f.len(), s))
+                    })
+                    .collect::<Result<_>>()?;
+                pb.finish_and_clear();
+                Ok(serde_json::json!({
+                    "features_per_fragment": res.iter().map(|r| r.0).collect::<Vec<_>>(),
+                    "seconds_per_fragment": res.iter().map(|r| r.1).collect::<Vec<_>>(),
+                }))
+            })?;
+        skipped &= s;
+        section.insert("colour".into(), v);
+    }
+    timed(&mut runner.report, "features", skipped, t, ());
+    runner.report.section("features", &section);
+    stop_check(runner.stop_after, "features")?;
+    Ok((key_geo, key_col))
+}
+
+/// A fragment's features of the run's modalities.
+pub(crate) fn load_features(cx: &Ctx, k: usize) -> Result<(Option<FragmentFeatures>, Option<FragmentFeatures>)> {
+    let g = if cx.mode.geometry() { Some(read(&geometry_path(&cx.feat_dir, k))?) } else { None };
+    let c = if cx.mode.colour() { Some(read(&colour_path(&cx.feat_dir, k))?) } else { None };
+    Ok((g, c))
+}
+
+pub(crate) fn load_network(scene: &Scene) -> Result<crate::nn::Network> {
+    let w = &scene.pipeline.features.weights;
+    if w.is_empty() {
+        crate::nn::shipped()
+    } else {
+        let base = scene.pipeline_file.parent().map(Path::to_path_buf).unwrap_or_default();
+        crate::nn::weights::load(&base.join(w))
+    }
 }
 
 #[cfg(test)]

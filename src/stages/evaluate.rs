@@ -5,14 +5,23 @@
 //! true surface) and completeness (fraction of the true surface, sampled
 //! uniformly by area, within a distance of the reconstruction).
 
+use super::fuse::fuse_global;
+use super::matching::{OverlapGrid, PairRecord};
+use super::optimise::{fragment_truth, BaHandoff};
+use super::runner::{json, stage_key, Cache, Ctx, Runner};
+use super::{features, matching};
+use crate::datasets::Dataset;
+use crate::error::{Error, Result};
 use crate::geometry::mesh_distance::MeshDistance;
 use crate::geometry::Pose;
 use crate::io::ply::Mesh;
 use crate::registration::ransac::kabsch;
 use crate::util::rng::Rng;
-use nalgebra::Vector3;
+use nalgebra::{Isometry3, Point3, Vector3};
 use rayon::prelude::*;
 use serde::Serialize;
+use std::path::Path;
+use std::time::Instant;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct TrajectoryError {
@@ -176,6 +185,267 @@ pub fn mesh_error(
         completeness_p95_m: crate::util::stats::percentile(&mut comp, 0.95),
         truth_samples: comp.len(),
     })
+}
+
+/// The figures `compare` tabulates.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct Metrics {
+    pub ate_rmse_m: Option<f64>,
+    pub rpe_trans_m: Option<f64>,
+    pub mesh_accuracy_median_m: Option<f64>,
+    pub mesh_completeness: Option<f64>,
+    pub registered_pairs: usize,
+    pub candidate_pairs: usize,
+    pub registration_recall: Option<f64>,
+    pub seconds: f64,
+}
+
+/// What the evaluation reads of the earlier stages.
+pub(crate) struct Evaluated<'a> {
+    pub(crate) key_ingest: &'a str,
+    pub(crate) n_frag: usize,
+    pub(crate) records: &'a [PairRecord],
+    pub(crate) ba: &'a BaHandoff,
+    pub(crate) frames: &'a [usize],
+}
+
+pub(crate) struct Evaluation {
+    pub(crate) metrics: Metrics,
+}
+
+/// Trajectory, mesh and registration against whatever truth the dataset
+/// has (always recomputed: cheap, and reads only outputs).
+pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, frame_poses: &[Pose]) -> Result<Evaluation> {
+    let t = Instant::now();
+    let (ds, frames) = (cx.ds, e.frames);
+    let mut metrics = Metrics {
+        registered_pairs: e.records.iter().filter(|r| r.verified).count(),
+        candidate_pairs: e.records.len(),
+        ..Default::default()
+    };
+    let truth = given_poses(ds, frames)?;
+    let traj = truth.as_ref().and_then(|t| trajectory_error(frame_poses, t));
+    metrics.ate_rmse_m = traj.as_ref().map(|t| t.ate_rmse_m);
+    metrics.rpe_trans_m = traj.as_ref().map(|t| t.rpe_trans_m);
+    runner.report.section(
+        "trajectory",
+        serde_json::json!({
+            "frames": frames.len(),
+            "ate_rmse_m": metrics.ate_rmse_m,
+            "rpe_trans_m": metrics.rpe_trans_m,
+            "detail": traj,
+        }),
+    );
+    let mesh_path = cx.result_dir.join("mesh.ply");
+    let gt_mesh_path = ds.root.join("gt_mesh.ply");
+    let mesh_err = if gt_mesh_path.exists() {
+        let truth_mesh = read_mesh_file(&gt_mesh_path)?;
+        let est = read_mesh_file(&mesh_path)?;
+        let seen = SeenTest::new(ds, frames, 10)?;
+        mesh_error(&est, &truth_mesh, 0.02, |p| seen.seen(p))
+    } else if let Some(truth) = truth.as_ref() {
+        let reference = reference_mesh(runner, cx, e.key_ingest, frames, truth)?;
+        // Real data: ours moved onto the mesh of the dataset's poses by the poses' alignment.
+        let align = pose_alignment(frame_poses, truth).expect("poses of the same frames");
+        let mut est = read_mesh_file(&mesh_path)?;
+        for v in &mut est.vertices {
+            let q = align * nalgebra::Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
+            *v = [q.x as f32, q.y as f32, q.z as f32];
+        }
+        mesh_error(&est, &reference, 0.02, |_| true)
+    } else {
+        None
+    };
+    metrics.mesh_accuracy_median_m = mesh_err.as_ref().map(|m| m.accuracy_median_m);
+    metrics.mesh_completeness = mesh_err.as_ref().map(|m| m.completeness);
+    runner.report.section(
+        "mesh",
+        serde_json::json!({
+            "path": mesh_path.display().to_string(),
+            "reference": if gt_mesh_path.exists() { "gt_mesh.ply" } else if truth.is_some() { "fused from the dataset's poses" } else { "none" },
+            "accuracy_median_m": metrics.mesh_accuracy_median_m,
+            "completeness": metrics.mesh_completeness,
+            "detail": mesh_err,
+        }),
+    );
+    let recall = registration_recall(ds, &cx.frag_dir, e.n_frag, e.records, &e.ba.rejected(), &e.ba.switched_off())?;
+    metrics.registration_recall = recall.as_ref().map(|r| r.recall);
+    runner.report.section(
+        "registration",
+        serde_json::json!({
+            "recall": metrics.registration_recall,
+            "candidate_pairs": metrics.candidate_pairs,
+            "registered_pairs": metrics.registered_pairs,
+            "detail": recall,
+        }),
+    );
+    runner.report.stage("evaluate", t.elapsed().as_secs_f64());
+    Ok(Evaluation { metrics })
+}
+
+/// The mesh fused from the dataset's poses (the reference on real data),
+/// cached once per dataset, frames and fusion settings.
+pub(crate) fn reference_mesh(
+    runner: &mut Runner,
+    cx: &Ctx,
+    key_ingest: &str,
+    frames: &[usize],
+    truth: &[Pose],
+) -> Result<crate::io::ply::Mesh> {
+    let ref_path = cx.result_dir.join("mesh_given_poses.ply");
+    let frame_list: Vec<String> = frames.iter().map(|f| f.to_string()).collect();
+    let key = stage_key(&["reference-mesh", key_ingest, &frame_list.join(","), &json(&cx.p.global), &json(&cx.p.tsdf)]);
+    let _: (serde_json::Value, bool) =
+        runner.cached(Cache::Result.stage("reference-mesh", &key, std::slice::from_ref(&ref_path)), || {
+            let (vol, _, _) = fuse_global(cx.scene, cx.ds, frames, truth, "reference mesh")?;
+            let m = crate::tsdf::marching_cubes::extract_checked(&vol)?;
+            crate::stages::fuse::write_mesh_file(&ref_path, &m)?;
+            Ok(serde_json::json!({ "path": ref_path.display().to_string() }))
+        })?;
+    read_mesh_file(&ref_path)
+}
+
+/// The dataset's poses of `frames` (read without decoding the images), or
+/// None when the dataset has no poses or some frame lacks one.
+pub(crate) fn given_poses(ds: &Dataset, frames: &[usize]) -> Result<Option<Vec<Pose>>> {
+    if !ds.has_poses() {
+        return Ok(None);
+    }
+    frames.iter().map(|&i| ds.pose(i)).collect()
+}
+
+pub(crate) fn read_mesh_file(path: &Path) -> Result<crate::io::ply::Mesh> {
+    let b = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+    crate::io::ply::read_mesh(&b).map_err(|e| Error::input(path, e))
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct RecallReport {
+    /// Non-consecutive pairs whose true overlap is ≥ 30 %.
+    pub true_pairs: usize,
+    pub registered: usize,
+    pub recall: f64,
+    /// Verified pairs whose transform is > 0.2 m RMS from the truth.
+    pub wrong: usize,
+    /// Those pairs, `[a, b]`.
+    pub wrong_pairs: Vec<[usize; 2]>,
+    /// Wrong pairs kept in the final map (neither switched off by the line
+    /// process nor rejected by BA): these bend the map.
+    pub wrong_kept_by_ba: usize,
+    /// Wrong pairs the line process switched off.
+    pub wrong_switched_off: usize,
+    /// Correct verified pairs (≤ 0.2 m RMS from the truth) it switched off.
+    pub correct_switched_off: usize,
+    /// Wrong pairs BA rejected.
+    pub wrong_rejected_by_ba: usize,
+}
+
+/// Registration recall of the verified pairs against the true fragment poses
+/// (Choi et al.'s rule: RMS error over the fragment's points ≤ 0.2 m; pairs
+/// with j − i > 1 and true overlap ≥ 30 %).
+pub(crate) fn registration_recall(
+    ds: &Dataset,
+    frag_dir: &Path,
+    n: usize,
+    records: &[PairRecord],
+    ba_rejected: &[[usize; 2]],
+    switched_off: &[[usize; 2]],
+) -> Result<Option<RecallReport>> {
+    let Some(truth) = fragment_truth(ds, frag_dir, n)? else { return Ok(None) };
+    let grids: Vec<(OverlapGrid, Vec<Vector3<f64>>)> = (0..n)
+        .into_par_iter()
+        .map(|k| {
+            let c = features::read_cloud(frag_dir, k)?;
+            let sample: Vec<Vector3<f64>> = c
+                .iter()
+                .step_by((c.len() / 2000).max(1))
+                .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                .collect();
+            Ok((OverlapGrid::new(&c), sample))
+        })
+        .collect::<Result<_>>()?;
+    let (mut true_pairs, mut registered, mut wrong) = (0, 0, 0);
+    for a in 0..n {
+        for b in a + 2..n {
+            let t = truth[a].inverse() * truth[b];
+            if grids[a].0.overlap(&grids[b].0, &t) < 0.3 {
+                continue;
+            }
+            true_pairs += 1;
+            if let Some(r) = records.iter().find(|r| r.a == a && r.b == b && r.verified) {
+                if rms(&matching::from_array(&r.transform), &t, &grids[b].1) <= 0.2 {
+                    registered += 1;
+                }
+            }
+        }
+    }
+    let mut wrong_pairs = Vec::new();
+    let mut correct_switched_off = 0;
+    for r in records.iter().filter(|r| r.verified) {
+        let t = truth[r.a].inverse() * truth[r.b];
+        if rms(&matching::from_array(&r.transform), &t, &grids[r.b].1) > 0.2 {
+            wrong += 1;
+            wrong_pairs.push([r.a, r.b]);
+        } else if switched_off.contains(&[r.a, r.b]) {
+            correct_switched_off += 1;
+        }
+    }
+    let wrong_kept_by_ba = wrong_pairs.iter().filter(|p| !ba_rejected.contains(p) && !switched_off.contains(p)).count();
+    let wrong_switched_off = wrong_pairs.iter().filter(|p| switched_off.contains(p)).count();
+    let wrong_rejected_by_ba = wrong_pairs.iter().filter(|p| ba_rejected.contains(p)).count();
+    Ok(Some(RecallReport {
+        true_pairs,
+        registered,
+        recall: registered as f64 / true_pairs.max(1) as f64,
+        wrong,
+        wrong_pairs,
+        wrong_kept_by_ba,
+        wrong_switched_off,
+        correct_switched_off,
+        wrong_rejected_by_ba,
+    }))
+}
+
+pub(crate) fn rms(a: &Isometry3<f64>, b: &Isometry3<f64>, pts: &[Vector3<f64>]) -> f64 {
+    if pts.is_empty() {
+        return 0.0;
+    }
+    (pts.iter().map(|p| ((a * Point3::from(*p)) - (b * Point3::from(*p))).norm_squared()).sum::<f64>()
+        / pts.len() as f64)
+        .sqrt()
+}
+
+/// Whether a true-surface point was seen: it projects into one of a subset
+/// of frames (given poses) where that frame's depth agrees within 3 cm.
+pub(crate) struct SeenTest {
+    pub(crate) views: Vec<(Pose, Vec<f32>)>,
+    pub(crate) k: crate::geometry::Intrinsics,
+}
+
+impl SeenTest {
+    pub(crate) fn new(ds: &Dataset, frames: &[usize], every: usize) -> Result<Self> {
+        let mut views = Vec::new();
+        for &i in frames.iter().step_by(every.max(1)) {
+            let f = ds.read_frame(i)?;
+            if let Some(p) = f.world_from_camera {
+                views.push((p.inverse(), f.depth_m));
+            }
+        }
+        Ok(SeenTest { views, k: ds.intrinsics })
+    }
+
+    pub(crate) fn seen(&self, p: &Vector3<f64>) -> bool {
+        self.views.iter().any(|(cam_from_world, depth)| {
+            let q = (cam_from_world * Point3::from(*p)).coords;
+            if q.z <= 0.1 {
+                return false;
+            }
+            let Some((u, v)) = self.k.project(&q) else { return false };
+            let Some(idx) = self.k.pixel_index(u, v) else { return false };
+            let d = depth[idx] as f64;
+            d > 0.0 && (d - q.z).abs() < 0.03
+        })
+    }
 }
 
 #[cfg(test)]

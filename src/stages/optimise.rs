@@ -11,16 +11,26 @@
 //! 6·fragments system per iteration; union-find O(correspondences · α); BA
 //! per round as in [`crate::ba`]; at most `max_rejections` rounds.
 
-use super::features::FragmentFeatures;
+use super::evaluate::given_poses;
+use super::features::{load_features, FragmentFeatures};
+use super::fragments::read_bases;
 use super::matching::{from_array, PairRecord};
+use super::runner::{json, stage_key, Cache, Ctx, Runner};
+use super::{evaluate, features};
 use crate::ba::init::{global_poses, InitSummary, RelativeEdge};
 use crate::ba::linegraph::{self, GraphEdge, LineProcessParams};
 use crate::ba::{solve, BaParams, Observation, Problem, Summary};
 use crate::config::pipeline::{BaConfig, BaInit};
+use crate::datasets::Dataset;
+use crate::error::{Error, Result};
+use crate::geometry::Pose;
+use crate::io::trajectory::{log_to_trajectory, read_log, trajectory_to_log, write_log};
 use crate::registration::groundtruth::information;
+use crate::util::atomic::{write_bytes, write_file};
 use nalgebra::{Isometry3, Point3, Vector3};
 use serde::Serialize;
 use std::collections::HashMap;
+use std::path::Path;
 
 /// Per fragment: its features by source (0 geometry, 1 colour).
 pub struct FragmentObs<'a> {
@@ -570,4 +580,128 @@ pub fn final_problem(
         records.iter().filter(|p| p.verified && !p.correspondences.is_empty()).filter(|p| !off(p)).collect();
     let (start, _, _) = start_poses(frags.len(), odometry, &active, links, cfg)?;
     Ok(build_problem(frags, &active, links, &start, cfg).0)
+}
+
+/// What later stages read of the BA section.
+#[derive(serde::Deserialize)]
+pub(crate) struct BaHandoff {
+    pub(crate) rejected: Vec<PairRef>,
+    pub(crate) line_process: Option<SwitchedOff>,
+    pub(crate) unconnected: Vec<usize>,
+}
+
+#[derive(serde::Deserialize)]
+pub(crate) struct SwitchedOff {
+    pub(crate) switched_off: Vec<PairRef>,
+}
+
+#[derive(serde::Deserialize)]
+pub(crate) struct PairRef {
+    pub(crate) a: usize,
+    pub(crate) b: usize,
+}
+
+impl BaHandoff {
+    pub(crate) fn rejected(&self) -> Vec<[usize; 2]> {
+        self.rejected.iter().map(|e| [e.a, e.b]).collect()
+    }
+    pub(crate) fn switched_off(&self) -> Vec<[usize; 2]> {
+        self.line_process.iter().flat_map(|l| &l.switched_off).map(|e| [e.a, e.b]).collect()
+    }
+}
+
+/// Returns the stage key, the optimised fragment poses (as
+/// `fragments_optimised.log` holds them) and what evaluation reads of BA.
+pub(crate) fn ba_stage(
+    runner: &mut Runner,
+    cx: &Ctx,
+    key_match: &str,
+    n_frag: usize,
+    links_ok: &[bool],
+    records: &[PairRecord],
+) -> Result<(String, Vec<Pose>, BaHandoff)> {
+    let p = cx.p;
+    // Odometry: the fragment stage's chained bases and links.
+    let bases = read_bases(&cx.frag_dir)?;
+    let links: Vec<Link> = (0..n_frag.saturating_sub(1))
+        .map(|k| Link { relative: bases[k].inverse() * bases[k + 1], ok: links_ok.get(k).copied().unwrap_or(true) })
+        .collect();
+    let opt_path = cx.result_dir.join("fragments_optimised.log");
+    let key = stage_key(&["ba", key_match, &json(&p.ba)]);
+    let section: serde_json::Value = runner
+        .stage(Cache::Result.stage("ba", &key, std::slice::from_ref(&opt_path)), || {
+            bundle_adjust(cx, n_frag, records, &bases, &links, &opt_path)
+        })?;
+    let handoff: BaHandoff =
+        serde_json::from_value(section.clone()).map_err(|e| Error::Internal(format!("ba section: {e}")))?;
+    runner.report.section("ba", &section);
+    let poses = log_to_trajectory(&read_log(&opt_path)?, &opt_path)?;
+    Ok((key, poses, handoff))
+}
+
+/// Optimise, write `fragments_optimised.log`, `ba_problem.txt`, `ba.json`,
+/// and return the section.
+pub(crate) fn bundle_adjust(
+    cx: &Ctx,
+    n_frag: usize,
+    records: &[PairRecord],
+    bases: &[Pose],
+    links: &[Link],
+    opt_path: &Path,
+) -> Result<serde_json::Value> {
+    let p = cx.p;
+    let loaded: Vec<(Option<features::FragmentFeatures>, Option<features::FragmentFeatures>)> =
+        (0..n_frag).map(|k| load_features(cx, k)).collect::<Result<_>>()?;
+    let frags: Vec<FragmentObs> =
+        loaded.iter().map(|(g, c)| FragmentObs { sources: [g.as_ref(), c.as_ref()] }).collect();
+    let (poses, rep) = optimise(&frags, records, bases, links, &p.ba).map_err(Error::Internal)?;
+    // The problem itself, for tools/bench_ba.
+    let problem = final_problem(&frags, records, bases, links, &p.ba, &rep).map_err(Error::Internal)?;
+    let params = crate::ba::BaParams::from_config(&p.ba);
+    let bp = cx.result_dir.join("ba_problem.txt");
+    write_file(&bp, |w| crate::ba::write_text(&problem, &params, w).map_err(|e| Error::io(&bp, e)))?;
+    let mut v = serde_json::to_value(&rep).expect("json");
+    // BA from the other start, for comparison, when the truth can say which is better.
+    if let Some(truth) = fragment_truth(cx.ds, &cx.frag_dir, n_frag)? {
+        let mut other = p.ba.clone();
+        other.init = match p.ba.init {
+            crate::config::pipeline::BaInit::Global => crate::config::pipeline::BaInit::Odometry,
+            crate::config::pipeline::BaInit::Odometry => crate::config::pipeline::BaInit::Global,
+        };
+        let (alt, alt_rep) = optimise(&frags, records, bases, links, &other).map_err(Error::Internal)?;
+        let err = |ps: &[Pose]| evaluate::trajectory_error(ps, &truth).map(|e| e.ate_rmse_m);
+        v["init_comparison"] = serde_json::json!({
+            "fragment_ate_rmse_m": { rep.init.clone(): err(&poses), alt_rep.init.clone(): err(&alt),
+                                     "odometry_without_ba": err(bases) },
+            "rejected_edges": { rep.init.clone(): rep.rejected.len(), alt_rep.init.clone(): alt_rep.rejected.len() },
+        });
+    }
+    write_file(opt_path, |w| write_log(w, &trajectory_to_log(&poses)).map_err(|e| Error::io(opt_path, e)))?;
+    write_bytes(&cx.result_dir.join("ba.json"), serde_json::to_string_pretty(&v).expect("json").as_bytes())?;
+    if let Some(l) = &rep.line_process {
+        let off: Vec<String> = l.switched_off.iter().map(|e| format!("({}, {})", e.a, e.b)).collect();
+        eprintln!(
+            "line process: {} of {} pair edges switched off{}",
+            off.len(),
+            l.pair_edges,
+            if off.is_empty() { String::new() } else { format!(": {}", off.join(" ")) }
+        );
+    }
+    if let Some(r) = rep.rounds.last() {
+        eprintln!(
+            "ba: {} poses, {} landmarks, {} observations; cost {:.4e} -> {:.4e} in {} iterations ({}), {} edges rejected",
+            r.poses, r.landmarks, r.observations, r.initial_cost, r.final_cost, r.iterations, r.termination, rep.rejected.len()
+        );
+    }
+    Ok(v)
+}
+
+/// True world_from_fragment of each fragment (its first frame's given pose).
+pub(crate) fn fragment_truth(ds: &Dataset, frag_dir: &Path, n: usize) -> Result<Option<Vec<Pose>>> {
+    let mut firsts = Vec::with_capacity(n);
+    for k in 0..n {
+        let path = frag_dir.join(format!("fragment_{k}.log"));
+        firsts.push(read_log(&path)?.first().ok_or_else(|| Error::input(&path, "empty"))?.i);
+    }
+    given_poses(ds, &firsts)
 }
