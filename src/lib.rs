@@ -2,9 +2,13 @@
 //! geometric descriptor (Zeng et al., CVPR 2017).
 //!
 //! Layers, lowest first; nothing imports upward (outside tests):
-//! `error → util → geometry → io → datasets → config → synth → tsdf →
-//! tracking → stages → descriptor/nn → registration → sift → consistency →
-//! report → ba → pipeline → bench/fuzz → cli → (bin)`.
+//! `error → util → report → geometry → io → datasets → config → synth →
+//! tsdf → tracking → stages::{runner, ingest, fragments, fuse, fuse_cmd} →
+//! descriptor/nn → registration → sift → consistency → ba →
+//! stages::{features, matching, optimise, evaluate} → pipeline →
+//! bench/fuzz → cli → (bin)`. Every pipeline stage lives in `stages`; the
+//! first ones sit below the descriptor because training mines fragments
+//! built by the fragments stage.
 
 pub mod ba;
 pub mod bench;

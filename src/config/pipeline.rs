@@ -23,13 +23,25 @@ pub struct PipelineConfig {
     pub global: GlobalConfig,
 }
 
+/// A local descriptor method (`features.descriptor`; `--descriptor` and
+/// `--methods` on the command line). Its names and methods are in `descriptor`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    #[serde(rename = "3dmatch")]
+    #[value(name = "3dmatch")]
+    ThreeDMatch,
+    Fpfh,
+    Spin,
+}
+
 /// Geometric keypoints and descriptors on each fragment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FeaturesConfig {
     /// `3dmatch`, `fpfh` or `spin`. Default `3dmatch`.
-    pub descriptor: String,
-    /// Keypoints per fragment (the paper: 5000). Default 5000 (≈ 10 s per fragment with the shipped model on 2 cores).
+    pub descriptor: Method,
+    /// Keypoints per fragment (the paper: 5000). Default 5000 (≈ 3 s per dense real fragment with the shipped model on 2 cores).
     pub keypoints: usize,
     /// A `.mfnet` weights file (relative to the pipeline file's folder); empty = the shipped model. Default empty.
     pub weights: String,
@@ -42,7 +54,7 @@ pub struct FeaturesConfig {
 impl Default for FeaturesConfig {
     fn default() -> Self {
         FeaturesConfig {
-            descriptor: "3dmatch".into(),
+            descriptor: Method::ThreeDMatch,
             keypoints: 5000,
             weights: String::new(),
             seed: 1,
@@ -401,12 +413,6 @@ impl PipelineConfig {
         });
         c.section("features", |c| {
             let f = &self.features;
-            c.rule(
-                ["3dmatch", "fpfh", "spin"].contains(&f.descriptor.as_str()),
-                "descriptor",
-                &f.descriptor,
-                "must be 3dmatch, fpfh or spin",
-            );
             // A keypoint costs ~2 KiB of descriptor and patch memory: 10⁶ is ~2 GiB per fragment.
             c.in_range("keypoints", f.keypoints, 50, 1_000_000);
         });

@@ -9,14 +9,7 @@ pub mod metric;
 pub mod patch;
 pub mod tdf;
 
-/// A local descriptor method.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Method {
-    #[value(name = "3dmatch")]
-    ThreeDMatch,
-    Fpfh,
-    Spin,
-}
+pub use crate::config::pipeline::Method;
 
 impl Method {
     pub const ALL: [Method; 3] = [Method::ThreeDMatch, Method::Fpfh, Method::Spin];
@@ -27,10 +20,6 @@ impl Method {
             Method::Fpfh => "fpfh",
             Method::Spin => "spin",
         }
-    }
-
-    pub fn parse(s: &str) -> Option<Method> {
-        Method::ALL.into_iter().find(|m| m.name() == s)
     }
 }
 

@@ -275,10 +275,12 @@ pub struct Anchors<'a> {
     pub src: &'a [Vector3<f64>],
     pub dst: &'a [Vector3<f64>],
     pub radius: f64,
+    /// Weight of an anchor's squared residual against a surface point's.
+    pub weight: f64,
 }
 
 impl Anchors<'_> {
-    pub const NONE: Anchors<'static> = Anchors { src: &[], dst: &[], radius: 0.0 };
+    pub const NONE: Anchors<'static> = Anchors { src: &[], dst: &[], radius: 0.0, weight: 0.0 };
 }
 
 /// [`icp`] with `anchors`: point-to-plane on the surfaces plus the
@@ -340,8 +342,8 @@ pub fn icp_anchored(
                 jac[3] = jr.x;
                 jac[4] = jr.y;
                 jac[5] = jr.z;
-                h += jac * jac.transpose();
-                g += jac * *r;
+                h += anchors.weight * (jac * jac.transpose());
+                g += anchors.weight * (jac * *r);
             }
         }
         let Some(dx) = h.cholesky().map(|c| c.solve(&(-g))) else { break };
@@ -489,7 +491,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &Regi
             .filter(|(s, d)| ((model * Point3::from(**s)).coords - **d).norm() <= anchor_radius)
             .map(|(s, d)| (*s, *d))
             .unzip();
-        let anchors = Anchors { src: &s, dst: &d, radius: anchor_radius };
+        let anchors = Anchors { src: &s, dst: &d, radius: anchor_radius, weight: 1.0 };
         let refined = icp_anchored(sa, sb, icp_anchored(sa, sb, model, 0.05, 10, &anchors), 0.02, 10, &anchors);
         (refined, verify(sa, sb, &refined, &p.verify))
     };
@@ -723,7 +725,7 @@ mod tests {
         let mut noise = || 0.01 * (rng.uniform() - 0.5);
         let src: Vec<Vector3<f64>> = (0..60).map(|k| sb.points[k * 97 % sb.points.len()]).collect();
         let dst: Vec<Vector3<f64>> = src.iter().map(|p| truth * p + Vector3::new(noise(), noise(), noise())).collect();
-        let anchors = Anchors { src: &src, dst: &dst, radius: 0.1 };
+        let anchors = Anchors { src: &src, dst: &dst, radius: 0.1, weight: 1.0 };
         let held = icp_anchored(&sa, &sb, slid, 0.05, 10, &anchors);
         let err = held.inverse() * truth;
         assert!(err.translation.vector.norm() < 0.005, "anchored ICP: {held:?}");

@@ -14,7 +14,6 @@ use super::runner::{bytes_key, json, stage_key, stop_check, timed, Cache, Ctx, R
 use crate::ba::depth_sigma;
 use crate::config::Scene;
 use crate::datasets::Dataset;
-use crate::descriptor::Method;
 use crate::error::{Error, Result};
 use crate::io::trajectory::read_log;
 use crate::nn::Network;
@@ -149,7 +148,7 @@ pub fn geometry(
     let t0 = Instant::now();
     let f = &scene.pipeline.features;
     let cloud = read_cloud(fragments, k)?;
-    let method = Method::parse(&f.descriptor).expect("validated");
+    let method = f.descriptor;
     let kps = sample_keypoints(&cloud, f.keypoints, f.seed ^ (k as u64).wrapping_mul(0x9e37_79b9));
     let half_spacing = 0.5 * spacing(&kps);
     // Describe in the common orientation (the first fragment's camera axes

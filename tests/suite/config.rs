@@ -302,6 +302,17 @@ fn wrong_type_names_field() {
 }
 
 #[test]
+fn unknown_descriptor_lists_the_choices() {
+    let issues = issues_of("overrides: {features: {descriptor: sift}}");
+    let m = &issues[0].message;
+    assert!(
+        m.contains("features.descriptor") && m.contains("`sift`") && m.contains("`3dmatch`, `fpfh`, `spin`"),
+        "{issues:?}"
+    );
+    assert!(issues[0].line.is_some(), "{issues:?}");
+}
+
+#[test]
 fn missing_source_is_reported() {
     let tmp = tempfile::tempdir().unwrap();
     let p = tmp.path().join("s.yaml");
