@@ -225,8 +225,8 @@ pub struct BaConfig {
     /// and switch off the pair edges no cycle supports. Default true.
     pub line_process: bool,
     /// RMS displacement of a pair edge's points (metres) at which its line-process weight falls to the prune
-    /// threshold 1/4, at least; the scale used is the larger of this and three times the pair edges' median
-    /// residual. Default 0.05.
+    /// threshold 1/4, at least; the scale used is three times the pair edges' median residual, between this
+    /// and five times this. Default 0.05.
     pub line_process_scale_m: f64,
 }
 

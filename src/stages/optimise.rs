@@ -531,7 +531,7 @@ fn switch_off(
     // disagrees by far more.
     let first = linegraph::optimise(&start, 0, &edges, &params);
     let median = crate::util::stats::median(&mut first.residual_m[first_pair..].to_vec());
-    let params = LineProcessParams { scale_m: params.scale_m.max(SCALE_PER_MEDIAN * median), ..params };
+    let params = LineProcessParams { scale_m: line_process_scale(params.scale_m, median), ..params };
     let r =
         if params.scale_m > cfg.line_process_scale_m { linegraph::optimise(&start, 0, &edges, &params) } else { first };
     let mut switched_off = Vec::new();
@@ -559,6 +559,22 @@ fn switch_off(
 
 /// The line-process scale as a multiple of the pair edges' median residual.
 const SCALE_PER_MEDIAN: f64 = 3.0;
+
+/// The line-process scale for the pair edges' median residual: three
+/// times it, at least `floor` and at most `MAX_SCALE_PER_FLOOR` times
+/// `floor`. A closure decimetres off the graph is wrong however many others
+/// agree with it: when wrong closures are the majority (a flat-walled room
+/// registered by geometry), their median would otherwise set the scale and
+/// nothing would be switched off.
+fn line_process_scale(floor: f64, median: f64) -> f64 {
+    (SCALE_PER_MEDIAN * median).min(MAX_SCALE_PER_FLOOR * floor).max(floor)
+}
+
+/// The adaptive scale's bound as a multiple of `ba.line_process_scale_m`:
+/// 25 cm at the default 5 cm. Correct closures between our fragments
+/// disagree with the graph by the tracking's bend, centimetres (1–3 cm mean,
+/// up to 8 cm, on real Kinect fragments).
+const MAX_SCALE_PER_FLOOR: f64 = 5.0;
 
 /// Points of a fragment that stand for an odometry link in the line process.
 const LINK_POINTS: usize = 200;
@@ -704,4 +720,17 @@ pub(crate) fn fragment_truth(ds: &Dataset, frag_dir: &Path, n: usize) -> Result<
         firsts.push(read_log(&path)?.first().ok_or_else(|| Error::input(&path, "empty"))?.i);
     }
     given_poses(ds, &firsts)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_line_process_scale_follows_the_median_between_its_bounds() {
+        assert_eq!(line_process_scale(0.05, 0.01), 0.05);
+        assert!((line_process_scale(0.05, 0.026) - 0.078).abs() < 1e-12);
+        // A majority of wrong closures (median metres) cannot widen it beyond 25 cm.
+        assert_eq!(line_process_scale(0.05, 4.9), 0.25);
+    }
 }
