@@ -68,9 +68,10 @@ pub fn run_scene(
     verify: &VerifyParams,
 ) -> Result<SceneReport> {
     let scene = crate::config::load_scene(scene_file)?;
-    let frags = gt_fragments(&scene, &PatchPlan::of(net))?;
+    let mut frags = gt_fragments(&scene, &PatchPlan::of(net))?;
     let dir = gt_fragment_dir(&scene);
-    let clouds: Vec<Vec<[f32; 3]>> = frags.iter().map(|f| f.cloud.clone()).collect();
+    // The clouds move out of the fragments (one copy in memory), into the ground truth and then the surfaces.
+    let clouds: Vec<Vec<[f32; 3]>> = frags.iter_mut().map(|f| std::mem::take(&mut f.cloud)).collect();
     let poses: Vec<_> = frags.iter().map(|f| f.world_from_fragment).collect();
     // Ground truth at ≥ 30 % overlap, and the low-overlap (10–30 %) set.
     let (gt, info, overlaps) = ground_truth(&clouds, &poses, 0.1);

@@ -12,8 +12,6 @@ pub mod tdf;
 pub use crate::config::pipeline::Method;
 
 impl Method {
-    pub const ALL: [Method; 3] = [Method::ThreeDMatch, Method::Fpfh, Method::Spin];
-
     pub fn name(self) -> &'static str {
         match self {
             Method::ThreeDMatch => "3dmatch",

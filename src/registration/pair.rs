@@ -275,12 +275,10 @@ pub struct Anchors<'a> {
     pub src: &'a [Vector3<f64>],
     pub dst: &'a [Vector3<f64>],
     pub radius: f64,
-    /// Weight of an anchor's squared residual against a surface point's.
-    pub weight: f64,
 }
 
 impl Anchors<'_> {
-    pub const NONE: Anchors<'static> = Anchors { src: &[], dst: &[], radius: 0.0, weight: 0.0 };
+    pub const NONE: Anchors<'static> = Anchors { src: &[], dst: &[], radius: 0.0 };
 }
 
 /// [`icp`] with `anchors`: point-to-plane on the surfaces plus the
@@ -333,17 +331,13 @@ pub fn icp_anchored(
             if e.norm_squared() > r2 {
                 continue;
             }
-            // d(q)/d(translation) = I, d(q)/d(rotation ω) = −[q]×.
+            // Row k: d(q_k)/d(translation) = e_k, d(q_k)/d(rotation ω) = q × e_k.
             for (axis, r) in e.iter().enumerate() {
-                let mut jac = Vector6::zeros();
-                jac[axis] = 1.0;
                 let unit = Vector3::ith(axis, 1.0);
                 let jr = q.cross(&unit);
-                jac[3] = jr.x;
-                jac[4] = jr.y;
-                jac[5] = jr.z;
-                h += anchors.weight * (jac * jac.transpose());
-                g += anchors.weight * (jac * *r);
+                let jac = Vector6::new(unit.x, unit.y, unit.z, jr.x, jr.y, jr.z);
+                h += jac * jac.transpose();
+                g += jac * *r;
             }
         }
         let Some(dx) = h.cholesky().map(|c| c.solve(&(-g))) else { break };
@@ -491,7 +485,7 @@ pub fn register(a: &Features, b: &Features, sa: &Surface, sb: &Surface, p: &Regi
             .filter(|(s, d)| ((model * Point3::from(**s)).coords - **d).norm() <= anchor_radius)
             .map(|(s, d)| (*s, *d))
             .unzip();
-        let anchors = Anchors { src: &s, dst: &d, radius: anchor_radius, weight: 1.0 };
+        let anchors = Anchors { src: &s, dst: &d, radius: anchor_radius };
         let refined = icp_anchored(sa, sb, icp_anchored(sa, sb, model, 0.05, 10, &anchors), 0.02, 10, &anchors);
         (refined, verify(sa, sb, &refined, &p.verify))
     };
@@ -725,7 +719,7 @@ mod tests {
         let mut noise = || 0.01 * (rng.uniform() - 0.5);
         let src: Vec<Vector3<f64>> = (0..60).map(|k| sb.points[k * 97 % sb.points.len()]).collect();
         let dst: Vec<Vector3<f64>> = src.iter().map(|p| truth * p + Vector3::new(noise(), noise(), noise())).collect();
-        let anchors = Anchors { src: &src, dst: &dst, radius: 0.1, weight: 1.0 };
+        let anchors = Anchors { src: &src, dst: &dst, radius: 0.1 };
         let held = icp_anchored(&sa, &sb, slid, 0.05, 10, &anchors);
         let err = held.inverse() * truth;
         assert!(err.translation.vector.norm() < 0.005, "anchored ICP: {held:?}");
