@@ -322,84 +322,80 @@ fn analyse(p: &Problem) -> Result<Structure, String> {
     Ok(Structure { free, n_free, by_landmark, pair_blocks, blocks, slots, symbolic, cholesky })
 }
 
-/// Solve in place with Levenberg–Marquardt.
-pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
-    p.validate()?;
-    let t0 = Instant::now();
-    let st = analyse(p)?;
-    let symbolic_seconds = t0.elapsed().as_secs_f64();
-    let (k, delta) = (params.kernel, params.kernel_scale);
-    let n = 6 * st.n_free;
-    let nl = p.landmarks.len();
-    let mut cost = p.cost(k, delta);
-    let initial_cost = cost;
-    let mut lambda = params.initial_lambda;
-    let mut summary = Summary {
-        initial_cost,
-        final_cost: cost,
-        iterations: 0,
-        accepted: 0,
-        termination: Termination::MaxIterations,
-        seconds: 0.0,
-        symbolic_seconds,
-        seconds_per_iteration: 0.0,
-        poses: p.poses.len(),
-        landmarks: nl,
-        observations: p.observations.len(),
-    };
-    if n == 0 || p.observations.is_empty() {
-        summary.termination = Termination::NothingToOptimise;
-        summary.seconds = t0.elapsed().as_secs_f64();
-        return Ok(summary);
+/// The buffers of one Levenberg–Marquardt solve, reused by every iteration:
+/// the linearisation (per-pose and per-landmark blocks of JᵀJ and Jᵀe, and
+/// each observation's pose–landmark block), the reduced pose system and
+/// the factorisation's workspace.
+struct Workspace {
+    hpp: Vec<Matrix6<f64>>,
+    gp: Vec<Vector6<f64>>,
+    hll: Vec<f64>,
+    gl: Vec<Vector3<f64>>,
+    hpl: Vec<Matrix6x3<f64>>,
+    /// The reduced system's 6×6 blocks, in `Structure::blocks` order.
+    block_vals: Vec<Matrix6<f64>>,
+    /// The reduced system's lower triangle in the symbolic CSC pattern.
+    values: Vec<f64>,
+    l_values: Vec<f64>,
+    rhs: Vec<f64>,
+    mem: MemBuffer,
+    /// The landmarks' right-hand side after the pose step.
+    wl: Vec<Vector3<f64>>,
+    /// One landmark's (free pose, observation) list.
+    fr: Vec<(usize, usize)>,
+}
+
+impl Workspace {
+    fn new(p: &Problem, st: &Structure) -> Self {
+        let nl = p.landmarks.len();
+        let req = st
+            .cholesky
+            .factorize_numeric_llt_scratch::<f64>(Par::Seq, Spec::default())
+            .or(st.cholesky.solve_in_place_scratch::<f64>(1, Par::Seq));
+        Workspace {
+            hpp: vec![Matrix6::zeros(); st.n_free],
+            gp: vec![Vector6::zeros(); st.n_free],
+            hll: vec![0.0; nl],
+            gl: vec![Vector3::zeros(); nl],
+            hpl: vec![Matrix6x3::zeros(); p.observations.len()],
+            block_vals: vec![Matrix6::zeros(); st.blocks.len()],
+            values: vec![0.0; st.symbolic.row_idx().len()],
+            l_values: vec![0.0; st.cholesky.len_val()],
+            rhs: vec![0.0; 6 * st.n_free],
+            mem: MemBuffer::new(req),
+            wl: vec![Vector3::zeros(); nl],
+            fr: Vec::new(),
+        }
     }
-    // Buffers reused by every iteration.
-    let mut hpp = vec![Matrix6::<f64>::zeros(); st.n_free];
-    let mut gp = vec![Vector6::<f64>::zeros(); st.n_free];
-    let mut hll = vec![0f64; nl];
-    let mut gl = vec![Vector3::<f64>::zeros(); nl];
-    let mut hpl = vec![Matrix6x3::<f64>::zeros(); p.observations.len()];
-    let mut block_vals = vec![Matrix6::<f64>::zeros(); st.blocks.len()];
-    let mut values = vec![0f64; st.symbolic.row_idx().len()];
-    let mut l_values = vec![0f64; st.cholesky.len_val()];
-    let mut rhs = vec![0f64; n];
-    let req = st
-        .cholesky
-        .factorize_numeric_llt_scratch::<f64>(Par::Seq, Spec::default())
-        .or(st.cholesky.solve_in_place_scratch::<f64>(1, Par::Seq));
-    let mut mem = MemBuffer::new(req);
-    let mut linearised = false;
-    let mut wl = vec![Vector3::<f64>::zeros(); nl];
-    let mut fr: Vec<(usize, usize)> = Vec::new();
-    loop {
-        if summary.iterations >= params.max_iterations {
-            summary.termination = Termination::MaxIterations;
-            break;
-        }
-        summary.iterations += 1;
-        if !linearised {
-            hpp.iter_mut().for_each(|m| m.fill(0.0));
-            gp.iter_mut().for_each(|v| v.fill(0.0));
-            hll.iter_mut().for_each(|v| *v = 0.0);
-            gl.iter_mut().for_each(|v| v.fill(0.0));
-            for (i, o) in p.observations.iter().enumerate() {
-                let pose = &p.poses[o.pose];
-                let e = residual(pose, &p.landmarks[o.landmark], o);
-                let (_, w) = k.eval(e.norm_squared(), delta);
-                let inv_s = 1.0 / o.sigma;
-                // J_l = −I/σ: H_ll += w/σ², g_l += J_lᵀ w e.
-                hll[o.landmark] += w * inv_s * inv_s;
-                gl[o.landmark] -= e * (w * inv_s);
-                if let Some(f) = st.free[o.pose] {
-                    let (jp, _) = jacobians(pose, o);
-                    let jtw = jp.transpose() * w;
-                    hpp[f] += jtw * jp;
-                    gp[f] += jtw * e;
-                    hpl[i] = jtw * (-inv_s);
-                }
+
+    /// The robustly weighted normal equations' blocks at the current estimate.
+    fn linearise(&mut self, p: &Problem, st: &Structure, k: Kernel, delta: f64) {
+        self.hpp.iter_mut().for_each(|m| m.fill(0.0));
+        self.gp.iter_mut().for_each(|v| v.fill(0.0));
+        self.hll.iter_mut().for_each(|v| *v = 0.0);
+        self.gl.iter_mut().for_each(|v| v.fill(0.0));
+        for (i, o) in p.observations.iter().enumerate() {
+            let pose = &p.poses[o.pose];
+            let e = residual(pose, &p.landmarks[o.landmark], o);
+            let (_, w) = k.eval(e.norm_squared(), delta);
+            let inv_s = 1.0 / o.sigma;
+            // J_l = −I/σ: H_ll += w/σ², g_l += J_lᵀ w e.
+            self.hll[o.landmark] += w * inv_s * inv_s;
+            self.gl[o.landmark] -= e * (w * inv_s);
+            if let Some(f) = st.free[o.pose] {
+                let (jp, _) = jacobians(pose, o);
+                let jtw = jp.transpose() * w;
+                self.hpp[f] += jtw * jp;
+                self.gp[f] += jtw * e;
+                self.hpl[i] = jtw * (-inv_s);
             }
-            linearised = true;
         }
-        // Damped Schur complement S = H_pp − H_pl H_ll⁻¹ H_lp, b = −g_p + H_pl H_ll⁻¹ g_l.
+    }
+
+    /// The damped Schur complement S = H_pp − H_pl H_ll⁻¹ H_lp into
+    /// `values` and b = −g_p + H_pl H_ll⁻¹ g_l into `rhs`.
+    fn reduce(&mut self, p: &Problem, st: &Structure, lambda: f64) {
+        let Workspace { hpp, gp, hll, gl, hpl, block_vals, values, rhs, fr, .. } = self;
         block_vals.iter_mut().for_each(|m| m.fill(0.0));
         for (f, h) in hpp.iter().enumerate() {
             let mut d = *h;
@@ -411,7 +407,7 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
         for (f, g) in gp.iter().enumerate() {
             rhs[6 * f..6 * f + 6].copy_from_slice((-g).as_slice());
         }
-        for l in 0..nl {
+        for l in 0..hll.len() {
             let inv = 1.0 / (hll[l] * (1.0 + lambda)).max(1e-12);
             fr.clear();
             fr.extend(st.by_landmark[l].iter().filter_map(|&i| st.free[p.observations[i].pose].map(|f| (f, i))));
@@ -450,45 +446,51 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
                 }
             }
         }
-        let a = SparseColMatRef::new(st.symbolic.as_ref(), &values);
-        let stack = MemStack::new(&mut mem);
-        let llt = st.cholesky.factorize_numeric_llt::<f64>(
-            &mut l_values,
-            a,
-            Side::Lower,
-            LltRegularization::default(),
-            Par::Seq,
-            stack,
-            Spec::default(),
-        );
-        let Ok(llt) = llt else {
-            lambda *= 10.0;
-            if lambda > 1e12 {
-                summary.termination = Termination::NotPositiveDefinite;
-                break;
-            }
-            continue;
-        };
-        let mut dp = rhs.clone();
+    }
+
+    /// The pose step: the reduced system factorised and solved; `None` when
+    /// it is not positive definite.
+    fn pose_step(&mut self, st: &Structure) -> Option<Vec<f64>> {
+        let a = SparseColMatRef::new(st.symbolic.as_ref(), &self.values);
+        let llt = st
+            .cholesky
+            .factorize_numeric_llt::<f64>(
+                &mut self.l_values,
+                a,
+                Side::Lower,
+                LltRegularization::default(),
+                Par::Seq,
+                MemStack::new(&mut self.mem),
+                Spec::default(),
+            )
+            .ok()?;
+        let mut dp = self.rhs.clone();
+        let n = dp.len();
         llt.solve_in_place_with_conj(
             Conj::No,
             MatMut::from_column_major_slice_mut(&mut dp, n, 1),
             Par::Seq,
-            MemStack::new(&mut mem),
+            MemStack::new(&mut self.mem),
         );
-        // Back-substitute the landmarks: dl = H_ll⁻¹ (−g_l − H_lp dp).
-        for (l, w) in wl.iter_mut().enumerate() {
-            *w = -gl[l];
+        Some(dp)
+    }
+
+    /// The problem moved by the pose step `dp` and the landmarks' step
+    /// back-substituted from it, dl = H_ll⁻¹ (−g_l − H_lp dp); with the
+    /// squared step length and the squared scale of the moved unknowns
+    /// (the parameter tolerance compares the two).
+    fn apply(&mut self, p: &Problem, st: &Structure, dp: &[f64], lambda: f64) -> (Problem, f64, f64) {
+        for (l, w) in self.wl.iter_mut().enumerate() {
+            *w = -self.gl[l];
         }
         for (i, o) in p.observations.iter().enumerate() {
             if let Some(f) = st.free[o.pose] {
                 let d = Vector6::from_column_slice(&dp[6 * f..6 * f + 6]);
-                wl[o.landmark] -= hpl[i].transpose() * d;
+                self.wl[o.landmark] -= self.hpl[i].transpose() * d;
             }
         }
         let mut trial = p.clone();
-        let mut step2 = 0.0;
-        let mut scale2 = 0.0;
+        let (mut step2, mut scale2) = (0.0, 0.0);
         for (i, pose) in trial.poses.iter_mut().enumerate() {
             if let Some(f) = st.free[i] {
                 let d = Vector6::from_column_slice(&dp[6 * f..6 * f + 6]);
@@ -498,11 +500,67 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
             }
         }
         for (l, x) in trial.landmarks.iter_mut().enumerate() {
-            let d = wl[l] / (hll[l] * (1.0 + lambda)).max(1e-12);
+            let d = self.wl[l] / (self.hll[l] * (1.0 + lambda)).max(1e-12);
             step2 += d.norm_squared();
             scale2 += x.norm_squared();
             *x += d;
         }
+        (trial, step2, scale2)
+    }
+}
+
+/// Solve in place with Levenberg–Marquardt.
+pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
+    p.validate()?;
+    let t0 = Instant::now();
+    let st = analyse(p)?;
+    let symbolic_seconds = t0.elapsed().as_secs_f64();
+    let (k, delta) = (params.kernel, params.kernel_scale);
+    let mut cost = p.cost(k, delta);
+    let mut lambda = params.initial_lambda;
+    let mut summary = Summary {
+        initial_cost: cost,
+        final_cost: cost,
+        iterations: 0,
+        accepted: 0,
+        termination: Termination::MaxIterations,
+        seconds: 0.0,
+        symbolic_seconds,
+        seconds_per_iteration: 0.0,
+        poses: p.poses.len(),
+        landmarks: p.landmarks.len(),
+        observations: p.observations.len(),
+    };
+    if st.n_free == 0 || p.observations.is_empty() {
+        summary.termination = Termination::NothingToOptimise;
+        summary.seconds = t0.elapsed().as_secs_f64();
+        return Ok(summary);
+    }
+    let mut ws = Workspace::new(p, &st);
+    let mut linearised = false;
+    let small_step = |step2: f64, scale2: f64| {
+        step2.sqrt() < params.parameter_tolerance * (scale2.sqrt() + params.parameter_tolerance)
+    };
+    loop {
+        if summary.iterations >= params.max_iterations {
+            summary.termination = Termination::MaxIterations;
+            break;
+        }
+        summary.iterations += 1;
+        if !linearised {
+            ws.linearise(p, &st, k, delta);
+            linearised = true;
+        }
+        ws.reduce(p, &st, lambda);
+        let Some(dp) = ws.pose_step(&st) else {
+            lambda *= 10.0;
+            if lambda > 1e12 {
+                summary.termination = Termination::NotPositiveDefinite;
+                break;
+            }
+            continue;
+        };
+        let (trial, step2, scale2) = ws.apply(p, &st, &dp, lambda);
         let new_cost = trial.cost(k, delta);
         if new_cost.is_finite() && new_cost < cost {
             let decrease = (cost - new_cost) / cost.max(1e-300);
@@ -515,13 +573,13 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
                 summary.termination = Termination::FunctionTolerance;
                 break;
             }
-            if step2.sqrt() < params.parameter_tolerance * (scale2.sqrt() + params.parameter_tolerance) {
+            if small_step(step2, scale2) {
                 summary.termination = Termination::ParameterTolerance;
                 break;
             }
         } else {
             lambda *= 4.0;
-            if step2.sqrt() < params.parameter_tolerance * (scale2.sqrt() + params.parameter_tolerance) {
+            if small_step(step2, scale2) {
                 summary.termination = Termination::ParameterTolerance;
                 break;
             }

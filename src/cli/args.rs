@@ -55,9 +55,9 @@ pub struct RunArgs {
     /// Override `matching.mode`
     #[arg(long, value_enum)]
     pub mode: Option<MatchingMode>,
-    /// Stop after this stage (ingest, fragments, features, matching, ba): for testing resume
-    #[arg(long, hide = true)]
-    pub stop_after: Option<String>,
+    /// Stop after this stage: for testing resume
+    #[arg(long, hide = true, value_enum)]
+    pub stop_after: Option<crate::stages::runner::StopAfter>,
 }
 
 #[derive(Args)]

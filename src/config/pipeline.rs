@@ -386,12 +386,7 @@ impl PipelineConfig {
             let i = &self.ingest;
             c.positive("depth_min_m", i.depth_min_m);
             c.positive("depth_max_m", i.depth_max_m);
-            c.rule(
-                i.depth_min_m < i.depth_max_m,
-                "depth_min_m",
-                i.depth_min_m,
-                format!("must be < ingest.depth_max_m ({})", i.depth_max_m),
-            );
+            c.below("depth_min_m", i.depth_min_m, "depth_max_m", i.depth_max_m);
         });
         c.section("fragment", |c| {
             let f = &self.fragment;
@@ -402,12 +397,7 @@ impl PipelineConfig {
             let t = &self.tsdf;
             c.positive("voxel_size_m", t.voxel_size_m);
             c.positive("truncation_m", t.truncation_m);
-            c.rule(
-                t.truncation_m > t.voxel_size_m,
-                "truncation_m",
-                t.truncation_m,
-                format!("must be > tsdf.voxel_size_m ({})", t.voxel_size_m),
-            );
+            c.above("truncation_m", t.truncation_m, "voxel_size_m", t.voxel_size_m);
             c.at_least("max_weight", t.max_weight, 1.0);
             c.in_range("memory_budget_mb", t.memory_budget_mb, 16, 1 << 30);
         });
@@ -450,12 +440,7 @@ impl PipelineConfig {
         c.section("global", |c| {
             let g = &self.global;
             c.positive("voxel_size_m", g.voxel_size_m);
-            c.rule(
-                g.truncation_m > g.voxel_size_m,
-                "truncation_m",
-                g.truncation_m,
-                format!("must be > global.voxel_size_m ({})", g.voxel_size_m),
-            );
+            c.above("truncation_m", g.truncation_m, "voxel_size_m", g.voxel_size_m);
             c.at_least("frame_step", g.frame_step, 1);
         });
         c.section("tracking", |c| {

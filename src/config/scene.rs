@@ -233,12 +233,7 @@ impl SynthSpec {
                 format!("must be in [0, camera.height = {}]", k.height),
             );
             c.positive("depth_min_m", k.depth_min_m);
-            c.rule(
-                k.depth_min_m < k.depth_max_m,
-                "depth_min_m",
-                k.depth_min_m,
-                format!("must be < camera.depth_max_m ({})", k.depth_max_m),
-            );
+            c.below("depth_min_m", k.depth_min_m, "depth_max_m", k.depth_max_m);
             c.rule(k.depth_max_m <= 65.0, "depth_max_m", k.depth_max_m, "must be <= 65 (uint16 millimetres)");
         });
         c.section("room", |c| {

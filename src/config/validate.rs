@@ -56,6 +56,19 @@ impl Checker {
         self.rule(value >= lo && value <= hi, field, value, format!("must be in [{lo}, {hi}]"));
     }
 
+    /// `value` (of `field`) must be below `other` (of `other_field`, a
+    /// field of this section).
+    pub fn below(&mut self, field: &str, value: f64, other_field: &str, other: f64) {
+        let rule = format!("must be < {} ({other})", self.path(other_field));
+        self.rule(value < other, field, value, rule);
+    }
+
+    /// `value` (of `field`) must be above `other` (of `other_field`).
+    pub fn above(&mut self, field: &str, value: f64, other_field: &str, other: f64) {
+        let rule = format!("must be > {} ({other})", self.path(other_field));
+        self.rule(value > other, field, value, rule);
+    }
+
     /// Check a nested section with its own prefix.
     pub fn section(&mut self, name: &str, f: impl FnOnce(&mut Checker)) {
         let mut sub = Checker::new(&self.path(name));

@@ -118,13 +118,7 @@ impl Fragment {
         plan: &PatchPlan,
         source: &Path,
     ) -> Result<Self> {
-        let world: Vec<[f32; 3]> = cloud
-            .iter()
-            .map(|p| {
-                let w = world_from_fragment * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                [w.x as f32, w.y as f32, w.z as f32]
-            })
-            .collect();
+        let world = crate::geometry::transform_points(&world_from_fragment, &cloud);
         if world.len() < 3 {
             return Err(Error::input(source, "the fragment has fewer than 3 surface points"));
         }

@@ -6,4 +6,4 @@ pub mod mesh_distance;
 pub mod pose;
 
 pub use camera::Intrinsics;
-pub use pose::{pose_from_matrix, Pose};
+pub use pose::{pose_from_matrix, transform_points, Pose};

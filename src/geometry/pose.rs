@@ -49,6 +49,17 @@ pub fn pose_from_matrix(m: &Matrix4<f64>) -> Result<Pose, PoseMatrixError> {
 }
 
 /// Rotation angle of a pose in degrees.
+/// The f32 points of a cloud moved by `t` (computed in f64).
+pub fn transform_points(t: &Pose, cloud: &[[f32; 3]]) -> Vec<[f32; 3]> {
+    cloud
+        .iter()
+        .map(|p| {
+            let q = t * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
+            [q.x as f32, q.y as f32, q.z as f32]
+        })
+        .collect()
+}
+
 pub fn rotation_angle_deg(p: &Pose) -> f64 {
     p.rotation.angle().to_degrees()
 }

@@ -26,6 +26,7 @@ use crate::stages::fuse::fuse_and_export;
 use crate::stages::ingest::{ingest_stage, synth_stage};
 use crate::stages::matching::matching_stage;
 use crate::stages::optimise::ba_stage;
+pub use crate::stages::runner::StopAfter;
 use crate::stages::runner::{json, stage_key, Cache, Ctx, Runner, StageCache};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -44,7 +45,7 @@ pub struct RunOptions {
     /// Override `matching.mode`.
     pub mode: Option<MatchingMode>,
     /// Kill switch for the resume test: stop with an error after this stage.
-    pub stop_after: Option<String>,
+    pub stop_after: Option<StopAfter>,
 }
 
 pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
@@ -57,7 +58,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let result_dir = opts.result_dir.clone().unwrap_or_else(|| scene.output.clone());
     let mut runner = Runner {
         report: Report::new(&scene.name, &scene.file),
-        stop_after: opts.stop_after.as_deref(),
+        stop_after: opts.stop_after,
         cache: StageCache { dir: scene.output.join("stages") },
         rcache: StageCache { dir: result_dir.join("stages") },
     };

@@ -635,14 +635,8 @@ mod tests {
         let t =
             Isometry3::from_parts(Translation3::new(0.3, 0.1, -0.2), UnitQuaternion::from_euler_angles(0.2, 0.1, -0.5));
         let inv = t.inverse();
-        let b: Vec<[f32; 3]> = a
-            .iter()
-            .filter(|p| p[0] < 0.0)
-            .map(|p| {
-                let q = inv * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                [q.x as f32, q.y as f32, q.z as f32]
-            })
-            .collect();
+        let left: Vec<[f32; 3]> = a.iter().filter(|p| p[0] < 0.0).copied().collect();
+        let b = crate::geometry::transform_points(&inv, &left);
         let (sa, sb) = (Surface::new(&a), Surface::new(&b));
         let half = a.iter().filter(|p| p[0] < 0.0).count() as f64 / a.len() as f64;
         let p = VerifyParams::default();
@@ -661,13 +655,7 @@ mod tests {
         );
         // B in its own frame: p_b = truth⁻¹ · p_a, so truth maps B into A.
         let inv = truth.inverse();
-        let b: Vec<[f32; 3]> = a
-            .iter()
-            .map(|p| {
-                let q = inv * Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-                [q.x as f32, q.y as f32, q.z as f32]
-            })
-            .collect();
+        let b = crate::geometry::transform_points(&inv, &a);
         let net = crate::nn::Network::new(1.0 / 32.0, 1); // unused by FPFH
         let fa = describe(&a, sample_keypoints(&a, 1500, 1), Method::Fpfh, &net);
         let fb = describe(&b, sample_keypoints(&b, 1500, 2), Method::Fpfh, &net);

@@ -83,7 +83,34 @@ pub struct Plane {
     pub data: Vec<f32>,
 }
 
+/// Row `y` of a plane with its neighbours above and below (image rows
+/// grow downwards, so `up` is row y − 1).
+struct RowsAround<'a> {
+    row: &'a [f32],
+    up: &'a [f32],
+    down: &'a [f32],
+}
+
+impl RowsAround<'_> {
+    /// Central differences at column x (0 < x < width − 1): (d/dx, −d/dy),
+    /// the y axis pointing up.
+    #[inline]
+    fn gradient(&self, x: usize) -> (f32, f32) {
+        (self.row[x + 1] - self.row[x - 1], self.up[x] - self.down[x])
+    }
+}
+
 impl Plane {
+    /// Rows y − 1, y and y + 1 (0 < y < height − 1).
+    fn rows_around(&self, y: usize) -> RowsAround<'_> {
+        let w = self.width;
+        RowsAround {
+            row: &self.data[y * w..(y + 1) * w],
+            up: &self.data[(y - 1) * w..y * w],
+            down: &self.data[(y + 1) * w..(y + 2) * w],
+        }
+    }
+
     #[inline]
     fn at(&self, x: usize, y: usize) -> f32 {
         self.data[y * self.width + x]
@@ -429,19 +456,14 @@ fn orientations(img: &Plane, kp: &Keypoint, first_octave: i32) -> Vec<f32> {
         }
         let gy_w = g[(dy + radius) as usize];
         let yu = y as usize;
-        let (row, up, down) = (
-            &img.data[yu * img.width..(yu + 1) * img.width],
-            &img.data[(yu - 1) * img.width..yu * img.width],
-            &img.data[(yu + 1) * img.width..(yu + 2) * img.width],
-        );
+        let rows = img.rows_around(yu);
         for dx in -radius..=radius {
             let x = cx + dx;
             if x <= 0 || x >= w - 1 {
                 continue;
             }
             let xu = x as usize;
-            let gx = row[xu + 1] - row[xu - 1];
-            let gy = up[xu] - down[xu];
+            let (gx, gy) = rows.gradient(xu);
             let wgt = gy_w * g[(dx + radius) as usize];
             let mag = (gx * gx + gy * gy).sqrt();
             let mut ang = fast_atan2(gy, gx);
@@ -516,11 +538,7 @@ fn descriptor(img: &Plane, kp: &Keypoint, first_octave: i32, out: &mut [f32]) {
             continue;
         }
         let yu = y as usize;
-        let (row, up, down) = (
-            &img.data[yu * img.width..(yu + 1) * img.width],
-            &img.data[(yu - 1) * img.width..yu * img.width],
-            &img.data[(yu + 1) * img.width..(yu + 2) * img.width],
-        );
+        let rows = img.rows_around(yu);
         let gi = g[(i + radius) as usize];
         for j in -radius..=radius {
             // Rotate into the keypoint frame (y up: rows grow downwards, so flip i).
@@ -537,8 +555,7 @@ fn descriptor(img: &Plane, kp: &Keypoint, first_octave: i32, out: &mut [f32]) {
                 continue;
             }
             let xu = x as usize;
-            let gx = row[xu + 1] - row[xu - 1];
-            let gy = up[xu] - down[xu];
+            let (gx, gy) = rows.gradient(xu);
             let mut ang = fast_atan2(gy, gx) - kang;
             ang = ang.rem_euclid(std::f32::consts::TAU);
             let obin = ang * bpr;

@@ -59,8 +59,33 @@ impl StageCache {
     }
 }
 
-pub(crate) fn stop_check(stop_after: Option<&str>, stage: &str) -> Result<()> {
-    if stop_after == Some(stage) {
+/// A stage after which a run may be stopped (`--stop-after`, for testing
+/// resume): each names a stage section of the report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StopAfter {
+    Ingest,
+    Fragments,
+    Features,
+    Matching,
+    Ba,
+    Fuse,
+}
+
+impl StopAfter {
+    pub fn name(self) -> &'static str {
+        match self {
+            StopAfter::Ingest => "ingest",
+            StopAfter::Fragments => "fragments",
+            StopAfter::Features => "features",
+            StopAfter::Matching => "matching",
+            StopAfter::Ba => "ba",
+            StopAfter::Fuse => "fuse",
+        }
+    }
+}
+
+pub(crate) fn stop_check(stop_after: Option<StopAfter>, stage: &str) -> Result<()> {
+    if stop_after.map(StopAfter::name) == Some(stage) {
         return Err(Error::Usage(format!("stopped after stage `{stage}` (--stop-after)")));
     }
     Ok(())
@@ -96,10 +121,10 @@ pub(crate) enum Cache {
 /// Runs stages: skips a stage whose key and outputs are on disk, else
 /// computes and records it; times every stage into the report and honours
 /// `--stop-after`.
-pub(crate) struct Runner<'a> {
+pub(crate) struct Runner {
     pub(crate) report: Report,
     /// `--stop-after`: the stage after which the run stops with an error.
-    pub(crate) stop_after: Option<&'a str>,
+    pub(crate) stop_after: Option<StopAfter>,
     pub(crate) cache: StageCache,
     pub(crate) rcache: StageCache,
 }
@@ -119,7 +144,7 @@ impl Cache {
     }
 }
 
-impl Runner<'_> {
+impl Runner {
     /// A stage's section (as the cache holds it), skipping the work when
     /// fresh. The value handed on is always the one read from the section's
     /// JSON, so a fresh run and a resumed one see the same.

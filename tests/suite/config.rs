@@ -189,7 +189,7 @@ rule!(
 rule!(
     synth_depth_min_below_max,
     "source: {synthetic: {camera: {depth_min_m: 5.0, depth_max_m: 4.0}}}",
-    "source.synthetic.camera.depth_min_m = 5: must be < camera.depth_max_m (4)"
+    "source.synthetic.camera.depth_min_m = 5: must be < source.synthetic.camera.depth_max_m (4)"
 );
 rule!(
     synth_depth_max_fits_uint16,
