@@ -1,6 +1,7 @@
 //! PLY output for triangle meshes and point clouds (binary little-endian or
 //! ASCII), written by hand: a plain loop is far faster than generic PLY
-//! crates. Used for `gt_mesh.ply` now and for fragments and meshes later.
+//! crates. Writes the ground-truth mesh, the fragments' clouds and meshes,
+//! and the exported mesh; reads clouds and meshes back.
 
 use std::io::Write;
 

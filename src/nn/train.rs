@@ -284,15 +284,21 @@ pub fn pair_distances(net: &Network, frags: &[Fragment], pairs: &[PairSample]) -
         .collect()
 }
 
-/// Loss and gradients of one batch (gradients summed, not yet averaged).
-fn batch_gradients(
-    net: &Network,
-    frags: &[Fragment],
-    pairs: &[PairSample],
+/// One training batch: its pairs of fragment points, the contrastive margin,
+/// and the augmentation (the iteration's seed, the largest spin about the
+/// normal in degrees; `None`: patches as they are).
+#[derive(Clone, Copy)]
+struct Batch<'a> {
+    frags: &'a [Fragment],
+    pairs: &'a [PairSample],
     margin: f32,
     augment: Option<u64>,
     spin_deg: f64,
-) -> (f64, Vec<Conv3>) {
+}
+
+/// Loss and gradients of one batch (gradients summed, not yet averaged).
+fn batch_gradients(net: &Network, batch: &Batch) -> (f64, Vec<Conv3>) {
+    let Batch { frags, pairs, margin, augment, spin_deg } = *batch;
     pair_gradients(net, pairs.len(), margin, |i, s, pa, pb| {
         let p = &pairs[i];
         fill_pair(frags, p, augment.map(|seed| (seed, i as u64)), spin_deg, s, pa, pb);
@@ -331,14 +337,8 @@ fn fill_pair(
 /// other side among the pairs whose point lies ≥ `NONMATCH_DISTANCE_M`
 /// away (or in another scene). Three passes: patches and descriptors; the
 /// loss and ∂L/∂descriptor; forward again and backward, per patch.
-fn hardest_gradients(
-    net: &Network,
-    frags: &[Fragment],
-    pairs: &[PairSample],
-    margin: f32,
-    augment: Option<u64>,
-    spin_deg: f64,
-) -> (f64, Vec<Conv3>) {
+fn hardest_gradients(net: &Network, batch: &Batch) -> (f64, Vec<Conv3>) {
+    let Batch { frags, pairs, margin, augment, spin_deg } = *batch;
     let n = pairs.len();
     let dim = net.descriptor_dim();
     // Pass 1: the 2n patches (a_i at 2i, b_i at 2i + 1) and descriptors.
@@ -703,11 +703,8 @@ pub fn run(cfg_path: &Path) -> Result<TrainSummary> {
         let hardest = cfg.loss == Loss::Hardest;
         let pairs = data.batch(&cfg, it, hardest);
         let augment = cfg.augment_yaw.then(|| cfg.seed.wrapping_mul(7_919).wrapping_add(it) ^ 0xa46);
-        let (loss, grads) = if hardest {
-            hardest_gradients(&net, &data.frags, &pairs, margin, augment, cfg.augment_spin_deg)
-        } else {
-            batch_gradients(&net, &data.frags, &pairs, margin, augment, cfg.augment_spin_deg)
-        };
+        let batch = Batch { frags: &data.frags, pairs: &pairs, margin, augment, spin_deg: cfg.augment_spin_deg };
+        let (loss, grads) = if hardest { hardest_gradients(&net, &batch) } else { batch_gradients(&net, &batch) };
         let lr = learning_rate(&cfg, it);
         sgd_step(&mut net, &mut vel, &grads, cfg.batch, lr, cfg.momentum, cfg.weight_decay);
         last_loss = loss / cfg.batch as f64;
@@ -933,7 +930,10 @@ mod tests {
         for it in 0..40u64 {
             let pairs = miner.matches(&frags, 16, it, 0.0);
             assert!(pairs.iter().all(|p| p.is_match && p.a.fragment != p.b.fragment));
-            let (loss, grads) = hardest_gradients(&net, &frags, &pairs, 1.0, None, 0.0);
+            let (loss, grads) = hardest_gradients(
+                &net,
+                &Batch { frags: &frags, pairs: &pairs, margin: 1.0, augment: None, spin_deg: 0.0 },
+            );
             sgd_step(&mut net, &mut vel, &grads, pairs.len(), 0.01, 0.9, 0.0);
             losses.push(loss / pairs.len() as f64);
         }

@@ -125,7 +125,7 @@ pub fn write_preview(path: &Path, vol: &TsdfVolume, mesh: &Mesh, up: Vector3<f64
         [look_at(c + up * ext * 1.2 + side * 1e-3 * ext, c, side), look_at(c + (hi - c) * 1.6 + up * ext * 0.3, c, up)];
     let mut canvas = vec![255u8; (2 * w * h * 3) as usize];
     for (n, pose) in views.iter().enumerate() {
-        let maps = raycast::raycast_with(vol, &k, pose, 0.05, 4.0 * ext, None, true);
+        let maps = raycast::raycast(vol, &k, pose, 0.05, 4.0 * ext, None, true);
         let light = (pose.rotation * Vector3::new(-0.3, -0.5, -1.0)).normalize().cast::<f32>();
         let img = raycast::shade_normals(&maps, &light);
         for y in 0..h as usize {

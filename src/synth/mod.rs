@@ -139,8 +139,8 @@ pub fn synthesize(spec: &SynthSpec, dir: &Path) -> Result<SynthReport> {
     Ok(report)
 }
 
-/// Synthesise `spec` into `dir` unless it is already there; the report when it
-/// was written now.
+/// Synthesise `spec` into `dir` unless it is already there; the report when
+/// this call wrote it (`None` when it was already there).
 pub fn ensure(spec: &SynthSpec, dir: &Path) -> Result<Option<SynthReport>> {
     crate::util::atomic::sweep_stale(dir, 2);
     if let Some(parent) = dir.parent() {

@@ -176,7 +176,7 @@ impl Tracker {
     fn refresh_model(&mut self) {
         let hint = self.last_maps.as_ref().map(|m| m.depth.as_slice());
         let mk = self.model_intrinsics();
-        let maps = raycast::raycast(&self.volume, &mk, &self.last_pose, self.near, self.far, hint);
+        let maps = raycast::raycast(&self.volume, &mk, &self.last_pose, self.near, self.far, hint, false);
         self.last_maps = Some(maps);
     }
 

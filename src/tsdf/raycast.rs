@@ -182,20 +182,10 @@ fn cast(
 /// Raycast the volume from `world_from_camera` for depths in [near, far].
 /// `hint` (a depth image from a nearby pose) starts each ray just before the
 /// hinted surface, which makes tracking raycasts several times cheaper.
+/// `through_back` looks through back faces (cut-away previews of rooms seen
+/// from outside).
+#[allow(clippy::too_many_arguments)]
 pub fn raycast(
-    vol: &TsdfVolume,
-    k: &Intrinsics,
-    world_from_camera: &Pose,
-    near: f64,
-    far: f64,
-    hint: Option<&[f32]>,
-) -> RaycastMaps {
-    raycast_with(vol, k, world_from_camera, near, far, hint, false)
-}
-
-/// `raycast`, optionally looking through back faces (cut-away previews of
-/// rooms seen from outside).
-pub fn raycast_with(
     vol: &TsdfVolume,
     k: &Intrinsics,
     world_from_camera: &Pose,
