@@ -48,7 +48,6 @@ pub fn pose_from_matrix(m: &Matrix4<f64>) -> Result<Pose, PoseMatrixError> {
     Ok(Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rot)))
 }
 
-/// Rotation angle of a pose in degrees.
 /// The f32 points of a cloud moved by `t` (computed in f64).
 pub fn transform_points(t: &Pose, cloud: &[[f32; 3]]) -> Vec<[f32; 3]> {
     cloud
@@ -60,6 +59,7 @@ pub fn transform_points(t: &Pose, cloud: &[[f32; 3]]) -> Vec<[f32; 3]> {
         .collect()
 }
 
+/// Rotation angle of a pose in degrees.
 pub fn rotation_angle_deg(p: &Pose) -> f64 {
     p.rotation.angle().to_degrees()
 }
