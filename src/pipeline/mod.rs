@@ -15,19 +15,17 @@
 use crate::config::pipeline::MatchingMode;
 use crate::config::Scene;
 use crate::error::{Error, Result};
-use crate::geometry::Pose;
-use crate::io::trajectory::{log_to_trajectory, read_log};
 use crate::report::Report;
 pub use crate::stages::evaluate::Metrics;
 use crate::stages::evaluate::{evaluate_stage, Evaluated};
 use crate::stages::features::features_stage;
 use crate::stages::fragments::fragments_stage;
-use crate::stages::fuse::fuse_and_export;
+use crate::stages::fuse::{frame_poses, fuse_stage};
 use crate::stages::ingest::{ingest_stage, synth_stage};
 use crate::stages::matching::matching_stage;
 use crate::stages::optimise::ba_stage;
 pub use crate::stages::runner::StopAfter;
-use crate::stages::runner::{json, stage_key, Cache, Ctx, Runner, StageCache};
+use crate::stages::runner::{Ctx, Runner, StageCache};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -85,39 +83,18 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let (key_match, records) = matching_stage(&mut runner, &cx, &key_geo, &key_col, n_frag)?;
     let (key_ba, poses, ba) = ba_stage(&mut runner, &cx, &key_match, n_frag, &links_ok, &records)?;
 
-    // Per-frame poses: world_from_fragment · fragment_from_frame.
-    let mut frames: Vec<usize> = Vec::new();
-    let mut frame_poses: Vec<Pose> = Vec::new();
-    for (k, base) in poses.iter().enumerate() {
-        let path = cx.frag_dir.join(format!("fragment_{k}.log"));
-        let log = read_log(&path)?;
-        for (e, local) in log.iter().zip(log_to_trajectory(&log, &path)?) {
-            if frames.last().is_some_and(|&f| f >= e.i) {
-                continue; // shared with the previous fragment
-            }
-            frames.push(e.i);
-            frame_poses.push(base * local);
-        }
-    }
-
-    // global TSDF and export
-    let key_fuse = stage_key(&["fuse", &key_ba, &json(&cx.p.global), &json(&cx.p.ingest)]);
-    let mesh_path = result_dir.join("mesh.ply");
-    let fuse_section: serde_json::Value = runner
-        .stage(Cache::Result.stage("fuse", &key_fuse, std::slice::from_ref(&mesh_path)), || {
-            fuse_and_export(scene, &ds, &frames, &frame_poses, &result_dir)
-        })?;
-    runner.report.section("fuse", &fuse_section);
+    let (frames, frame_poses) = frame_poses(&cx.frag_dir, &poses)?;
+    fuse_stage(&mut runner, &cx, &key_ba, &frames, &frame_poses)?;
 
     let evaluated = Evaluated { key_ingest: &key_ingest, n_frag, records: &records, ba: &ba, frames: &frames };
-    let mut summary = evaluate_stage(&mut runner, &cx, &evaluated, &frame_poses)?;
-    summary.metrics.seconds = t_all.elapsed().as_secs_f64();
-    runner.report.section("total_seconds", summary.metrics.seconds);
+    let mut metrics = evaluate_stage(&mut runner, &cx, &evaluated, &frame_poses)?;
+    metrics.seconds = t_all.elapsed().as_secs_f64();
+    runner.report.section("total_seconds", metrics.seconds);
     std::fs::create_dir_all(&result_dir).map_err(|e| Error::io(&result_dir, e))?;
     let report_path = result_dir.join("report.json");
     runner.report.write(&report_path)?;
-    let line = summary_line(scene, n_frag, frames.len(), &summary.metrics, &report_path, &ba.unconnected);
-    Ok(RunSummary { report: runner.report, line, metrics: summary.metrics })
+    let line = summary_line(scene, n_frag, frames.len(), &metrics, &report_path, &ba.unconnected);
+    Ok(RunSummary { report: runner.report, line, metrics })
 }
 
 /// The run's one-line summary.

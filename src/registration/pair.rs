@@ -638,7 +638,7 @@ mod tests {
         let left: Vec<[f32; 3]> = a.iter().filter(|p| p[0] < 0.0).copied().collect();
         let b = crate::geometry::transform_points(&inv, &left);
         let (sa, sb) = (Surface::new(&a), Surface::new(&b));
-        let half = a.iter().filter(|p| p[0] < 0.0).count() as f64 / a.len() as f64;
+        let half = left.len() as f64 / a.len() as f64;
         let p = VerifyParams::default();
         let o = verify(&sa, &sb, &t, &p).overlap;
         assert!((o - half).abs() < 0.05, "overlap {o}, A's fraction in B {half}");

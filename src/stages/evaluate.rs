@@ -209,13 +209,9 @@ pub(crate) struct Evaluated<'a> {
     pub(crate) frames: &'a [usize],
 }
 
-pub(crate) struct Evaluation {
-    pub(crate) metrics: Metrics,
-}
-
 /// Trajectory, mesh and registration against whatever truth the dataset
 /// has (always recomputed: cheap, and reads only outputs).
-pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, frame_poses: &[Pose]) -> Result<Evaluation> {
+pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, frame_poses: &[Pose]) -> Result<Metrics> {
     let t = Instant::now();
     let (ds, frames) = (cx.ds, e.frames);
     let mut metrics = Metrics {
@@ -248,10 +244,7 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, frame
         // Real data: ours moved onto the mesh of the dataset's poses by the poses' alignment.
         let align = pose_alignment(frame_poses, truth).expect("poses of the same frames");
         let mut est = read_mesh_file(&mesh_path)?;
-        for v in &mut est.vertices {
-            let q = align * nalgebra::Point3::new(v[0] as f64, v[1] as f64, v[2] as f64);
-            *v = [q.x as f32, q.y as f32, q.z as f32];
-        }
+        est.vertices = crate::geometry::transform_points(&align, &est.vertices);
         mesh_error(&est, &reference, 0.02, |_| true)
     } else {
         None
@@ -280,7 +273,7 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, frame
         }),
     );
     runner.report.stage("evaluate", t.elapsed().as_secs_f64());
-    Ok(Evaluation { metrics })
+    Ok(metrics)
 }
 
 /// The mesh fused from the dataset's poses (the reference on real data),

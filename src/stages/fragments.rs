@@ -302,14 +302,14 @@ pub(crate) fn fragments_stage(runner: &mut Runner, cx: &Ctx, key_ingest: &str) -
     ]);
     let section: serde_json::Value =
         runner.stage(Cache::Scene.stage("fragments", &key, &[cx.frag_dir.join("fragments.log")]), || {
-            let fr = crate::stages::fragments::run(cx.scene, cx.ds)?;
-            for l in crate::stages::fragments::summary_lines(&fr) {
+            let fr = run(cx.scene, cx.ds)?;
+            for l in summary_lines(&fr) {
                 eprintln!("{l}");
             }
             Ok(fr)
         })?;
-    let links: FragmentLinks =
-        serde_json::from_value(section.clone()).map_err(|e| Error::Internal(format!("fragments section: {e}")))?;
+    let links = <FragmentLinks as serde::Deserialize>::deserialize(&section)
+        .map_err(|e| Error::Internal(format!("fragments section: {e}")))?;
     runner.report.section("fragments", &section);
     let links_ok = links.fragments.iter().map(|f| f.link_ok.unwrap_or(true)).collect();
     Ok((key, links.fragments.len(), links_ok))

@@ -1,15 +1,17 @@
 //! Fusion of a frame sequence with known poses into one TSDF, mesh export
 //! (binary PLY with colours and normals, OBJ) and PNG previews (raycasts from
 //! above and from a top corner). Used by `matchfuse fuse`, by the fragment
-//! stage, and later for the global model after bundle adjustment.
+//! stage, and by the fuse stage for the global model after bundle
+//! adjustment (`fuse_stage`).
 
+use super::runner::{json, stage_key, Cache, Ctx, Runner};
 use crate::config::Scene;
 use crate::datasets::Dataset;
 use crate::error::{Error, Result};
 use crate::geometry::pose::look_at;
 use crate::geometry::{Intrinsics, Pose};
 use crate::io::ply::{write_mesh, Mesh, PlyFormat};
-use crate::io::trajectory::{write_log, write_tum, LogEntry, Stamped};
+use crate::io::trajectory::{log_to_trajectory, read_log, write_log, write_tum, LogEntry, Stamped};
 use crate::tsdf::{raycast, TsdfParams, TsdfVolume};
 use crate::util::atomic::{write_bytes, write_file};
 use nalgebra::Vector3;
@@ -147,9 +149,39 @@ pub fn up_from_poses(poses: &[Pose]) -> Vector3<f64> {
     }
 }
 
-/// Integrate every frame with its final pose into one TSDF; write the mesh
-/// (binary PLY with colours, and OBJ), a PNG preview, and the trajectory
-/// as `.log` and TUM text.
+/// Every frame's world pose, world_from_fragment · fragment_from_frame,
+/// from each fragment's `fragment_K.log` (a frame two fragments share takes
+/// the first's): the frame indices and their poses.
+pub(crate) fn frame_poses(frag_dir: &Path, fragment_poses: &[Pose]) -> Result<(Vec<usize>, Vec<Pose>)> {
+    let mut frames: Vec<usize> = Vec::new();
+    let mut poses: Vec<Pose> = Vec::new();
+    for (k, base) in fragment_poses.iter().enumerate() {
+        let path = frag_dir.join(format!("fragment_{k}.log"));
+        let log = read_log(&path)?;
+        for (e, local) in log.iter().zip(log_to_trajectory(&log, &path)?) {
+            if frames.last().is_some_and(|&f| f >= e.i) {
+                continue; // shared with the previous fragment
+            }
+            frames.push(e.i);
+            poses.push(base * local);
+        }
+    }
+    Ok((frames, poses))
+}
+
+/// The fuse stage: the global TSDF of the frames at their final poses,
+/// exported into the result folder (`fuse_and_export`).
+pub(crate) fn fuse_stage(runner: &mut Runner, cx: &Ctx, key_ba: &str, frames: &[usize], poses: &[Pose]) -> Result<()> {
+    let key = stage_key(&["fuse", key_ba, &json(&cx.p.global), &json(&cx.p.ingest)]);
+    let mesh_path = cx.result_dir.join("mesh.ply");
+    let section: serde_json::Value = runner
+        .stage(Cache::Result.stage("fuse", &key, std::slice::from_ref(&mesh_path)), || {
+            fuse_and_export(cx.scene, cx.ds, frames, poses, cx.result_dir)
+        })?;
+    runner.report.section("fuse", &section);
+    Ok(())
+}
+
 /// The global TSDF of every `frame_step`-th frame at its pose, and how many frames it fused.
 pub(crate) fn fuse_global(
     scene: &Scene,
@@ -157,7 +189,7 @@ pub(crate) fn fuse_global(
     frames: &[usize],
     poses: &[Pose],
     label: &str,
-) -> Result<(crate::tsdf::TsdfVolume, crate::stages::fuse::FuseStats, usize)> {
+) -> Result<(crate::tsdf::TsdfVolume, FuseStats, usize)> {
     let g = &scene.pipeline.global;
     let mut tsdf_cfg = scene.pipeline.tsdf.clone();
     tsdf_cfg.voxel_size_m = g.voxel_size_m;
@@ -167,11 +199,14 @@ pub(crate) fn fuse_global(
     let f_sel: Vec<usize> = sel.iter().map(|&i| frames[i]).collect();
     let p_sel: Vec<Pose> = sel.iter().map(|&i| poses[i]).collect();
     let pb = crate::util::progress_bar(f_sel.len() as u64, label);
-    let (vol, stats) = crate::stages::fuse::fuse_frames(ds, &f_sel, &p_sel, params, Some(&pb))?;
+    let (vol, stats) = fuse_frames(ds, &f_sel, &p_sel, params, Some(&pb))?;
     pb.finish_and_clear();
     Ok((vol, stats, f_sel.len()))
 }
 
+/// Integrate every frame with its final pose into one TSDF; write the mesh
+/// (binary PLY with colours, and OBJ), a PNG preview, and the trajectory
+/// as `.log` and TUM text.
 pub(crate) fn fuse_and_export(
     scene: &Scene,
     ds: &Dataset,
@@ -184,10 +219,10 @@ pub(crate) fn fuse_and_export(
     let t = Instant::now();
     let mesh = crate::tsdf::marching_cubes::extract_checked(&vol)?;
     let mc_seconds = t.elapsed().as_secs_f64();
-    crate::stages::fuse::write_mesh_file(&dir.join("mesh.ply"), &mesh)?;
-    crate::stages::fuse::write_mesh_file(&dir.join("mesh.obj"), &mesh)?;
-    let up = crate::stages::fuse::up_from_poses(poses);
-    crate::stages::fuse::write_preview(&dir.join("preview.png"), &vol, &mesh, up)?;
+    write_mesh_file(&dir.join("mesh.ply"), &mesh)?;
+    write_mesh_file(&dir.join("mesh.obj"), &mesh)?;
+    let up = up_from_poses(poses);
+    write_preview(&dir.join("preview.png"), &vol, &mesh, up)?;
     let entries: Vec<LogEntry> =
         frames.iter().zip(poses).map(|(&i, p)| LogEntry { i, j: i, n: ds.len(), matrix: p.to_homogeneous() }).collect();
     let lp = dir.join("trajectory.log");

@@ -230,9 +230,9 @@ pub(crate) fn synth_stage(runner: &mut Runner, scene: &Scene) -> Result<()> {
 /// The ingest stage's section: frame count, depth statistics, the summary.
 #[derive(Serialize, serde::Deserialize)]
 pub(crate) struct IngestSection {
-    pub(crate) depth: crate::stages::ingest::DepthStats,
+    pub(crate) depth: DepthStats,
     pub(crate) frames: usize,
-    pub(crate) ingest: crate::stages::ingest::IngestSummary,
+    pub(crate) ingest: IngestSummary,
 }
 
 /// Returns the stage key.
@@ -241,7 +241,7 @@ pub(crate) fn ingest_stage(runner: &mut Runner, cx: &Ctx) -> Result<String> {
     let data_id = format!("{}|{}|{}|{:?}", ds.root.display(), ds.len(), ds.layout.name(), ds.intrinsics.as_array());
     let key = stage_key(&["ingest", &data_id, &json(&cx.p.ingest)]);
     let s: IngestSection = runner.stage(Cache::Scene.stage("ingest", &key, &[]), || {
-        let ing = crate::stages::ingest::run(cx.scene, ds)?;
+        let ing = run(cx.scene, ds)?;
         Ok(IngestSection { depth: ing.depth.clone(), frames: ing.frames, ingest: ing })
     })?;
     runner.report.section("frames", s.frames);

@@ -98,7 +98,6 @@ pub struct ModalityResult {
     pub transform: [f64; 16],
 }
 
-/// A registered fragment pair.
 /// Which model a pair keeps (serialised as in `pairs.json`: `""`,
 /// `geometry`, `colour`, `both`, `conflict:geometry`, `conflict:colour`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -134,6 +133,7 @@ impl Kept {
     }
 }
 
+/// A candidate fragment pair and what matching made of it.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PairRecord {
     pub a: usize,

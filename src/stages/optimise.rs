@@ -28,7 +28,7 @@ use crate::io::trajectory::{log_to_trajectory, read_log, trajectory_to_log, writ
 use crate::registration::groundtruth::information;
 use crate::util::atomic::{write_bytes, write_file};
 use nalgebra::{Isometry3, Point3, Vector3};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 use std::path::Path;
 
@@ -300,8 +300,6 @@ fn build_problem(
     (problem, sources, inconsistent)
 }
 
-/// Starting poses: the odometry chain, or global averaging over the pair
-/// edges and links (fragments it cannot reach are chained from the previous one).
 /// Inliers for a pair edge of weight 1 in the global initialisation, and the largest weight.
 const EDGE_WEIGHT_INLIERS: f64 = 50.0;
 const EDGE_WEIGHT_MAX: f64 = 4.0;
@@ -310,6 +308,8 @@ const EDGE_WEIGHT_MAX: f64 = 4.0;
 /// odometry start) and the fragments it could not reach.
 type StartPoses = (Vec<Isometry3<f64>>, Option<InitSummary>, Vec<usize>);
 
+/// Starting poses: the odometry chain, or global averaging over the pair
+/// edges and links (fragments it cannot reach are chained from the previous one).
 fn start_poses(
     n: usize,
     odometry: &[Isometry3<f64>],
@@ -343,7 +343,7 @@ fn start_poses(
         }
     };
     // Connectivity over the edges BA will see (for the report and the fallback).
-    let (reach, _) = global_poses_reach(n, &edges);
+    let reach = reachable_from_first(n, &edges);
     let mut poses = Vec::with_capacity(n);
     let mut unconnected = Vec::new();
     for k in 0..n {
@@ -362,7 +362,8 @@ fn start_poses(
     Ok((poses, summary, unconnected))
 }
 
-fn global_poses_reach(n: usize, edges: &[RelativeEdge]) -> (Vec<bool>, usize) {
+/// Which fragments the edges connect to the first.
+fn reachable_from_first(n: usize, edges: &[RelativeEdge]) -> Vec<bool> {
     let mut adj = vec![Vec::new(); n];
     for e in edges {
         adj[e.i].push(e.j);
@@ -370,7 +371,7 @@ fn global_poses_reach(n: usize, edges: &[RelativeEdge]) -> (Vec<bool>, usize) {
     }
     let mut seen = vec![false; n];
     if n == 0 {
-        return (seen, 0);
+        return seen;
     }
     seen[0] = true;
     let mut stack = vec![0];
@@ -382,8 +383,7 @@ fn global_poses_reach(n: usize, edges: &[RelativeEdge]) -> (Vec<bool>, usize) {
             }
         }
     }
-    let c = seen.iter().filter(|&&b| b).count();
-    (seen, c)
+    seen
 }
 
 /// Median residual ‖T_a p_a − T_b p_b‖ over a pair's correspondences.
@@ -398,11 +398,7 @@ fn edge_residual(p: &PairRecord, frags: &[FragmentObs], poses: &[Isometry3<f64>]
             ((poses[p.a] * Point3::from(pa)) - (poses[p.b] * Point3::from(pb))).norm()
         })
         .collect();
-    if r.is_empty() {
-        return 0.0;
-    }
-    r.sort_by(|a, b| a.total_cmp(b));
-    r[r.len() / 2]
+    crate::util::stats::median(&mut r)
 }
 
 /// Optimise the fragment poses (world_from_fragment).
@@ -417,12 +413,8 @@ pub fn optimise(
     let n = frags.len();
     let params = BaParams::from_config(cfg);
     let mut active: Vec<&PairRecord> = records.iter().filter(|p| p.verified && !p.correspondences.is_empty()).collect();
-    let line_process = if cfg.line_process {
-        let lp = switch_off(frags, &mut active, odometry, links, cfg)?;
-        Some(lp)
-    } else {
-        None
-    };
+    let line_process =
+        if cfg.line_process { Some(switch_off(frags, &mut active, odometry, links, cfg)?) } else { None };
     let mut rejected = Vec::new();
     let mut rounds = Vec::new();
     loop {
@@ -648,8 +640,7 @@ pub(crate) fn ba_stage(
         .stage(Cache::Result.stage("ba", &key, std::slice::from_ref(&opt_path)), || {
             bundle_adjust(cx, n_frag, records, &bases, &links, &opt_path)
         })?;
-    let handoff: BaHandoff =
-        serde_json::from_value(section.clone()).map_err(|e| Error::Internal(format!("ba section: {e}")))?;
+    let handoff = BaHandoff::deserialize(&section).map_err(|e| Error::Internal(format!("ba section: {e}")))?;
     runner.report.section("ba", &section);
     let poses = log_to_trajectory(&read_log(&opt_path)?, &opt_path)?;
     Ok((key, poses, handoff))
