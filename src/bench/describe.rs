@@ -13,7 +13,7 @@
 use crate::descriptor::lrf::{FrameIndex, PatchFrame};
 use crate::descriptor::metric::{mutual_inlier_ratio, FMR_DISTANCE_M};
 use crate::descriptor::sample_keypoints;
-use crate::descriptor::tdf::{Occupancy, PatchScratch, PATCH_VOXELS};
+use crate::descriptor::tdf::{with_scratch, Occupancy, PATCH_VOXELS};
 use crate::nn::Network;
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -54,10 +54,7 @@ pub fn profile(cloud: &[[f32; 3]], keypoints: &[Vector3<f64>], net: &Network) ->
             let occ = Occupancy::from_points(&pts, net.patch.voxel_m);
             let index_s = t.elapsed().as_secs_f64();
             let t = Instant::now();
-            patches
-                .par_chunks_mut(PATCH_VOXELS)
-                .zip(keypoints)
-                .for_each_init(PatchScratch::default, |s, (p, k)| occ.patch(k, s, p));
+            patches.par_chunks_mut(PATCH_VOXELS).zip(keypoints).for_each(|(p, k)| with_scratch(|s| occ.patch(k, s, p)));
             (index_s, 0.0, t.elapsed().as_secs_f64())
         }
         PatchFrame::Local => {
@@ -72,7 +69,7 @@ pub fn profile(cloud: &[[f32; 3]], keypoints: &[Vector3<f64>], net: &Network) ->
             patches
                 .par_chunks_mut(PATCH_VOXELS)
                 .zip(keypoints.par_iter().zip(&frames))
-                .for_each_init(PatchScratch::default, |s, (p, (k, r))| idx.patch(k, r, s, p));
+                .for_each(|(p, (k, r))| with_scratch(|s| idx.patch(k, r, s, p)));
             (index_s, frames_s, t.elapsed().as_secs_f64())
         }
     };

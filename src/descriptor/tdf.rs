@@ -159,6 +159,18 @@ pub struct PatchScratch {
     pub(crate) idx: Vec<usize>,
 }
 
+thread_local! {
+    static SCRATCH: std::cell::RefCell<PatchScratch> = std::cell::RefCell::new(PatchScratch::default());
+}
+
+/// Run `f` with this thread's patch buffers, kept between calls: rayon's
+/// per-job `for_each_init` built them afresh hundreds of times a describe,
+/// and every fresh half-megabyte of buffers is new pages the kernel
+/// zero-fills (18 % of the time of describing 5 000 keypoints).
+pub fn with_scratch<R>(f: impl FnOnce(&mut PatchScratch) -> R) -> R {
+    SCRATCH.with_borrow_mut(f)
+}
+
 impl PatchScratch {
     /// The (30 + 2·5)³ window, every voxel empty.
     pub(crate) fn window(&mut self) -> &mut [f32] {

@@ -121,7 +121,7 @@ pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, o
     let o = conv_out(d);
     let n = o * o * o;
     let out = &mut out[..n * conv.cout];
-    if conv.cin == 1 && conv_forward_single_channel(conv, input, d, out, relu) {
+    if conv_forward_direct(conv, input, d, out, relu, par) {
         return;
     }
     if matches!(par, Par::Seq) {
@@ -146,77 +146,96 @@ pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, o
     });
 }
 
-/// The first layer (one input channel) as a direct convolution: for each
-/// output row and channel, the row's 32 accumulators stay in registers
-/// over the 27 taps. A GEMM with K = 27 spends more on im2col and packing
-/// than on arithmetic: this is 2× faster at 8 output channels (0.31
-/// against 0.63 ms a patch). Returns false, writing nothing, for other
-/// than 8, 16 or 32 channels or rows wider than 32 (the GEMM serves those).
-fn conv_forward_single_channel(conv: &Conv3, input: &[f32], d: usize, out: &mut [f32], relu: bool) -> bool {
-    if conv_out(d) > 32 {
-        return false;
-    }
-    match conv.cout {
-        8 => single_channel::<8>(conv, input, d, out),
-        16 => single_channel::<16>(conv, input, d, out),
-        32 => single_channel::<32>(conv, input, d, out),
+/// The layers with few input channels as direct convolutions (see
+/// `conv_direct`): a GEMM with K = 27·Cin ≤ 216 and 8 or 16 output rows
+/// spends more on im2col and packing than on arithmetic. One input channel
+/// (the first layer): blocks of 7 voxels × 8 channels; 8 input channels:
+/// blocks of 6 voxels × 16 channels. On one core of the 2-core EPYC, the
+/// compact model's 1 → 8 runs at 60 GFLOP/s (30 for the channels-first
+/// direct kernel this replaces) and its 8 → 16 at 94 (60 for the im2col
+/// GEMM). Returns false, writing nothing, for the shapes the GEMM serves.
+/// With a parallel `par`, the output z-planes are shared out across the
+/// threads.
+fn conv_forward_direct(conv: &Conv3, input: &[f32], d: usize, out: &mut [f32], relu: bool, par: Par) -> bool {
+    let o = conv_out(d);
+    let kernel: fn(&Conv3, &[f32], usize, usize, &mut [f32], bool) = match (conv.cin, conv.cout) {
+        (1, c) if c.is_multiple_of(8) && o >= 7 => conv_direct::<1, 1, 7>,
+        (8, c) if c.is_multiple_of(16) && o >= 6 => conv_direct::<8, 2, 6>,
         _ => return false,
-    }
-    if relu {
-        for v in out.iter_mut() {
-            *v = v.max(0.0);
-        }
+    };
+    let plane = o * o * conv.cout;
+    if matches!(par, Par::Seq) {
+        kernel(conv, input, d, 0, out, relu);
+    } else {
+        use rayon::prelude::*;
+        out.par_chunks_mut(plane).enumerate().for_each(|(z, dst)| kernel(conv, input, d, z, dst, relu));
     }
     true
 }
 
-/// `conv_forward_single_channel` for `C` output channels on rows of at
-/// most 32 outputs: each output row is accumulated channels-first (`C`
-/// rows of four 8-lane vectors, so the inner loop is plain vector
-/// multiply-adds along x over contiguous input), then interleaved into the
-/// channels-last output.
-fn single_channel<const C: usize>(conv: &Conv3, input: &[f32], d: usize, out: &mut [f32]) {
-    const W: usize = 32;
+/// Direct 3³ convolution of the output z-planes `z0 ..` (as many as `out`
+/// holds), output channels in vector lanes: a block of `XB` output voxels
+/// along x times `8·CB` output channels is accumulated in registers over
+/// every tap and input channel — `CB` weight vectors and `XB` input
+/// broadcasts feed `XB·CB` fused multiply-adds — then written
+/// channels-last (ReLU'd when `relu`). A row is covered by blocks of `XB`,
+/// the last one shifted back to overlap its neighbour when `XB` does not
+/// divide the row (the overlap is recomputed to the same values). Needs
+/// `cin == CIN`, `cout` a multiple of `8·CB` and rows of at least `XB`.
+fn conv_direct<const CIN: usize, const CB: usize, const XB: usize>(
+    conv: &Conv3,
+    input: &[f32],
+    d: usize,
+    z0: usize,
+    out: &mut [f32],
+    relu: bool,
+) {
     let o = conv_out(d);
-    debug_assert!(o <= W);
-    // Lanes past a row's 28 outputs read on into the next row (discarded);
-    // only the volume's last rows would read past its end: those taps read
-    // a zero-padded copy instead.
-    let mut tail;
-    let mut acc = [[0f32; W]; C];
-    // Tap t's weights for every channel: `conv.w[t·C + c]`.
-    let w: &[f32] = &conv.w[..TAPS * C];
-    for z in 0..o {
+    let cout = conv.cout;
+    assert!(conv.cin == CIN && o >= XB && cout.is_multiple_of(8 * CB), "conv_direct shape");
+    let planes = out.len() / (o * o * cout);
+    for z in z0..z0 + planes {
         for y in 0..o {
-            let mut srcs = [0usize; TAPS];
-            for (t, s) in srcs.iter_mut().enumerate() {
-                let (kz, ky, kx) = (t / 9, (t / 3) % 3, t % 3);
-                *s = ((z + kz) * d + y + ky) * d + kx;
-            }
-            // One channel at a time, its 32 accumulators in registers.
-            for (c, a) in acc.iter_mut().enumerate() {
-                let mut r = [conv.b[c]; W];
-                for (t, &s0) in srcs.iter().enumerate() {
-                    let src: &[f32; W] = match input.get(s0..s0 + W) {
-                        Some(full) => full.try_into().expect("32 values"),
-                        None => {
-                            tail = [0.0; W];
-                            tail[..input.len() - s0].copy_from_slice(&input[s0..]);
-                            &tail
+            let row_out = ((z - z0) * o + y) * o;
+            let mut x0 = 0;
+            loop {
+                let xs = x0.min(o - XB);
+                for c0 in (0..cout).step_by(8 * CB) {
+                    let mut acc: [[[f32; 8]; CB]; XB] =
+                        [std::array::from_fn(|j| conv.b[c0 + 8 * j..c0 + 8 * j + 8].try_into().expect("8 lanes")); XB];
+                    for kz in 0..3 {
+                        for ky in 0..3 {
+                            let base = (((z + kz) * d + y + ky) * d + xs) * CIN;
+                            let src = &input[base..base + (XB + 2) * CIN];
+                            for kx in 0..3 {
+                                for ci in 0..CIN {
+                                    let wi = (((kz * 3 + ky) * 3 + kx) * CIN + ci) * cout + c0;
+                                    let wv: [[f32; 8]; CB] = std::array::from_fn(|j| {
+                                        conv.w[wi + 8 * j..wi + 8 * j + 8].try_into().expect("8 lanes")
+                                    });
+                                    for (x, a) in acc.iter_mut().enumerate() {
+                                        let v = src[(x + kx) * CIN + ci];
+                                        for (aj, wj) in a.iter_mut().zip(&wv) {
+                                            for l in 0..8 {
+                                                aj[l] = v.mul_add(wj[l], aj[l]);
+                                            }
+                                        }
+                                    }
+                                }
+                            }
                         }
-                    };
-                    let wc = w[t * C + c];
-                    for l in 0..W {
-                        r[l] += wc * src[l];
+                    }
+                    for (x, a) in acc.iter().enumerate() {
+                        let dst = &mut out[(row_out + xs + x) * cout + c0..][..8 * CB];
+                        for (dv, &v) in dst.iter_mut().zip(a.as_flattened()) {
+                            *dv = if relu { v.max(0.0) } else { v };
+                        }
                     }
                 }
-                *a = r;
-            }
-            let row = &mut out[(z * o + y) * o * C..(z * o + y + 1) * o * C];
-            for (x, dst) in row.chunks_exact_mut(C).enumerate() {
-                for (c, v) in dst.iter_mut().enumerate() {
-                    *v = acc[c][x];
+                if xs + XB >= o {
+                    break;
                 }
+                x0 += XB;
             }
         }
     }

@@ -314,21 +314,26 @@ impl Network {
     {
         let dim = self.descriptor_dim();
         let mut out = vec![0f32; count * dim];
-        out.par_chunks_mut(dim).enumerate().for_each_init(
-            || (crate::descriptor::tdf::PatchScratch::default(), vec![0f32; PATCH_VOXELS]),
-            |(s, patch), (i, o)| {
-                fill(i, s, patch);
-                with_workspace(|ws| {
-                    self.forward(patch, ws);
-                    o.copy_from_slice(ws.output());
+        out.par_chunks_mut(dim).enumerate().for_each(|(i, o)| {
+            crate::descriptor::tdf::with_scratch(|s| {
+                PATCH_BUF.with_borrow_mut(|patch| {
+                    patch.resize(PATCH_VOXELS, 0.0);
+                    fill(i, s, patch);
+                    with_workspace(|ws| {
+                        self.forward(patch, ws);
+                        o.copy_from_slice(ws.output());
+                    })
                 })
-            },
-        );
+            })
+        });
         out
     }
 }
 
 thread_local! {
+    /// One patch per thread for `describe_each`, kept between calls (see
+    /// `tdf::with_scratch`).
+    static PATCH_BUF: std::cell::RefCell<Vec<f32>> = const { std::cell::RefCell::new(Vec::new()) };
     /// One workspace per thread, kept between calls: a fresh one costs tens
     /// of MB of zero-filling (conv2's im2col), more than a patch's forward.
     static WORKSPACE: std::cell::RefCell<Workspace> = std::cell::RefCell::new(Workspace::default());
@@ -499,29 +504,40 @@ mod tests {
     }
 
     #[test]
-    fn the_direct_first_layer_equals_the_gemm() {
+    fn the_direct_convolutions_equal_the_gemm() {
         let mut rng = Rng::new(21);
-        for cout in [8, 16, 32] {
-            let mut conv = Conv3::zeros(1, cout);
+        // (cin, cout, d): the compact model's two direct layers, wider
+        // outputs (several channel blocks) and rows the x-blocks do not
+        // divide (o = 10 for blocks of 7, o = 14 for blocks of 6).
+        for (cin, cout, d) in [(1, 8, PATCH), (1, 16, 12), (1, 32, PATCH), (8, 16, 14), (8, 32, 16), (8, 16, 8)] {
+            let mut conv = Conv3::zeros(cin, cout);
             conv.w = random(conv.w.len(), &mut rng);
             conv.b = random(cout, &mut rng);
             // A TDF-like input: zeros with a band of values.
-            let input: Vec<f32> =
-                (0..PATCH_VOXELS).map(|i| if (i / 30) % 7 < 3 { rng.uniform() as f32 } else { 0.0 }).collect();
-            let o = conv_out(PATCH);
-            let mut direct = vec![0.0; o * o * o * cout];
-            conv_forward(&conv, &input, PATCH, &mut Vec::new(), &mut direct, true, Par::Seq);
-            // The GEMM path: im2col and a plain product.
-            let mut col = vec![0.0; o * o * o * 27];
-            im2col(&input, PATCH, 1, &mut col);
-            for n in (0..o * o * o).step_by(97) {
+            let input: Vec<f32> = (0..d * d * d * cin)
+                .map(|i| if (i / (d * cin)) % 7 < 3 { rng.uniform() as f32 } else { 0.0 })
+                .collect();
+            let o = conv_out(d);
+            let mut got = vec![f32::NAN; o * o * o * cout];
+            conv_forward(&conv, &input, d, &mut Vec::new(), &mut got, true, Par::Seq);
+            let mut split = vec![f32::NAN; o * o * o * cout];
+            conv_forward(&conv, &input, d, &mut Vec::new(), &mut split, true, Par::rayon(2));
+            assert_eq!(got, split, "cin {cin} cout {cout}: one thread and two differ");
+            // The definition: im2col and a plain product.
+            let k = 27 * cin;
+            let mut col = vec![0.0; o * o * o * k];
+            im2col(&input, d, cin, &mut col);
+            for n in 0..o * o * o {
                 for co in 0..cout {
                     let mut want = conv.b[co];
-                    for t in 0..27 {
-                        want += conv.w[t * cout + co] * col[n * 27 + t];
+                    for t in 0..k {
+                        want += conv.w[t * cout + co] * col[n * k + t];
                     }
-                    let got = direct[n * cout + co];
-                    assert!((got - want.max(0.0)).abs() < 1e-4, "cout {cout} voxel {n} channel {co}: {got} vs {want}");
+                    let v = got[n * cout + co];
+                    assert!(
+                        (v - want.max(0.0)).abs() < 1e-4,
+                        "cin {cin} cout {cout} d {d} voxel {n} channel {co}: {v} vs {want}"
+                    );
                 }
             }
         }
