@@ -36,8 +36,11 @@ def load_mfnet(path):
     (h,) = struct.unpack("<I", raw[8:12])
     header = json.loads(raw[12 : 12 + h])
     floats = np.frombuffer(raw[12 + h :], dtype="<f4")
+    channels = header["channels"]
+    # The header names the max-pools (the paper's layout: one, after conv 1).
+    pools = set(header.get("pools", [1]))
     layers, cin, at = [], 1, 0
-    for i, cout in enumerate(header["channels"]):
+    for i, cout in enumerate(channels):
         conv = torch.nn.Conv3d(cin, cout, 3)
         nw = cout * cin * 27
         conv.weight.data = torch.from_numpy(floats[at : at + nw].reshape(cout, cin, 3, 3, 3).copy())
@@ -45,9 +48,9 @@ def load_mfnet(path):
         conv.bias.data = torch.from_numpy(floats[at : at + cout].copy())
         at += cout
         layers.append(conv)
-        if i < 7:
+        if i + 1 < len(channels):
             layers.append(torch.nn.ReLU())
-        if i == 1:
+        if i in pools:
             layers.append(torch.nn.MaxPool3d(2, 2))
         cin = cout
     assert at == floats.size

@@ -83,17 +83,17 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let (key_match, records) = matching_stage(&mut runner, &cx, &key_geo, &key_col, n_frag)?;
     let (key_ba, poses, ba) = ba_stage(&mut runner, &cx, &key_match, n_frag, &links_ok, &records)?;
 
-    let (frames, frame_poses) = frame_poses(&cx.frag_dir, &poses)?;
-    fuse_stage(&mut runner, &cx, &key_ba, &frames, &frame_poses)?;
+    let frame_poses = frame_poses(&cx.frag_dir, &poses)?;
+    fuse_stage(&mut runner, &cx, &key_ba, &frame_poses.frames, &frame_poses.poses)?;
 
-    let evaluated = Evaluated { key_ingest: &key_ingest, n_frag, records: &records, ba: &ba, frames: &frames };
+    let evaluated = Evaluated { key_ingest: &key_ingest, n_frag, records: &records, ba: &ba };
     let mut metrics = evaluate_stage(&mut runner, &cx, &evaluated, &frame_poses)?;
     metrics.seconds = t_all.elapsed().as_secs_f64();
     runner.report.section("total_seconds", metrics.seconds);
     std::fs::create_dir_all(&result_dir).map_err(|e| Error::io(&result_dir, e))?;
     let report_path = result_dir.join("report.json");
     runner.report.write(&report_path)?;
-    let line = summary_line(scene, n_frag, frames.len(), &metrics, &report_path, &ba.unconnected);
+    let line = summary_line(scene, n_frag, frame_poses.frames.len(), &metrics, &report_path, &ba.unconnected);
     Ok(RunSummary { report: runner.report, line, metrics })
 }
 

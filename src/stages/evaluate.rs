@@ -5,7 +5,7 @@
 //! true surface) and completeness (fraction of the true surface, sampled
 //! uniformly by area, within a distance of the reconstruction).
 
-use super::fuse::fuse_global;
+use super::fuse::{fuse_global, FramePoses};
 use super::matching::{OverlapGrid, PairRecord};
 use super::optimise::{fragment_truth, BaHandoff};
 use super::runner::{json, stage_key, Cache, Ctx, Runner};
@@ -94,6 +94,41 @@ pub fn trajectory_error(est: &[Pose], truth: &[Pose]) -> Option<TrajectoryError>
         rpe_trans_m: (t2 / m).sqrt(),
         rpe_rot_deg: (r2 / m).sqrt(),
     })
+}
+
+/// The ATE inside each fragment, each aligned on its own: what the
+/// tracking contributes to the trajectory's error, apart from where the
+/// registration and BA put the fragments (the whole run's ATE against
+/// this one says how much the placement adds).
+#[derive(Debug, Clone, Serialize)]
+pub struct InFragmentError {
+    /// RMSE over every frame, each against its own fragment's alignment.
+    pub ate_rmse_m: f64,
+    /// Each fragment's ATE RMSE (its frames aligned on their own; none
+    /// for a fragment of one frame).
+    pub per_fragment_rmse_m: Vec<Option<f64>>,
+}
+
+/// `InFragmentError` of frames whose poses come from the fragments
+/// `fragment` (one per frame, non-decreasing, as `frame_poses` lists them).
+pub fn in_fragment_error(est: &[Pose], truth: &[Pose], fragment: &[usize]) -> Option<InFragmentError> {
+    if est.len() != truth.len() || est.len() != fragment.len() {
+        return None;
+    }
+    let (mut sq, mut n, mut per) = (0.0, 0usize, Vec::new());
+    let mut start = 0;
+    while start < est.len() {
+        let end = start + fragment[start..].iter().take_while(|&&k| k == fragment[start]).count();
+        // A fragment of one frame has no error of its own to report.
+        let e = trajectory_error(&est[start..end], &truth[start..end]);
+        if let Some(e) = &e {
+            sq += e.ate_rmse_m * e.ate_rmse_m * e.frames as f64;
+            n += e.frames;
+        }
+        per.push(e.map(|e| e.ate_rmse_m));
+        start = end;
+    }
+    (n > 0).then(|| InFragmentError { ate_rmse_m: (sq / n as f64).sqrt(), per_fragment_rmse_m: per })
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -206,14 +241,13 @@ pub(crate) struct Evaluated<'a> {
     pub(crate) n_frag: usize,
     pub(crate) records: &'a [PairRecord],
     pub(crate) ba: &'a BaHandoff,
-    pub(crate) frames: &'a [usize],
 }
 
 /// Trajectory, mesh and registration against whatever truth the dataset
 /// has (always recomputed: cheap, and reads only outputs).
-pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, frame_poses: &[Pose]) -> Result<Metrics> {
+pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, fp: &FramePoses) -> Result<Metrics> {
     let t = Instant::now();
-    let (ds, frames) = (cx.ds, e.frames);
+    let (ds, frames, frame_poses) = (cx.ds, &fp.frames[..], &fp.poses[..]);
     let mut metrics = Metrics {
         registered_pairs: e.records.iter().filter(|r| r.verified).count(),
         candidate_pairs: e.records.len(),
@@ -223,6 +257,7 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, frame
     let traj = truth.as_ref().and_then(|t| trajectory_error(frame_poses, t));
     metrics.ate_rmse_m = traj.as_ref().map(|t| t.ate_rmse_m);
     metrics.rpe_trans_m = traj.as_ref().map(|t| t.rpe_trans_m);
+    let in_fragment = truth.as_ref().and_then(|t| in_fragment_error(frame_poses, t, &fp.fragment));
     runner.report.section(
         "trajectory",
         serde_json::json!({
@@ -230,6 +265,7 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, frame
             "ate_rmse_m": metrics.ate_rmse_m,
             "rpe_trans_m": metrics.rpe_trans_m,
             "detail": traj,
+            "in_fragment": in_fragment,
         }),
     );
     let mesh_path = cx.result_dir.join("mesh.ply");
@@ -510,6 +546,52 @@ mod tests {
             .collect();
         let e = trajectory_error(&noisy, &truth).unwrap();
         assert!(e.ate_rmse_m > 0.012 && e.ate_rmse_m < 0.022, "{e:?}");
+    }
+
+    #[test]
+    fn in_fragment_error_separates_tracking_from_placement() {
+        // A spiral of 60 frames in three fragments of 20 (and a last one of a
+        // single frame); the second fragment is misplaced by a rigid motion,
+        // the third tracked with 1 cm noise.
+        let truth: Vec<Pose> = (0..61)
+            .map(|i| {
+                let a = i as f64 * 0.1;
+                Pose::from_parts(
+                    Translation3::new(a.cos(), a.sin(), 0.1 * a),
+                    UnitQuaternion::from_scaled_axis(Vector3::z() * a),
+                )
+            })
+            .collect();
+        let fragment: Vec<usize> = (0..61).map(|i| i / 20).collect();
+        let misplace = Pose::from_parts(
+            Translation3::new(0.1, 0.0, -0.05),
+            UnitQuaternion::from_scaled_axis(Vector3::new(0.0, 0.05, 0.02)),
+        );
+        let mut rng = Rng::new(2);
+        let est: Vec<Pose> = truth
+            .iter()
+            .zip(&fragment)
+            .map(|(p, &k)| match k {
+                1 => misplace * p,
+                2 => Pose::from_parts(
+                    Translation3::from(
+                        p.translation.vector + Vector3::new(rng.normal(), rng.normal(), rng.normal()) * 0.01,
+                    ),
+                    p.rotation,
+                ),
+                _ => *p,
+            })
+            .collect();
+        let whole = trajectory_error(&est, &truth).unwrap();
+        let inside = in_fragment_error(&est, &truth, &fragment).unwrap();
+        assert_eq!(inside.per_fragment_rmse_m.len(), 4);
+        let per: Vec<f64> = inside.per_fragment_rmse_m[..3].iter().map(|e| e.unwrap()).collect();
+        assert!(per[0] < 1e-9 && per[1] < 1e-9, "{per:?}");
+        assert!(per[2] > 0.010 && per[2] < 0.025, "{per:?}");
+        assert_eq!(inside.per_fragment_rmse_m[3], None, "one frame has no error of its own");
+        // Pooled over the 60 frames the single noisy fragment counts a third.
+        assert!((inside.ate_rmse_m - per[2] / 3f64.sqrt()).abs() < 1e-9, "{inside:?}");
+        assert!(whole.ate_rmse_m > 3.0 * inside.ate_rmse_m, "{whole:?} vs {inside:?}");
     }
 
     #[test]

@@ -152,21 +152,32 @@ pub fn up_from_poses(poses: &[Pose]) -> Vector3<f64> {
 /// Every frame's world pose, world_from_fragment · fragment_from_frame,
 /// from each fragment's `fragment_K.log` (a frame two fragments share takes
 /// the first's): the frame indices and their poses.
-pub(crate) fn frame_poses(frag_dir: &Path, fragment_poses: &[Pose]) -> Result<(Vec<usize>, Vec<Pose>)> {
-    let mut frames: Vec<usize> = Vec::new();
-    let mut poses: Vec<Pose> = Vec::new();
+pub(crate) fn frame_poses(frag_dir: &Path, fragment_poses: &[Pose]) -> Result<FramePoses> {
+    let mut out = FramePoses::default();
     for (k, base) in fragment_poses.iter().enumerate() {
         let path = frag_dir.join(format!("fragment_{k}.log"));
         let log = read_log(&path)?;
         for (e, local) in log.iter().zip(log_to_trajectory(&log, &path)?) {
-            if frames.last().is_some_and(|&f| f >= e.i) {
+            if out.frames.last().is_some_and(|&f| f >= e.i) {
                 continue; // shared with the previous fragment
             }
-            frames.push(e.i);
-            poses.push(base * local);
+            out.frames.push(e.i);
+            out.poses.push(base * local);
+            out.fragment.push(k);
         }
     }
-    Ok((frames, poses))
+    Ok(out)
+}
+
+/// Every frame of the run at its final pose.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct FramePoses {
+    /// Frame indices, increasing.
+    pub(crate) frames: Vec<usize>,
+    /// world_from_camera of each frame.
+    pub(crate) poses: Vec<Pose>,
+    /// The fragment each frame's pose comes from.
+    pub(crate) fragment: Vec<usize>,
 }
 
 /// The fuse stage: the global TSDF of the frames at their final poses,
