@@ -40,26 +40,43 @@ pub struct ConvnetReport {
     pub ms_per_patch_median: f64,
     pub patches_per_s: f64,
     pub gflop_per_s: f64,
-    /// A large square f32 GEMM on faer with all threads (the attainable peak).
+    /// A large square f32 GEMM on faer with all threads (the attainable
+    /// peak), timed right after each forward run: the median of the runs.
     pub gemm_peak_gflop_per_s: f64,
+    /// The median over the runs of each run's forward GFLOP/s over the
+    /// GEMM's of the same moment (on a shared machine the two see the same
+    /// load, so the fraction is steadier than either figure).
     pub fraction_of_gemm_peak: f64,
 }
 
-/// GFLOP/s of a 2048³ f32 GEMM on faer with every thread (best of 3).
-pub fn gemm_peak() -> f64 {
-    use faer::linalg::matmul::matmul;
-    use faer::{Accum, Mat, Par};
-    let n = 2048;
-    let a = Mat::<f32>::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f32 * 0.1);
-    let b = Mat::<f32>::from_fn(n, n, |i, j| ((i * 5 + j) % 13) as f32 * 0.1);
-    let mut c = Mat::<f32>::zeros(n, n);
-    let mut best = f64::INFINITY;
-    for _ in 0..3 {
-        let t = Instant::now();
-        matmul(c.as_mut(), Accum::Replace, a.as_ref(), b.as_ref(), 1.0, Par::rayon(0));
-        best = best.min(t.elapsed().as_secs_f64());
+/// A 2048³ f32 GEMM on faer with every thread, the attainable peak.
+struct GemmProbe {
+    a: faer::Mat<f32>,
+    b: faer::Mat<f32>,
+    c: faer::Mat<f32>,
+}
+
+impl GemmProbe {
+    const N: usize = 2048;
+
+    fn new() -> Self {
+        let n = Self::N;
+        let mut probe = GemmProbe {
+            a: faer::Mat::from_fn(n, n, |i, j| ((i * 7 + j * 3) % 11) as f32 * 0.1),
+            b: faer::Mat::from_fn(n, n, |i, j| ((i * 5 + j) % 13) as f32 * 0.1),
+            c: faer::Mat::zeros(n, n),
+        };
+        probe.gflop_per_s(); // warm-up: threads started, pages touched
+        probe
     }
-    2.0 * (n * n * n) as f64 / best / 1e9
+
+    /// GFLOP/s of one product.
+    fn gflop_per_s(&mut self) -> f64 {
+        use faer::linalg::matmul::matmul;
+        let t = Instant::now();
+        matmul(self.c.as_mut(), faer::Accum::Replace, self.a.as_ref(), self.b.as_ref(), 1.0, faer::Par::rayon(0));
+        2.0 * (Self::N as f64).powi(3) / t.elapsed().as_secs_f64() / 1e9
+    }
 }
 
 pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
@@ -111,7 +128,9 @@ pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
     };
     let count = patches.len() / PATCH_VOXELS;
     let dim = net.descriptor_dim();
-    let mut runs = Vec::with_capacity(b.runs);
+    let gflop = 2.0 * net.macs_per_patch() as f64 / 1e9;
+    let mut probe = GemmProbe::new();
+    let (mut runs, mut peaks, mut fractions) = (Vec::new(), Vec::new(), Vec::new());
     let mut out = vec![0f32; count * dim];
     for _ in 0..b.runs {
         let t = Instant::now();
@@ -127,17 +146,17 @@ pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
                 o.copy_from_slice(&net.describe(p));
             }
         }
-        runs.push(t.elapsed().as_secs_f64() * 1e3 / count as f64);
+        let ms = t.elapsed().as_secs_f64() * 1e3 / count as f64;
+        let peak = probe.gflop_per_s();
+        runs.push(ms);
+        peaks.push(peak);
+        fractions.push(gflop / (ms / 1e3) / peak);
     }
     if let Some(p) = &b.output {
         let bytes: Vec<u8> = out.iter().flat_map(|v| v.to_le_bytes()).collect();
         crate::util::atomic::write_bytes(p, &bytes)?;
     }
-    let mut sorted = runs.clone();
-    sorted.sort_by(|a, b| a.total_cmp(b));
-    let med = sorted[sorted.len() / 2];
-    let gflop = 2.0 * net.macs_per_patch() as f64 / 1e9;
-    let peak = gemm_peak();
+    let med = crate::util::stats::median(&mut runs.clone());
     Ok(ConvnetReport {
         width: net.width,
         channels: net.convs.iter().map(|c| c.cout).collect(),
@@ -150,7 +169,7 @@ pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
         ms_per_patch_median: med,
         patches_per_s: 1e3 / med,
         gflop_per_s: gflop / (med / 1e3),
-        gemm_peak_gflop_per_s: peak,
-        fraction_of_gemm_peak: gflop / (med / 1e3) / peak,
+        gemm_peak_gflop_per_s: crate::util::stats::median(&mut peaks),
+        fraction_of_gemm_peak: crate::util::stats::median(&mut fractions),
     })
 }

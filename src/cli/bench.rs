@@ -279,8 +279,8 @@ pub fn convnet(args: ConvnetArgs) -> anyhow::Result<()> {
         println!("{}", serde_json::to_string(&r)?);
     } else {
         println!(
-            "convnet width {} ({:?}, {} parameters, {:.2} GFLOP/patch), batch {}, {} threads: {:.2} ms/patch, {:.0} patches/s, {:.1} GFLOP/s = {:.0}% of GEMM peak {:.0} GFLOP/s (median of {} runs over {} patches)",
-            r.width, r.channels, r.params, r.gflop_per_patch, r.batch, r.threads, r.ms_per_patch_median, r.patches_per_s, r.gflop_per_s, 100.0 * r.fraction_of_gemm_peak, r.gemm_peak_gflop_per_s, r.runs_ms_per_patch.len(), r.patches
+            "convnet width {} ({:?}, {} parameters, {:.2} GFLOP/patch), batch {}, {} threads: {:.2} ms/patch, {:.0} patches/s, {:.1} GFLOP/s; GEMM peak {:.0} GFLOP/s; {:.0}% of the peak, run by run (medians of {} runs over {} patches, a GEMM after each)",
+            r.width, r.channels, r.params, r.gflop_per_patch, r.batch, r.threads, r.ms_per_patch_median, r.patches_per_s, r.gflop_per_s, r.gemm_peak_gflop_per_s, 100.0 * r.fraction_of_gemm_peak, r.runs_ms_per_patch.len(), r.patches
         );
     }
     Ok(())
