@@ -164,9 +164,9 @@ thread_local! {
 }
 
 /// Run `f` with this thread's patch buffers, kept between calls: rayon's
-/// per-job `for_each_init` built them afresh hundreds of times a describe,
-/// and every fresh half-megabyte of buffers is new pages the kernel
-/// zero-fills (18 % of the time of describing 5 000 keypoints).
+/// per-job `for_each_init` would build them afresh hundreds of times a
+/// describe, and every fresh half-megabyte of buffers is new pages the
+/// kernel zero-fills.
 pub fn with_scratch<R>(f: impl FnOnce(&mut PatchScratch) -> R) -> R {
     SCRATCH.with_borrow_mut(f)
 }

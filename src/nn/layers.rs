@@ -150,10 +150,12 @@ pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, o
 /// `conv_direct`): a GEMM with K = 27·Cin ≤ 216 and 8 or 16 output rows
 /// spends more on im2col and packing than on arithmetic. One input channel
 /// (the first layer): blocks of 7 voxels × 8 channels; 8 input channels:
-/// blocks of 6 voxels × 16 channels. On one core of the 2-core EPYC, the
-/// compact model's 1 → 8 runs at 60 GFLOP/s (30 for the channels-first
-/// direct kernel this replaces) and its 8 → 16 at 94 (60 for the im2col
-/// GEMM). Returns false, writing nothing, for the shapes the GEMM serves.
+/// blocks of 6 voxels × 16 channels, or of 12 voxels × 8 channels where the
+/// output channels are not a multiple of 16 (the paper's layout at width
+/// 0.125 runs at 1.05–1.22 ms a patch with it, 1.55 with the GEMM there).
+/// On one core of the 2-core EPYC, the compact model's 1 → 8 runs at
+/// 60 GFLOP/s (a row kernel with x in the lanes: 30) and its 8 → 16 at 94
+/// (the im2col GEMM: 60). Returns false, writing nothing, for the shapes the GEMM serves.
 /// With a parallel `par`, the output z-planes are shared out across the
 /// threads.
 fn conv_forward_direct(conv: &Conv3, input: &[f32], d: usize, out: &mut [f32], relu: bool, par: Par) -> bool {
@@ -161,6 +163,7 @@ fn conv_forward_direct(conv: &Conv3, input: &[f32], d: usize, out: &mut [f32], r
     let kernel: fn(&Conv3, &[f32], usize, usize, &mut [f32], bool) = match (conv.cin, conv.cout) {
         (1, c) if c.is_multiple_of(8) && o >= 7 => conv_direct::<1, 1, 7>,
         (8, c) if c.is_multiple_of(16) && o >= 6 => conv_direct::<8, 2, 6>,
+        (8, c) if c.is_multiple_of(8) && o >= 12 => conv_direct::<8, 1, 12>,
         _ => return false,
     };
     let plane = o * o * conv.cout;

@@ -506,10 +506,13 @@ mod tests {
     #[test]
     fn the_direct_convolutions_equal_the_gemm() {
         let mut rng = Rng::new(21);
-        // (cin, cout, d): the compact model's two direct layers, wider
-        // outputs (several channel blocks) and rows the x-blocks do not
-        // divide (o = 10 for blocks of 7, o = 14 for blocks of 6).
-        for (cin, cout, d) in [(1, 8, PATCH), (1, 16, 12), (1, 32, PATCH), (8, 16, 14), (8, 32, 16), (8, 16, 8)] {
+        // (cin, cout, d): the compact model's two direct layers, the paper
+        // layout's 8 → 8, wider outputs (several channel blocks) and rows
+        // the x-blocks do not divide (o = 10 for blocks of 7, o = 14 for
+        // blocks of 6 and of 12).
+        for (cin, cout, d) in
+            [(1, 8, PATCH), (1, 16, 12), (1, 32, PATCH), (8, 16, 14), (8, 32, 16), (8, 16, 8), (8, 8, 16), (8, 24, 14)]
+        {
             let mut conv = Conv3::zeros(cin, cout);
             conv.w = random(conv.w.len(), &mut rng);
             conv.b = random(cout, &mut rng);
