@@ -5,9 +5,9 @@
 //! (`features/geometry_K.bin`, `features/colour_K.bin`), so fragments are
 //! independent keys (a shard can compute any subset).
 //!
-//! Cost: geometry O(keypoints · ConvNet) per fragment (≈ 0.5 ms per patch
-//! with the shipped model on 2 cores: 2.7 s for 5 000 keypoints of a dense
-//! real fragment, `matchfuse bench describe`); colour O(keyframes · SIFT)
+//! Cost: geometry O(keypoints · ConvNet) per fragment (≈ 0.4 ms per patch
+//! with the shipped model on 2 cores, its construction and forward: 2.1 s
+//! for 5 000 keypoints of a dense real fragment, `matchfuse bench describe`); colour O(keyframes · SIFT)
 //! (≈ 40 ms of SIFT per 640×480 keyframe, `tools/bench_sift`, plus reading
 //! and lifting the frame).
 
