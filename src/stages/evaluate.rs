@@ -514,9 +514,9 @@ mod tests {
         assert!((e.ate_rmse_m - expect).abs() < 1e-12, "{e:?}");
     }
 
-    #[test]
-    fn ate_is_zero_up_to_a_rigid_motion_and_sees_noise() {
-        let truth: Vec<Pose> = (0..50)
+    /// `n` camera poses along a rising spiral, turning with it.
+    fn spiral(n: usize) -> Vec<Pose> {
+        (0..n)
             .map(|i| {
                 let a = i as f64 * 0.1;
                 Pose::from_parts(
@@ -524,7 +524,12 @@ mod tests {
                     UnitQuaternion::from_scaled_axis(Vector3::z() * a),
                 )
             })
-            .collect();
+            .collect()
+    }
+
+    #[test]
+    fn ate_is_zero_up_to_a_rigid_motion_and_sees_noise() {
+        let truth = spiral(50);
         let g = Pose::from_parts(
             Translation3::new(1.0, -2.0, 0.5),
             UnitQuaternion::from_scaled_axis(Vector3::new(0.1, 0.2, 0.3)),
@@ -553,15 +558,7 @@ mod tests {
         // A spiral of 60 frames in three fragments of 20 (and a last one of a
         // single frame); the second fragment is misplaced by a rigid motion,
         // the third tracked with 1 cm noise.
-        let truth: Vec<Pose> = (0..61)
-            .map(|i| {
-                let a = i as f64 * 0.1;
-                Pose::from_parts(
-                    Translation3::new(a.cos(), a.sin(), 0.1 * a),
-                    UnitQuaternion::from_scaled_axis(Vector3::z() * a),
-                )
-            })
-            .collect();
+        let truth = spiral(61);
         let fragment: Vec<usize> = (0..61).map(|i| i / 20).collect();
         let misplace = Pose::from_parts(
             Translation3::new(0.1, 0.0, -0.05),
