@@ -155,9 +155,9 @@ pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, o
 /// 0.125 runs at 1.05–1.22 ms a patch with it, 1.55 with the GEMM there).
 /// On one core of the 2-core EPYC, the compact model's 1 → 8 runs at
 /// 60 GFLOP/s (a row kernel with x in the lanes: 30) and its 8 → 16 at 94
-/// (the im2col GEMM: 60). Returns false, writing nothing, for the shapes the GEMM serves.
-/// With a parallel `par`, the output z-planes are shared out across the
-/// threads.
+/// (the im2col GEMM: 60). Returns false, writing nothing, for the shapes
+/// the GEMM serves. With a parallel `par`, the output z-planes are shared
+/// out across the threads.
 fn conv_forward_direct(conv: &Conv3, input: &[f32], d: usize, out: &mut [f32], relu: bool, par: Par) -> bool {
     let o = conv_out(d);
     let kernel: fn(&Conv3, &[f32], usize, usize, &mut [f32], bool) = match (conv.cin, conv.cout) {
@@ -220,7 +220,7 @@ fn conv_direct<const CIN: usize, const CB: usize, const XB: usize>(
                                         let v = src[(x + kx) * CIN + ci];
                                         for (aj, wj) in a.iter_mut().zip(&wv) {
                                             for l in 0..8 {
-                                                aj[l] = v.mul_add(wj[l], aj[l]);
+                                                aj[l] = fused_mul_add(v, wj[l], aj[l]);
                                             }
                                         }
                                     }
@@ -241,6 +241,18 @@ fn conv_direct<const CIN: usize, const CB: usize, const XB: usize>(
                 x0 += XB;
             }
         }
+    }
+}
+
+/// `a·b + c` in one rounding where the target has FMA (x86-64-v3, set in
+/// `.cargo/config.toml`); elsewhere a multiply and an add, since
+/// `f32::mul_add` without the instruction is a libm call per element.
+#[inline(always)]
+fn fused_mul_add(a: f32, b: f32, c: f32) -> f32 {
+    if cfg!(target_feature = "fma") {
+        a.mul_add(b, c)
+    } else {
+        a * b + c
     }
 }
 
