@@ -338,6 +338,8 @@ struct Workspace {
     values: Vec<f64>,
     l_values: Vec<f64>,
     rhs: Vec<f64>,
+    /// The pose step, solved in place from `rhs`.
+    dp: Vec<f64>,
     mem: MemBuffer,
     /// The landmarks' right-hand side after the pose step.
     wl: Vec<Vector3<f64>>,
@@ -362,6 +364,7 @@ impl Workspace {
             values: vec![0.0; st.symbolic.row_idx().len()],
             l_values: vec![0.0; st.cholesky.len_val()],
             rhs: vec![0.0; 6 * st.n_free],
+            dp: vec![0.0; 6 * st.n_free],
             mem: MemBuffer::new(req),
             wl: vec![Vector3::zeros(); nl],
             fr: Vec::new(),
@@ -448,38 +451,37 @@ impl Workspace {
         }
     }
 
-    /// The pose step: the reduced system factorised and solved; `None` when
-    /// it is not positive definite.
-    fn pose_step(&mut self, st: &Structure) -> Option<Vec<f64>> {
+    /// The pose step into `dp`: the reduced system factorised and solved;
+    /// false when it is not positive definite.
+    fn pose_step(&mut self, st: &Structure) -> bool {
         let a = SparseColMatRef::new(st.symbolic.as_ref(), &self.values);
-        let llt = st
-            .cholesky
-            .factorize_numeric_llt::<f64>(
-                &mut self.l_values,
-                a,
-                Side::Lower,
-                LltRegularization::default(),
-                Par::Seq,
-                MemStack::new(&mut self.mem),
-                Spec::default(),
-            )
-            .ok()?;
-        let mut dp = self.rhs.clone();
-        let n = dp.len();
+        let llt = st.cholesky.factorize_numeric_llt::<f64>(
+            &mut self.l_values,
+            a,
+            Side::Lower,
+            LltRegularization::default(),
+            Par::Seq,
+            MemStack::new(&mut self.mem),
+            Spec::default(),
+        );
+        let Ok(llt) = llt else { return false };
+        self.dp.copy_from_slice(&self.rhs);
+        let n = self.dp.len();
         llt.solve_in_place_with_conj(
             Conj::No,
-            MatMut::from_column_major_slice_mut(&mut dp, n, 1),
+            MatMut::from_column_major_slice_mut(&mut self.dp, n, 1),
             Par::Seq,
             MemStack::new(&mut self.mem),
         );
-        Some(dp)
+        true
     }
 
     /// The problem moved by the pose step `dp` and the landmarks' step
     /// back-substituted from it, dl = H_ll⁻¹ (−g_l − H_lp dp); with the
     /// squared step length and the squared scale of the moved unknowns
     /// (the parameter tolerance compares the two).
-    fn apply(&mut self, p: &Problem, st: &Structure, dp: &[f64], lambda: f64) -> (Problem, f64, f64) {
+    fn apply(&mut self, p: &Problem, st: &Structure, lambda: f64) -> (Problem, f64, f64) {
+        let dp = &self.dp;
         for (l, w) in self.wl.iter_mut().enumerate() {
             *w = -self.gl[l];
         }
@@ -552,7 +554,7 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
             linearised = true;
         }
         ws.reduce(p, &st, lambda);
-        let Some(dp) = ws.pose_step(&st) else {
+        if !ws.pose_step(&st) {
             lambda *= 10.0;
             if lambda > 1e12 {
                 summary.termination = Termination::NotPositiveDefinite;
@@ -560,7 +562,7 @@ pub fn solve(p: &mut Problem, params: &BaParams) -> Result<Summary, String> {
             }
             continue;
         };
-        let (trial, step2, scale2) = ws.apply(p, &st, &dp, lambda);
+        let (trial, step2, scale2) = ws.apply(p, &st, lambda);
         let new_cost = trial.cost(k, delta);
         if new_cost.is_finite() && new_cost < cost {
             let decrease = (cost - new_cost) / cost.max(1e-300);

@@ -84,7 +84,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let (key_ba, poses, ba) = ba_stage(&mut runner, &cx, &key_match, n_frag, &links_ok, &records)?;
 
     let frame_poses = frame_poses(&cx.frag_dir, &poses)?;
-    fuse_stage(&mut runner, &cx, &key_ba, &frame_poses.frames, &frame_poses.poses)?;
+    fuse_stage(&mut runner, &cx, &key_ba, &frame_poses)?;
 
     let evaluated = Evaluated { key_ingest: &key_ingest, n_frag, records: &records, ba: &ba };
     let mut metrics = evaluate_stage(&mut runner, &cx, &evaluated, &frame_poses)?;

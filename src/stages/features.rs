@@ -7,9 +7,9 @@
 //!
 //! Cost: geometry O(keypoints · ConvNet) per fragment (≈ 0.4 ms per patch
 //! with the shipped model on 2 cores, its construction and forward: 2.1 s
-//! for 5 000 keypoints of a dense real fragment, `matchfuse bench describe`); colour O(keyframes · SIFT)
-//! (≈ 40 ms of SIFT per 640×480 keyframe, `tools/bench_sift`, plus reading
-//! and lifting the frame).
+//! for 5 000 keypoints of a dense real fragment, `matchfuse bench
+//! describe`); colour O(keyframes · SIFT) (≈ 40 ms of SIFT per 640×480
+//! keyframe, `tools/bench_sift`, plus reading and lifting the frame).
 
 use super::fragments::read_bases;
 use super::runner::{bytes_key, json, stage_key, stop_check, timed, Cache, Ctx, Runner};

@@ -182,12 +182,12 @@ pub(crate) struct FramePoses {
 
 /// The fuse stage: the global TSDF of the frames at their final poses,
 /// exported into the result folder (`fuse_and_export`).
-pub(crate) fn fuse_stage(runner: &mut Runner, cx: &Ctx, key_ba: &str, frames: &[usize], poses: &[Pose]) -> Result<()> {
+pub(crate) fn fuse_stage(runner: &mut Runner, cx: &Ctx, key_ba: &str, fp: &FramePoses) -> Result<()> {
     let key = stage_key(&["fuse", key_ba, &json(&cx.p.global), &json(&cx.p.ingest)]);
     let mesh_path = cx.result_dir.join("mesh.ply");
     let section: serde_json::Value = runner
         .stage(Cache::Result.stage("fuse", &key, std::slice::from_ref(&mesh_path)), || {
-            fuse_and_export(cx.scene, cx.ds, frames, poses, cx.result_dir)
+            fuse_and_export(cx.scene, cx.ds, &fp.frames, &fp.poses, cx.result_dir)
         })?;
     runner.report.section("fuse", &section);
     Ok(())

@@ -71,21 +71,10 @@ pub enum StopAfter {
     Fuse,
 }
 
-impl StopAfter {
-    pub fn name(self) -> &'static str {
-        match self {
-            StopAfter::Ingest => "ingest",
-            StopAfter::Fragments => "fragments",
-            StopAfter::Features => "features",
-            StopAfter::Matching => "matching",
-            StopAfter::Ba => "ba",
-            StopAfter::Fuse => "fuse",
-        }
-    }
-}
-
 pub(crate) fn stop_check(stop_after: Option<StopAfter>, stage: &str) -> Result<()> {
-    if stop_after.map(StopAfter::name) == Some(stage) {
+    // The command line's spelling of the variant is the stage's name.
+    use clap::ValueEnum;
+    if stop_after.and_then(|s| s.to_possible_value()).is_some_and(|v| v.get_name() == stage) {
         return Err(Error::Usage(format!("stopped after stage `{stage}` (--stop-after)")));
     }
     Ok(())
