@@ -7,6 +7,7 @@
 
 use crate::datasets::Dataset;
 use crate::error::{Error, Result};
+use crate::geometry::{Intrinsics, Pose};
 use nalgebra::Point3;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -52,23 +53,8 @@ pub fn warp_pair(ds: &Dataset, i: usize, j: usize, tolerance_m: f64) -> Result<(
             format!("frames {} and {} need poses for a consistency check", fi.name, fj.name),
         ));
     };
-    let j_from_i = pj.inverse() * pi;
-    let k = &ds.intrinsics;
-    let w = k.width as usize;
     let mut dz = Vec::new();
-    for (idx, &d) in fi.depth_m.iter().enumerate() {
-        if d <= 0.0 {
-            continue;
-        }
-        let p = k.backproject((idx % w) as f64, (idx / w) as f64, d as f64);
-        let q = j_from_i * Point3::from(p);
-        let Some((u, v)) = k.project(&q.coords) else { continue };
-        let Some(t) = k.pixel_index(u, v) else { continue };
-        let dj = fj.depth_m[t];
-        if dj > 0.0 {
-            dz.push((q.z - dj as f64).abs() as f32);
-        }
-    }
+    warp_depth(&ds.intrinsics, &fi.depth_m, &fj.depth_m, &(pj.inverse() * pi), 1, |e| dz.push(e));
     let within = dz.iter().filter(|&&e| (e as f64) <= tolerance_m).count();
     let median = crate::util::stats::median_f32(&mut dz.clone());
     Ok((
@@ -84,6 +70,92 @@ pub fn warp_pair(ds: &Dataset, i: usize, j: usize, tolerance_m: f64) -> Result<(
         },
         dz,
     ))
+}
+
+/// Warp every `stride`-th pixel (in each direction) of depth image `di`
+/// into the camera of `dj` (`j_from_i`) and hand `|predicted − measured|`
+/// of each pixel that lands on valid depth to `out`.
+fn warp_depth(k: &Intrinsics, di: &[f32], dj: &[f32], j_from_i: &Pose, stride: usize, mut out: impl FnMut(f32)) {
+    let (w, h) = (k.width as usize, k.height as usize);
+    for v in (0..h).step_by(stride) {
+        for u in (0..w).step_by(stride) {
+            let d = di[v * w + u];
+            if d <= 0.0 {
+                continue;
+            }
+            let q = j_from_i * Point3::from(k.backproject(u as f64, v as f64, d as f64));
+            let Some((x, y)) = k.project(&q.coords) else { continue };
+            let Some(t) = k.pixel_index(x, y) else { continue };
+            if dj[t] > 0.0 {
+                out((q.z - dj[t] as f64).abs() as f32);
+            }
+        }
+    }
+}
+
+/// Depth agreement of trajectories across fragments: every pair of the
+/// sampled frames that lie in different fragments, each frame's depth warped
+/// into the other's camera; the pooled fraction of warped pixels within the
+/// tolerance. Frames tracked inside one fragment agree by construction, so
+/// only the pairs across fragments say whether the fragments were placed
+/// (and bent) consistently: this is the check of a trajectory against the
+/// depth itself, with or without the dataset's poses.
+#[derive(Debug, Clone, Serialize)]
+pub struct CrossAgreement {
+    /// Every `every`-th frame of the run takes part.
+    pub every: usize,
+    pub tolerance_m: f64,
+    /// Frame pairs from different fragments.
+    pub pairs: usize,
+    /// Per trajectory: the fraction of warped pixels within the tolerance.
+    pub fractions: Vec<f64>,
+    /// Per trajectory: how many warped pixels landed on valid depth.
+    pub compared: Vec<usize>,
+}
+
+/// [`CrossAgreement`] of each of `trajectories` (world_from_camera of
+/// `frames`, indices into `ds`; `fragment` gives each frame's fragment).
+/// Pixels are taken every 2nd in each direction. Cost O(frames² / every²
+/// · pixels / 4) per trajectory.
+pub fn cross_fragment_agreement(
+    ds: &Dataset,
+    frames: &[usize],
+    fragment: &[usize],
+    trajectories: &[&[Pose]],
+    every: usize,
+    tolerance_m: f64,
+) -> Result<CrossAgreement> {
+    let sel: Vec<usize> = (0..frames.len()).step_by(every.max(1)).collect();
+    let depths: Vec<Vec<f32>> =
+        sel.par_iter().map(|&n| ds.read_frame(frames[n]).map(|f| f.depth_m)).collect::<Result<_>>()?;
+    let mut pairs = Vec::new();
+    for a in 0..sel.len() {
+        for b in 0..sel.len() {
+            if fragment[sel[a]] != fragment[sel[b]] {
+                pairs.push((a, b));
+            }
+        }
+    }
+    let k = &ds.intrinsics;
+    let mut fractions = Vec::new();
+    let mut compared = Vec::new();
+    for poses in trajectories {
+        let (c, w) = pairs
+            .par_iter()
+            .map(|&(a, b)| {
+                let b_from_a = poses[sel[b]].inverse() * poses[sel[a]];
+                let (mut c, mut w) = (0usize, 0usize);
+                warp_depth(k, &depths[a], &depths[b], &b_from_a, 2, |e| {
+                    c += 1;
+                    w += usize::from(e as f64 <= tolerance_m);
+                });
+                (c, w)
+            })
+            .reduce(|| (0, 0), |x, y| (x.0 + y.0, x.1 + y.1));
+        fractions.push(if c == 0 { 0.0 } else { w as f64 / c as f64 });
+        compared.push(c);
+    }
+    Ok(CrossAgreement { every, tolerance_m, pairs: pairs.len(), fractions, compared })
 }
 
 /// Replace frame poses with those of `.log` files (headers `i i n`, `i` the

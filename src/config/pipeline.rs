@@ -20,6 +20,7 @@ pub struct PipelineConfig {
     pub colour: ColourConfig,
     pub matching: MatchingConfig,
     pub ba: BaConfig,
+    pub refine: RefineConfig,
     pub global: GlobalConfig,
 }
 
@@ -249,6 +250,43 @@ impl Default for BaConfig {
     }
 }
 
+/// Frame-level refinement after bundle adjustment: every frame re-aligned
+/// to the global TSDF of all frames at their adjusted poses (frame-to-model
+/// ICP with the tracking settings, starting at the adjusted pose). BA moves
+/// fragments rigidly; this lets the frames inside a fragment follow the
+/// surfaces the other fragments saw.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RefineConfig {
+    /// Rounds of fusing and re-aligning; 0 = off. Default 1 (on redkitchen-500 a second round moved frames a
+    /// median 0.14 cm and changed neither the ATE nor the depth agreement by more than 0.3 points).
+    pub rounds: usize,
+    /// ICP iterations per pyramid level, finest first; 0 leaves a level out. Default [0, 4, 4]: half and
+    /// quarter resolution (the start is within a few centimetres, and the global model's voxels are 1 cm).
+    pub iterations: Vec<usize>,
+    /// Voxel edge of the model frames are aligned to (metres). Default 0.006.
+    pub voxel_size_m: f64,
+    /// Its truncation (metres). Default 0.03.
+    pub truncation_m: f64,
+    /// A frame keeps its adjusted pose when re-alignment would move it farther (metres). Default 0.1.
+    pub max_move_m: f64,
+    /// ... or turn it more (degrees). Default 5.
+    pub max_turn_deg: f64,
+}
+
+impl Default for RefineConfig {
+    fn default() -> Self {
+        RefineConfig {
+            rounds: 1,
+            iterations: vec![0, 4, 4],
+            voxel_size_m: 0.006,
+            truncation_m: 0.03,
+            max_move_m: 0.1,
+            max_turn_deg: 5.0,
+        }
+    }
+}
+
 /// The global TSDF of every frame at its optimised pose.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -436,6 +474,26 @@ impl PipelineConfig {
             c.in_range("odometry_points", b.odometry_points, 3, 1_000_000);
             c.positive("odometry_init_weight", b.odometry_init_weight);
             c.positive("line_process_scale_m", b.line_process_scale_m);
+        });
+        c.section("refine", |c| {
+            let r = &self.refine;
+            c.in_range("rounds", r.rounds, 0, 10);
+            c.rule(
+                (1..=5).contains(&r.iterations.len()),
+                "iterations",
+                format!("{:?}", r.iterations),
+                "must list 1 to 5 pyramid levels",
+            );
+            c.rule(
+                r.iterations.iter().all(|&n| n <= 100) && r.iterations.iter().any(|&n| n > 0),
+                "iterations",
+                format!("{:?}", r.iterations),
+                "each level takes 0 to 100 iterations, and at least one level some",
+            );
+            c.positive("voxel_size_m", r.voxel_size_m);
+            c.above("truncation_m", r.truncation_m, "voxel_size_m", r.voxel_size_m);
+            c.positive("max_move_m", r.max_move_m);
+            c.positive("max_turn_deg", r.max_turn_deg);
         });
         c.section("global", |c| {
             let g = &self.global;

@@ -80,6 +80,25 @@ impl MeshDistance {
         MeshDistance { tris, cell, grid }
     }
 
+    /// Index with a bucket size from the mesh itself: three median edge
+    /// lengths, within [2, 10] cm. Any size gives the same distances; buckets
+    /// much larger than the triangles make each query test thousands of them
+    /// (a 1 cm marching-cubes mesh in 10 cm buckets spent 20 s scoring
+    /// 500 000 points), much smaller ones make large triangles fill many.
+    pub fn with_auto_cell(vertices: &[[f32; 3]], triangles: &[[u32; 3]]) -> Self {
+        let step = (triangles.len() / 10_000).max(1);
+        let mut edges: Vec<f64> = triangles
+            .iter()
+            .step_by(step)
+            .map(|t| {
+                let (a, b) = (vertices[t[0] as usize], vertices[t[1] as usize]);
+                ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt() as f64
+            })
+            .collect();
+        let cell = (3.0 * crate::util::stats::median(&mut edges)).clamp(0.02, 0.1);
+        Self::new(vertices, triangles, cell)
+    }
+
     /// Distance from `p` to the mesh, searching at most `max_m` away
     /// (returns `max_m` if nothing is closer).
     pub fn distance(&self, p: &Vector3<f64>, max_m: f64) -> f64 {
@@ -126,5 +145,35 @@ mod tests {
         assert!((md.distance(&Vector3::new(0.5, 0.5, 0.3), 1.0) - 0.3).abs() < 1e-12);
         assert!((md.distance(&Vector3::new(1.3, 0.5, 0.4), 1.0) - 0.5).abs() < 1e-12);
         assert_eq!(md.distance(&Vector3::new(5.0, 5.0, 5.0), 1.0), 1.0);
+    }
+
+    #[test]
+    fn the_bucket_size_does_not_change_distances() {
+        // A bumpy 1 m sheet of 1 cm triangles, queried above, below and off its edge.
+        let n = 100;
+        let mut v = Vec::new();
+        for y in 0..=n {
+            for x in 0..=n {
+                let (fx, fy) = (x as f32 / n as f32, y as f32 / n as f32);
+                v.push([fx, fy, 0.05 * (7.0 * fx).sin() * (5.0 * fy).cos()]);
+            }
+        }
+        let mut t = Vec::new();
+        for y in 0..n {
+            for x in 0..n {
+                let i = (y * (n + 1) + x) as u32;
+                t.push([i, i + 1, i + n as u32 + 2]);
+                t.push([i, i + n as u32 + 2, i + n as u32 + 1]);
+            }
+        }
+        let auto = MeshDistance::with_auto_cell(&v, &t);
+        assert!((auto.cell - 0.03).abs() < 0.005, "cell {}", auto.cell);
+        let coarse = MeshDistance::new(&v, &t, 0.1);
+        for k in 0..200 {
+            let f = k as f64 / 200.0;
+            let p = Vector3::new(1.4 * f - 0.2, (7.3 * f).fract(), 0.3 * (13.0 * f).sin());
+            let (a, b) = (auto.distance(&p, 0.5), coarse.distance(&p, 0.5));
+            assert!((a - b).abs() < 1e-12, "{p:?}: {a} against {b}");
+        }
     }
 }

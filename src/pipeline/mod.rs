@@ -1,5 +1,6 @@
 //! `matchfuse run`: all stages — synth (synthetic scenes) → ingest →
-//! fragments → features → matching → bundle adjustment → global TSDF →
+//! fragments → features → matching → bundle adjustment → frame refinement
+//! against the global model → global TSDF →
 //! export and evaluation — each writing its outputs atomically. A stage
 //! records a key (a hash of its config section, the keys of the stages it
 //! reads and the code version of its format) beside its outputs; a re-run
@@ -8,7 +9,7 @@
 //!
 //! Outputs in the scene's output folder: `fragments/`, `features/`, and
 //! (in `<output>/` for `run`, in `<output>/compare/<mode>/` for `compare`)
-//! `pairs.json`, `fragments_optimised.log`, `ba.json`, `mesh.ply`,
+//! `pairs.json`, `fragments_optimised.log`, `ba.json`, `frames_refined.log`, `mesh.ply`,
 //! `mesh.obj`, `preview.png`, `trajectory.log`, `trajectory.tum`,
 //! `report.json`.
 
@@ -24,6 +25,7 @@ use crate::stages::fuse::{frame_poses, fuse_stage};
 use crate::stages::ingest::{ingest_stage, synth_stage};
 use crate::stages::matching::matching_stage;
 use crate::stages::optimise::ba_stage;
+use crate::stages::refine::refine_stage;
 pub use crate::stages::runner::StopAfter;
 use crate::stages::runner::{Ctx, Runner, StageCache};
 use std::path::{Path, PathBuf};
@@ -83,8 +85,9 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let (key_match, records) = matching_stage(&mut runner, &cx, &key_geo, &key_col, n_frag)?;
     let (key_ba, poses, ba) = ba_stage(&mut runner, &cx, &key_match, n_frag, &links_ok, &records)?;
 
-    let frame_poses = frame_poses(&cx.frag_dir, &poses)?;
-    fuse_stage(&mut runner, &cx, &key_ba, &frame_poses)?;
+    let adjusted = frame_poses(&cx.frag_dir, &poses)?;
+    let (key_refine, frame_poses) = refine_stage(&mut runner, &cx, &key_ba, &adjusted)?;
+    fuse_stage(&mut runner, &cx, &key_refine, &frame_poses)?;
 
     let evaluated = Evaluated { key_ingest: &key_ingest, n_frag, records: &records, ba: &ba };
     let mut metrics = evaluate_stage(&mut runner, &cx, &evaluated, &frame_poses)?;
@@ -122,6 +125,12 @@ fn summary_line(
         metrics.seconds,
         report_path.display()
     );
+    if let Some(a) = metrics.depth_agreement {
+        line.push_str(&format!("; depth agreement across fragments {:.1}%", 100.0 * a));
+        if let Some(g) = metrics.depth_agreement_given {
+            line.push_str(&format!(" (the dataset's poses {:.1}%)", 100.0 * g));
+        }
+    }
     if !unconnected.is_empty() {
         line.push_str(&format!(
             "; fragments {unconnected:?} are linked to fragment 0 by no verified pair or odometry (placed by chaining: the trajectory error across them is not meaningful)"

@@ -191,7 +191,7 @@ pub fn mesh_error(
         return None;
     }
     let cap = 0.5;
-    let gt = MeshDistance::new(&truth.vertices, &truth.triangles, 0.1);
+    let gt = MeshDistance::with_auto_cell(&truth.vertices, &truth.triangles);
     let step = (est.vertices.len() / 200_000).max(1);
     let mut acc: Vec<f64> = est
         .vertices
@@ -203,7 +203,7 @@ pub fn mesh_error(
     let samples: Vec<Vector3<f64>> =
         sample_surface(truth, 1e-4, 300_000, 7).into_par_iter().filter(|p| seen(p)).collect();
     let recon =
-        if est.triangles.is_empty() { None } else { Some(MeshDistance::new(&est.vertices, &est.triangles, 0.1)) };
+        if est.triangles.is_empty() { None } else { Some(MeshDistance::with_auto_cell(&est.vertices, &est.triangles)) };
     let mut comp: Vec<f64> = match &recon {
         Some(r) => samples.par_iter().map(|p| r.distance(p, cap)).collect(),
         None => Vec::new(),
@@ -232,6 +232,10 @@ pub struct Metrics {
     pub registered_pairs: usize,
     pub candidate_pairs: usize,
     pub registration_recall: Option<f64>,
+    /// Depth agreement across fragments (`consistency::cross_fragment_agreement`,
+    /// every 10th frame, 2 cm) of our trajectory, and of the dataset's poses.
+    pub depth_agreement: Option<f64>,
+    pub depth_agreement_given: Option<f64>,
     pub seconds: f64,
 }
 
@@ -258,6 +262,14 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, fp: &
     metrics.ate_rmse_m = traj.as_ref().map(|t| t.ate_rmse_m);
     metrics.rpe_trans_m = traj.as_ref().map(|t| t.rpe_trans_m);
     let in_fragment = truth.as_ref().and_then(|t| in_fragment_error(frame_poses, t, &fp.fragment));
+    // Our trajectory against the depth itself, beside the dataset's poses when it has them.
+    let mut trajectories = vec![frame_poses];
+    if let Some(t) = truth.as_ref() {
+        trajectories.push(t);
+    }
+    let agreement = crate::consistency::cross_fragment_agreement(ds, frames, &fp.fragment, &trajectories, 10, 0.02)?;
+    metrics.depth_agreement = agreement.fractions.first().copied();
+    metrics.depth_agreement_given = agreement.fractions.get(1).copied();
     runner.report.section(
         "trajectory",
         serde_json::json!({
@@ -266,6 +278,11 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, fp: &
             "rpe_trans_m": metrics.rpe_trans_m,
             "detail": traj,
             "in_fragment": in_fragment,
+            "depth_agreement": {
+                "ours": metrics.depth_agreement,
+                "given": metrics.depth_agreement_given,
+                "detail": agreement,
+            },
         }),
     );
     let mesh_path = cx.result_dir.join("mesh.ply");

@@ -1,6 +1,6 @@
 //! The pipeline's stages, one module each: ingest, fragments, features,
-//! matching, optimise (line process and bundle adjustment), fuse and
-//! evaluate. Each holds its work and its stage function: the typed section
+//! matching, optimise (line process and bundle adjustment), refine
+//! (frames re-aligned to the global model), fuse and evaluate. Each holds its work and its stage function: the typed section
 //! it records, the key it is cached under and the report section it adds;
 //! `runner` does the caching, timing and `--stop-after` for all of them.
 //! `fuse_cmd` is the stand-alone `matchfuse fuse`.
@@ -13,4 +13,5 @@ pub mod fuse_cmd;
 pub mod ingest;
 pub mod matching;
 pub mod optimise;
+pub mod refine;
 pub mod runner;

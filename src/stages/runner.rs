@@ -68,6 +68,7 @@ pub enum StopAfter {
     Features,
     Matching,
     Ba,
+    Refine,
     Fuse,
 }
 

@@ -334,7 +334,12 @@ pub fn align(
     let mut pose = *init;
     let mut outcome = IcpOutcome::default();
     let mut gain = (1.0, 0.0);
+    // The outcome is the finest level's that runs.
+    let finest = iterations.iter().position(|&n| n > 0).unwrap_or(0);
     for level in (0..cur.len()).rev() {
+        if iterations[level] == 0 {
+            continue; // a level left out (refinement starts close enough for the coarse ones)
+        }
         let c = &cur[level];
         let w = c.k.width as usize;
         let t0 = std::time::Instant::now();
@@ -347,7 +352,7 @@ pub fn align(
         // The finest level uses every second pixel in each direction: a
         // quarter of the cost, and the coarser levels have done the rest.
         let stride = if level == 0 && w >= 320 { 2 } else { 1 };
-        let valid_sampled = if level == 0 {
+        let valid_sampled = if level == finest {
             (0..cv.len())
                 .filter(|&i| (i % w).is_multiple_of(stride) && (i / w).is_multiple_of(stride) && !cv[i].x.is_nan())
                 .count()
@@ -377,7 +382,7 @@ pub fn align(
             let Some(ch) = a.cholesky() else { break };
             let xi = -ch.solve(&b);
             pose = exp_se3(&xi) * pose;
-            if level == 0 {
+            if level == finest {
                 outcome = IcpOutcome { inliers: acc.n, valid: valid_sampled, rmse_m: (acc.sq / acc.n as f64).sqrt() };
             }
             if xi.norm() < 1e-7 {

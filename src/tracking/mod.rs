@@ -5,6 +5,7 @@
 
 pub mod icp;
 pub mod pyramid;
+pub mod refine;
 
 use crate::config::pipeline::TrackingConfig;
 use crate::datasets::Dataset;
@@ -180,6 +181,35 @@ impl Tracker {
         self.last_maps = Some(maps);
     }
 
+    /// A tracker over an existing model (for example the global TSDF after
+    /// bundle adjustment), with no reference view yet: `align_at` sets one.
+    pub fn over(volume: TsdfVolume, k: Intrinsics, cfg: TrackingConfig) -> Self {
+        let params = volume.params;
+        Tracker {
+            volume,
+            cfg,
+            k,
+            last_maps: None,
+            last_pose: Pose::identity(),
+            near: params.depth_min_m as f64 * 0.9,
+            far: params.depth_max_m as f64 * 1.1,
+        }
+    }
+
+    /// Align a frame to the model as seen from `pose` (the model is raycast
+    /// there and the frame starts there); neither the model nor the
+    /// tracker's reference view change, so frames can be aligned in parallel.
+    pub fn align_at(&self, depth: &[f32], color: &[u8], pose: &Pose) -> (Pose, IcpOutcome, Option<TrackFailure>) {
+        let mk = self.model_intrinsics();
+        // The frame's own depth starts each ray near the surface it saw (the
+        // pose is within centimetres): several times cheaper than marching
+        // the whole map; a ray that finds nothing there marches in full.
+        let (w, h) = (self.k.width as usize, self.k.height as usize);
+        let hint = pyramid::subsample(depth, w, h, usize::from(self.half_res_model()));
+        let maps = raycast::raycast(&self.volume, &mk, pose, self.near, self.far, Some(&hint), false);
+        self.align_to(&maps, pose, depth, color, pose)
+    }
+
     /// Start the model with the first frame at `pose`.
     pub fn start(&mut self, depth: &[f32], color: &[u8], pose: Pose) -> Result<()> {
         self.volume.integrate(depth, color, &self.k, &pose)?;
@@ -213,6 +243,20 @@ impl Tracker {
         color: &[u8],
         predicted: &Pose,
     ) -> (Pose, IcpOutcome, Option<TrackFailure>) {
+        let maps = self.last_maps.as_ref().expect("tracker started");
+        self.align_to(maps, &self.last_pose, depth, color, predicted)
+    }
+
+    /// Align a frame to `maps`, the model raycast from `view`, starting from
+    /// `predicted`; the step checks measure the move from `view`.
+    fn align_to(
+        &self,
+        maps: &raycast::RaycastMaps,
+        view: &Pose,
+        depth: &[f32],
+        color: &[u8],
+        predicted: &Pose,
+    ) -> (Pose, IcpOutcome, Option<TrackFailure>) {
         let predicted = *predicted;
         let levels = self.cfg.iterations.len();
         let inten = if color.is_empty() || self.cfg.photometric_weight == 0.0 {
@@ -228,7 +272,6 @@ impl Tracker {
             }
         }
         let t0 = std::time::Instant::now();
-        let maps = self.last_maps.as_ref().expect("tracker started");
         let cur = pyramid::build(&self.k, &filtered, inten, levels);
         let model = model_levels(maps, &self.model_intrinsics(), levels, self.half_res_model());
         if crate::util::profiling() {
@@ -242,8 +285,8 @@ impl Tracker {
             photometric_from_level: self.cfg.photometric_from_level,
             photometric_subspace_ratio: self.cfg.photometric_subspace_ratio,
         };
-        let (pose, out) = icp::align(&cur, &model, &self.last_pose, &predicted, &self.cfg.iterations, &p);
-        let step = self.last_pose.inverse() * pose;
+        let (pose, out) = icp::align(&cur, &model, view, &predicted, &self.cfg.iterations, &p);
+        let step = view.inverse() * pose;
         let frac = out.inliers as f64 / out.valid.max(1) as f64;
         let reason = if out.valid == 0 {
             Some(TrackFailure::NoValidDepth)

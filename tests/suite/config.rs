@@ -100,6 +100,17 @@ rule!(
     "fragment.overlap = 10: must be < fragment.frames (10)"
 );
 rule!(
+    refine_needs_some_iterations,
+    "overrides: {refine: {iterations: [0, 0]}}",
+    "refine.iterations = [0, 0]: each level takes 0 to 100 iterations, and at least one level some"
+);
+rule!(refine_rounds_bounded, "overrides: {refine: {rounds: 11}}", "refine.rounds = 11: must be in [0, 10]");
+rule!(
+    refine_truncation_above_voxel,
+    "overrides: {refine: {voxel_size_m: 0.01, truncation_m: 0.005}}",
+    "refine.truncation_m = 0.005: must be > refine.voxel_size_m (0.01)"
+);
+rule!(
     tsdf_voxel_positive,
     "overrides: {tsdf: {voxel_size_m: -0.01, truncation_m: 0.03}}",
     "tsdf.voxel_size_m = -0.01: must be > 0"

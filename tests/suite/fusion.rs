@@ -90,6 +90,96 @@ fn tracking_a_noisy_fragment() {
     assert!(mean < 0.01 && max < 0.02, "ATE mean {mean} max {max}");
 }
 
+/// Frame refinement after BA: the second half of a sequence bent away from
+/// the truth (a growing offset and turn, as tracking bends a fragment) and
+/// re-aligned to the model fused from every frame at its current pose, bent
+/// ones included, comes back towards the truth while the first half stays;
+/// with a tight move limit the bent frames keep their poses instead.
+#[test]
+fn refinement_unbends_frames_against_the_global_model() {
+    use matchfuse::config::pipeline::RefineConfig;
+    use matchfuse::geometry::Pose;
+    use nalgebra::{Translation3, UnitQuaternion, Vector3};
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    synthesize(&spec("seed: 43\nframes: 30\nnoise: kinect\ntrajectory: {loops: 0.05}"), &dir).unwrap();
+    let ds = Dataset::open(&dir, None, None).unwrap();
+    let frames: Vec<usize> = (0..30).collect();
+    let truth: Vec<Pose> = frames.iter().map(|&i| ds.pose(i).unwrap().unwrap()).collect();
+    let bend = |n: usize| {
+        let s = n.saturating_sub(14) as f64 / 15.0; // 0 for the first half, up to 1
+        Pose::from_parts(
+            Translation3::from(Vector3::new(0.02, -0.01, 0.015) * s),
+            UnitQuaternion::from_axis_angle(&Vector3::y_axis(), (0.8 * s).to_radians()),
+        )
+    };
+    let poses: Vec<Pose> = truth.iter().enumerate().map(|(n, t)| t * bend(n)).collect();
+    let err = |ps: &[Pose], r: std::ops::Range<usize>| {
+        r.clone().map(|n| (truth[n].inverse() * ps[n]).translation.vector.norm()).sum::<f64>() / r.len() as f64
+    };
+    let before = err(&poses, 15..30);
+    assert!(before > 0.01, "bend {before}");
+    let c = PipelineConfig::default();
+    let cfg = RefineConfig::default();
+    let p = TsdfParams { voxel_size_m: cfg.voxel_size_m, truncation_m: cfg.truncation_m, ..params(0.006, 0.03) };
+    let mut current = poses.clone();
+    for _ in 0..2 {
+        let (model, _) = fuse_frames(&ds, &frames, &current, p, None).unwrap();
+        let (next, summary) =
+            matchfuse::tracking::refine::realign(&ds, model, &frames, &current, &c.tracking, &cfg, None).unwrap();
+        assert_eq!(summary.refined, 30, "{:?}", summary.kept);
+        current = next;
+    }
+    let after = err(&current, 15..30);
+    let first_half = err(&current, 0..15);
+    let ate = |ps: &[Pose]| matchfuse::stages::evaluate::trajectory_error(ps, &truth).unwrap().ate_rmse_m;
+    let (ate_before, ate_after) = (ate(&poses), ate(&current));
+    assert!(after < 0.3 * before, "bent half: {before} m before, {after} m after");
+    // The bent frames blur the model the first half is aligned to as well,
+    // so it gives way by millimetres; up to a rigid motion the whole improves.
+    assert!(first_half < 0.005, "first half moved off the truth: {first_half} m");
+    assert!(ate_after < 0.2 * ate_before, "ATE {ate_before} m before, {ate_after} m after");
+    // A 2 mm limit: the most bent frames would move farther and keep their poses.
+    let tight = RefineConfig { max_move_m: 0.002, ..cfg };
+    let (model, _) = fuse_frames(&ds, &frames, &poses, p, None).unwrap();
+    let (next, summary) =
+        matchfuse::tracking::refine::realign(&ds, model, &frames, &poses, &c.tracking, &tight, None).unwrap();
+    let kept: Vec<usize> = summary.kept.iter().map(|k| k.frame).collect();
+    assert!((25..30).all(|n| kept.contains(&n)), "refused: {:?}", summary.kept);
+    assert!(summary.kept.iter().all(|k| k.reason.contains("jump")), "{:?}", summary.kept);
+    assert!(kept.iter().all(|&n| next[n] == poses[n]), "a refused frame keeps its pose");
+    assert_eq!(summary.refined + kept.len(), 30);
+}
+
+/// Depth agreement across fragments: high for the true poses and the same
+/// after any rigid motion of the whole trajectory, low when one fragment is
+/// misplaced by 5 cm along its cameras' view (a move along the surfaces the
+/// depth hardly sees); pairs inside one fragment are left out.
+#[test]
+fn depth_agreement_across_fragments_sees_a_misplaced_fragment() {
+    use matchfuse::consistency::cross_fragment_agreement;
+    use matchfuse::geometry::Pose;
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    synthesize(&spec("seed: 44\nframes: 20\nnoise: kinect\ntrajectory: {loops: 0.03}"), &dir).unwrap();
+    let ds = Dataset::open(&dir, None, None).unwrap();
+    let frames: Vec<usize> = (0..20).collect();
+    let fragment: Vec<usize> = (0..20).map(|n| n / 10).collect();
+    let truth: Vec<Pose> = frames.iter().map(|&i| ds.pose(i).unwrap().unwrap()).collect();
+    let moved: Vec<Pose> = truth.iter().map(|t| Pose::rotation(nalgebra::Vector3::new(0.1, 0.3, -0.2)) * t).collect();
+    let misplaced: Vec<Pose> = truth
+        .iter()
+        .enumerate()
+        .map(|(n, t)| if n < 10 { *t } else { t * Pose::translation(0.0, 0.0, 0.05) })
+        .collect();
+    let a = cross_fragment_agreement(&ds, &frames, &fragment, &[&truth, &moved, &misplaced], 2, 0.02).unwrap();
+    assert_eq!(a.pairs, 2 * 5 * 5, "ordered pairs of sampled frames from different fragments");
+    let [t, m, x] = [a.fractions[0], a.fractions[1], a.fractions[2]];
+    assert!(t > 0.9, "true poses {t}");
+    assert!((t - m).abs() < 1e-3, "a rigid motion of everything changed it: {t} against {m}");
+    assert!(x < 0.6 * t, "a fragment 5 cm off: {x} against {t}");
+}
+
 /// TUM fr1/xyz case_1 against motion capture: relative pose error < 1 cm, < 1°.
 #[test]
 fn tracking_real_tum_pair() {

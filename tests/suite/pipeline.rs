@@ -92,7 +92,7 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
     let out = a.path().join("out");
     let r = report(&out);
     let stages: Vec<&str> = r["stages"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
-    for s in ["ingest", "fragments", "features", "matching", "ba", "fuse", "evaluate"] {
+    for s in ["ingest", "fragments", "features", "matching", "ba", "refine", "fuse", "evaluate"] {
         assert!(stages.contains(&s), "stage {s} in {stages:?}");
     }
     let ate = r["trajectory"]["ate_rmse_m"].as_f64().unwrap();
@@ -101,6 +101,14 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
     let acc = r["mesh"]["accuracy_median_m"].as_f64().unwrap();
     assert!(acc < 0.01, "mesh accuracy {acc}");
     assert!(r["mesh"]["completeness"].as_f64().unwrap() > 0.5);
+    // Every frame re-aligned to the global model, none refused on this clean scene.
+    let round = &r["refine"]["rounds"][0];
+    assert_eq!(round["refined"], round["frames"], "{}", r["refine"]);
+    assert!(round["moved_max_m"].as_f64().unwrap() < 0.02, "{}", r["refine"]);
+    // Depth agreement across fragments, ours beside the synthetic truth's.
+    let agree = &r["trajectory"]["depth_agreement"];
+    let (ours, given) = (agree["ours"].as_f64().unwrap(), agree["given"].as_f64().unwrap());
+    assert!(given > 0.5 && ours > given - 0.05, "{agree}");
     // Pairwise recall is the registration's own (a wrong pair counts against it even when BA
     // rejects it); what must hold is that no wrong pair survives into the map.
     let recall = r["registration"]["recall"].as_f64().unwrap();
@@ -137,7 +145,7 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
     // A re-run skips every stage.
     let o2 = matchfuse(&["run", "s.yaml"], a.path());
     assert_eq!(o2.code, 0, "{}", o2.stderr);
-    for s in ["fragments", "features", "matching", "ba", "fuse"] {
+    for s in ["fragments", "features", "matching", "ba", "refine", "fuse"] {
         assert!(o2.stderr.contains(&format!("{s}: up to date, skipped")), "{s}: {}", o2.stderr);
     }
     let reference = outputs(&out);
@@ -177,7 +185,8 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
         ("colour features", Some("features-geometry.key"), 30),
         ("matching", Some("features-colour.key"), 30),
         ("ba", Some("matching.key"), 5),
-        ("fuse", Some("ba.key"), 30),
+        ("refine", Some("ba.key"), 30),
+        ("fuse", Some("refine.key"), 30),
         ("evaluate", Some("fuse.key"), 5),
     ];
     let mut killed = Vec::new();

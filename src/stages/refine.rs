@@ -1,0 +1,85 @@
+//! The refine stage: each round fuses every frame at its current pose into
+//! the global TSDF and re-aligns every frame to it
+//! ([`crate::tracking::refine`]). Writes `frames_refined.log` (the frames'
+//! `world_from_camera`, headers `frame frame frames`) into the result folder;
+//! with `refine.rounds: 0` the frames keep their bundle-adjusted poses.
+
+use super::fuse::{fuse_selected, FramePoses};
+use super::runner::{bytes_key, json, stage_key, Cache, Ctx, Runner};
+use crate::error::{Error, Result};
+use crate::io::trajectory::{log_to_trajectory, read_log, write_log, LogEntry};
+use crate::tracking::refine::{realign, RoundSummary};
+use crate::util::atomic::write_file;
+use serde::{Deserialize, Serialize};
+
+/// The stage's report section.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RefineSection {
+    pub rounds: Vec<RoundSummary>,
+}
+
+/// Returns a key of the refined poses (the stage's key and the bytes of
+/// `frames_refined.log`) and the frames at those poses.
+pub(crate) fn refine_stage(
+    runner: &mut Runner,
+    cx: &Ctx,
+    key_ba: &str,
+    fp: &FramePoses,
+) -> Result<(String, FramePoses)> {
+    let key = stage_key(&[
+        "refine",
+        key_ba,
+        &json(&cx.p.refine),
+        &json(&cx.p.tracking),
+        &json(&cx.p.global),
+        &json(&cx.p.tsdf),
+        &json(&cx.p.ingest),
+    ]);
+    let path = cx.result_dir.join("frames_refined.log");
+    let section: RefineSection = runner.stage(Cache::Result.stage("refine", &key, std::slice::from_ref(&path)), || {
+        let mut poses = fp.poses.clone();
+        let mut rounds = Vec::new();
+        for r in 0..cx.p.refine.rounds {
+            let res = (cx.p.refine.voxel_size_m, cx.p.refine.truncation_m);
+            let (model, _, _) =
+                fuse_selected(cx.scene, cx.ds, &fp.frames, &poses, res, &format!("refine {}: fuse", r + 1))?;
+            let pb = crate::util::progress_bar(fp.frames.len() as u64, &format!("refine {}: align", r + 1));
+            let (next, summary) =
+                realign(cx.ds, model, &fp.frames, &poses, &cx.p.tracking, &cx.p.refine, Some(&pb))?;
+            pb.finish_and_clear();
+            eprintln!(
+                "refine round {}: {} of {} frames re-aligned, moved median {:.2} cm (95 % {:.2}, max {:.2}); {} kept their pose; {:.1} s",
+                r + 1,
+                summary.refined,
+                summary.frames,
+                100.0 * summary.moved_median_m,
+                100.0 * summary.moved_p95_m,
+                100.0 * summary.moved_max_m,
+                summary.kept.len(),
+                summary.seconds
+            );
+            poses = next;
+            rounds.push(summary);
+        }
+        let n = cx.ds.len();
+        let entries: Vec<LogEntry> = fp
+            .frames
+            .iter()
+            .zip(&poses)
+            .map(|(&i, p)| LogEntry { i, j: i, n, matrix: p.to_homogeneous() })
+            .collect();
+        write_file(&path, |w| write_log(w, &entries).map_err(|e| Error::io(&path, e)))?;
+        Ok(RefineSection { rounds })
+    })?;
+    runner.report.section("refine", &section);
+    // The poses handed on are the ones on disk, for a fresh run and a resumed one alike.
+    let log = read_log(&path)?;
+    let poses = log_to_trajectory(&log, &path)?;
+    if log.len() != fp.frames.len() || log.iter().zip(&fp.frames).any(|(e, &f)| e.i != f) {
+        return Err(Error::input(&path, format!("expected the poses of the run's {} frames", fp.frames.len())));
+    }
+    // Later stages key on the poses themselves.
+    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
+    let key_out = stage_key(&[&key, &bytes_key(&bytes)]);
+    Ok((key_out, FramePoses { poses, ..fp.clone() }))
+}
