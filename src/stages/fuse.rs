@@ -202,24 +202,23 @@ pub(crate) fn fuse_global(
     label: &str,
 ) -> Result<(crate::tsdf::TsdfVolume, FuseStats, usize)> {
     let g = &scene.pipeline.global;
-    fuse_selected(scene, ds, frames, poses, (g.voxel_size_m, g.truncation_m), label)
+    fuse_selected(scene, ds, frames, poses, (g.voxel_size_m, g.truncation_m, g.frame_step), label)
 }
 
-/// [`fuse_global`] at another voxel size and truncation (metres).
+/// [`fuse_global`] at another voxel size and truncation (metres) and frame step.
 pub(crate) fn fuse_selected(
     scene: &Scene,
     ds: &Dataset,
     frames: &[usize],
     poses: &[Pose],
-    (voxel_size_m, truncation_m): (f64, f64),
+    (voxel_size_m, truncation_m, frame_step): (f64, f64, usize),
     label: &str,
 ) -> Result<(crate::tsdf::TsdfVolume, FuseStats, usize)> {
-    let g = &scene.pipeline.global;
     let mut tsdf_cfg = scene.pipeline.tsdf.clone();
     tsdf_cfg.voxel_size_m = voxel_size_m;
     tsdf_cfg.truncation_m = truncation_m;
     let params = crate::tsdf::TsdfParams::from_config(&tsdf_cfg, &scene.pipeline.ingest);
-    let sel: Vec<usize> = (0..frames.len()).step_by(g.frame_step).collect();
+    let sel: Vec<usize> = (0..frames.len()).step_by(frame_step).collect();
     let f_sel: Vec<usize> = sel.iter().map(|&i| frames[i]).collect();
     let p_sel: Vec<Pose> = sel.iter().map(|&i| poses[i]).collect();
     let pb = crate::util::progress_bar(f_sel.len() as u64, label);

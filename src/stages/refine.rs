@@ -40,7 +40,9 @@ pub(crate) fn refine_stage(
         let mut poses = fp.poses.clone();
         let mut rounds = Vec::new();
         for r in 0..cx.p.refine.rounds {
-            let res = (cx.p.refine.voxel_size_m, cx.p.refine.truncation_m);
+            let rc = &cx.p.refine;
+            // The frames of the global model (`global.frame_step`) at the refinement's resolution.
+            let res = (rc.voxel_size_m, rc.truncation_m, cx.p.global.frame_step);
             let (model, _, _) =
                 fuse_selected(cx.scene, cx.ds, &fp.frames, &poses, res, &format!("refine {}: fuse", r + 1))?;
             let pb = crate::util::progress_bar(fp.frames.len() as u64, &format!("refine {}: align", r + 1));

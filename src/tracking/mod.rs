@@ -201,12 +201,12 @@ impl Tracker {
     /// tracker's reference view change, so frames can be aligned in parallel.
     pub fn align_at(&self, depth: &[f32], color: &[u8], pose: &Pose) -> (Pose, IcpOutcome, Option<TrackFailure>) {
         let mk = self.model_intrinsics();
-        // The frame's own depth starts each ray near the surface it saw (the
-        // pose is within centimetres): several times cheaper than marching
-        // the whole map; a ray that finds nothing there marches in full.
+        // Rays only around the surface the frame itself saw (the pose is
+        // within centimetres): marching the whole map for pixels without
+        // depth was half the cost of refining 500 Kinect frames.
         let (w, h) = (self.k.width as usize, self.k.height as usize);
-        let hint = pyramid::subsample(depth, w, h, usize::from(self.half_res_model()));
-        let maps = raycast::raycast(&self.volume, &mk, pose, self.near, self.far, Some(&hint), false);
+        let near_depth = pyramid::subsample(depth, w, h, usize::from(self.half_res_model()));
+        let maps = raycast::raycast_near_depth(&self.volume, &mk, pose, self.near, self.far, &near_depth);
         self.align_to(&maps, pose, depth, color, pose)
     }
 

@@ -184,7 +184,6 @@ fn cast(
 /// hinted surface, which makes tracking raycasts several times cheaper.
 /// `through_back` looks through back faces (cut-away previews of rooms seen
 /// from outside).
-#[allow(clippy::too_many_arguments)]
 pub fn raycast(
     vol: &TsdfVolume,
     k: &Intrinsics,
@@ -193,6 +192,36 @@ pub fn raycast(
     far: f64,
     hint: Option<&[f32]>,
     through_back: bool,
+) -> RaycastMaps {
+    raycast_rays(vol, k, world_from_camera, near, far, hint, through_back, true)
+}
+
+/// [`raycast`] only around the surface of `depth` (a depth image at `k`,
+/// e.g. the measured frame the model is raycast for): pixels without depth,
+/// and pixels whose model surface is not within two truncations of it, stay
+/// empty instead of marching the whole volume. For projective ICP of that
+/// frame those pixels find no correspondence anyway.
+pub fn raycast_near_depth(
+    vol: &TsdfVolume,
+    k: &Intrinsics,
+    world_from_camera: &Pose,
+    near: f64,
+    far: f64,
+    depth: &[f32],
+) -> RaycastMaps {
+    raycast_rays(vol, k, world_from_camera, near, far, Some(depth), false, false)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn raycast_rays(
+    vol: &TsdfVolume,
+    k: &Intrinsics,
+    world_from_camera: &Pose,
+    near: f64,
+    far: f64,
+    hint: Option<&[f32]>,
+    through_back: bool,
+    march_unhinted: bool,
 ) -> RaycastMaps {
     let (w, h) = (k.width as usize, k.height as usize);
     let vs = vol.params.voxel_size_m;
@@ -227,7 +256,7 @@ pub fn raycast(
                         through_back,
                     );
                 }
-                if found.is_none() {
+                if found.is_none() && march_unhinted {
                     // Clip the march to the allocated volume's bounding box.
                     if let Some((t0, t1)) = bbox.and_then(|b| clip_to_box(&o, &dir, &b, near * len, far * len)) {
                         found = cast(&mut s, &o, &dir, t0, t1, vs, trunc, through_back);
