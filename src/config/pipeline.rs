@@ -478,12 +478,7 @@ impl PipelineConfig {
         c.section("refine", |c| {
             let r = &self.refine;
             c.in_range("rounds", r.rounds, 0, 10);
-            c.rule(
-                (1..=5).contains(&r.iterations.len()),
-                "iterations",
-                format!("{:?}", r.iterations),
-                "must list 1 to 5 pyramid levels",
-            );
+            pyramid_levels(c, &r.iterations);
             c.rule(
                 r.iterations.iter().all(|&n| n <= 100) && r.iterations.iter().any(|&n| n > 0),
                 "iterations",
@@ -503,12 +498,7 @@ impl PipelineConfig {
         });
         c.section("tracking", |c| {
             let t = &self.tracking;
-            c.rule(
-                (1..=5).contains(&t.iterations.len()),
-                "iterations",
-                format!("{:?}", t.iterations),
-                "must list 1 to 5 pyramid levels",
-            );
+            pyramid_levels(c, &t.iterations);
             c.rule(
                 t.iterations.iter().all(|&n| (1..=100).contains(&n)),
                 "iterations",
@@ -544,4 +534,14 @@ impl PipelineConfig {
             );
         });
     }
+}
+
+/// `iterations` lists one count per pyramid level: 1 to 5 levels.
+fn pyramid_levels(c: &mut Checker, iterations: &[usize]) {
+    c.rule(
+        (1..=5).contains(&iterations.len()),
+        "iterations",
+        format!("{iterations:?}"),
+        "must list 1 to 5 pyramid levels",
+    );
 }
