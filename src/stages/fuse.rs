@@ -227,6 +227,14 @@ pub(crate) fn fuse_selected(
     Ok((vol, stats, f_sel.len()))
 }
 
+/// Write frames' `world_from_camera` poses as a `.log` trajectory (block
+/// headers `frame frame frames`, `frames` the dataset's frame count).
+pub(crate) fn write_frame_log(path: &Path, frames: &[usize], poses: &[Pose], n: usize) -> Result<()> {
+    let entries: Vec<LogEntry> =
+        frames.iter().zip(poses).map(|(&i, p)| LogEntry { i, j: i, n, matrix: p.to_homogeneous() }).collect();
+    write_file(path, |w| write_log(w, &entries).map_err(|e| Error::io(path, e)))
+}
+
 /// Integrate every frame with its final pose into one TSDF; write the mesh
 /// (binary PLY with colours, and OBJ), a PNG preview, and the trajectory
 /// as `.log` and TUM text.
@@ -246,10 +254,7 @@ pub(crate) fn fuse_and_export(
     write_mesh_file(&dir.join("mesh.obj"), &mesh)?;
     let up = up_from_poses(poses);
     write_preview(&dir.join("preview.png"), &vol, &mesh, up)?;
-    let entries: Vec<LogEntry> =
-        frames.iter().zip(poses).map(|(&i, p)| LogEntry { i, j: i, n: ds.len(), matrix: p.to_homogeneous() }).collect();
-    let lp = dir.join("trajectory.log");
-    write_file(&lp, |w| write_log(w, &entries).map_err(|e| Error::io(&lp, e)))?;
+    write_frame_log(&dir.join("trajectory.log"), frames, poses, ds.len())?;
     let stamped: Vec<Stamped> = frames
         .iter()
         .zip(poses)

@@ -4,12 +4,12 @@
 //! `world_from_camera`, headers `frame frame frames`) into the result folder;
 //! with `refine.rounds: 0` the frames keep their bundle-adjusted poses.
 
-use super::fuse::{fuse_selected, FramePoses};
+use super::fuse::{fuse_selected, write_frame_log, FramePoses};
 use super::runner::{bytes_key, json, stage_key, Cache, Ctx, Runner};
 use crate::error::{Error, Result};
-use crate::io::trajectory::{log_to_trajectory, read_log, write_log, LogEntry};
+use crate::io::text::read_text;
+use crate::io::trajectory::{log_to_trajectory, parse_log};
 use crate::tracking::refine::{realign, RoundSummary};
-use crate::util::atomic::write_file;
 use serde::{Deserialize, Serialize};
 
 /// The stage's report section.
@@ -37,17 +37,17 @@ pub(crate) fn refine_stage(
     ]);
     let path = cx.result_dir.join("frames_refined.log");
     let section: RefineSection = runner.stage(Cache::Result.stage("refine", &key, std::slice::from_ref(&path)), || {
+        let rc = &cx.p.refine;
+        // The frames of the global model (`global.frame_step`) at the refinement's resolution.
+        let res = (rc.voxel_size_m, rc.truncation_m, cx.p.global.frame_step);
         let mut poses = fp.poses.clone();
         let mut rounds = Vec::new();
-        for r in 0..cx.p.refine.rounds {
-            let rc = &cx.p.refine;
-            // The frames of the global model (`global.frame_step`) at the refinement's resolution.
-            let res = (rc.voxel_size_m, rc.truncation_m, cx.p.global.frame_step);
+        for r in 0..rc.rounds {
             let (model, _, _) =
                 fuse_selected(cx.scene, cx.ds, &fp.frames, &poses, res, &format!("refine {}: fuse", r + 1))?;
             let pb = crate::util::progress_bar(fp.frames.len() as u64, &format!("refine {}: align", r + 1));
             let (next, summary) =
-                realign(cx.ds, model, &fp.frames, &poses, &cx.p.tracking, &cx.p.refine, Some(&pb))?;
+                realign(cx.ds, model, &fp.frames, &poses, &cx.p.tracking, rc, Some(&pb))?;
             pb.finish_and_clear();
             eprintln!(
                 "refine round {}: {} of {} frames re-aligned, moved median {:.2} cm (95 % {:.2}, max {:.2}); {} kept their pose; {:.1} s",
@@ -63,25 +63,18 @@ pub(crate) fn refine_stage(
             poses = next;
             rounds.push(summary);
         }
-        let n = cx.ds.len();
-        let entries: Vec<LogEntry> = fp
-            .frames
-            .iter()
-            .zip(&poses)
-            .map(|(&i, p)| LogEntry { i, j: i, n, matrix: p.to_homogeneous() })
-            .collect();
-        write_file(&path, |w| write_log(w, &entries).map_err(|e| Error::io(&path, e)))?;
+        write_frame_log(&path, &fp.frames, &poses, cx.ds.len())?;
         Ok(RefineSection { rounds })
     })?;
     runner.report.section("refine", &section);
     // The poses handed on are the ones on disk, for a fresh run and a resumed one alike.
-    let log = read_log(&path)?;
+    // Read once: the poses, and the key later stages take from their text.
+    let text = read_text(&path)?;
+    let log = parse_log(&text, &path)?;
     let poses = log_to_trajectory(&log, &path)?;
     if log.len() != fp.frames.len() || log.iter().zip(&fp.frames).any(|(e, &f)| e.i != f) {
         return Err(Error::input(&path, format!("expected the poses of the run's {} frames", fp.frames.len())));
     }
-    // Later stages key on the poses themselves.
-    let bytes = std::fs::read(&path).map_err(|e| Error::io(&path, e))?;
-    let key_out = stage_key(&[&key, &bytes_key(&bytes)]);
+    let key_out = stage_key(&[&key, &bytes_key(text.as_bytes())]);
     Ok((key_out, FramePoses { poses, ..fp.clone() }))
 }

@@ -151,16 +151,9 @@ pub struct Tracker {
 }
 
 impl Tracker {
+    /// A tracker over an empty model.
     pub fn new(k: Intrinsics, params: TsdfParams, cfg: TrackingConfig) -> Self {
-        Tracker {
-            volume: TsdfVolume::new(params),
-            cfg,
-            k,
-            last_maps: None,
-            last_pose: Pose::identity(),
-            near: params.depth_min_m as f64 * 0.9,
-            far: params.depth_max_m as f64 * 1.1,
-        }
+        Self::over(TsdfVolume::new(params), k, cfg)
     }
 
     /// Raycast the model at half resolution: a quarter of the rays, and the
