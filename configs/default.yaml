@@ -4,6 +4,7 @@
 ingest:
   depth_min_m: 0.3        # closer depth is invalid
   depth_max_m: 6.0        # farther depth is invalid (3DMatch drops > 6 m)
+  colour_registration: auto  # auto: estimate from depth and colour edges whether colour is registered to depth, resample it when not | off
 fragment:
   frames: 50              # frames per fragment (3DMatch: 50)
   overlap: 0              # frames shared by consecutive fragments

@@ -4,7 +4,7 @@
 //! Layers, lowest first; nothing imports upward (outside tests):
 //! `error → util → report → geometry → io → datasets → config → synth →
 //! tsdf → tracking → stages::{runner, ingest, fragments, fuse, fuse_cmd} →
-//! descriptor/nn → registration → sift → consistency → ba →
+//! descriptor/nn → registration → sift → consistency, tum_benchmark → ba →
 //! stages::{features, matching, optimise, evaluate} → pipeline →
 //! bench/fuzz → cli → (bin)`. Every pipeline stage lives in `stages`; the
 //! first ones sit below the descriptor because training mines fragments
@@ -30,6 +30,7 @@ pub mod stages;
 pub mod synth;
 pub mod tracking;
 pub mod tsdf;
+pub mod tum_benchmark;
 pub mod util;
 
 pub use error::{Error, Result};

@@ -9,10 +9,3 @@ source:
   dataset:
     path: ../../../shared/data/redkitchen-500
 output: ../../out/redkitchen-500
-# 7-Scenes colour is not a reliable photometric constraint for ICP: with the
-# intensity term (the synthetic rooms' default) our in-fragment tracking bent
-# the fragments by up to 18 cm RMS and three wrong loop closures followed;
-# without it, every true non-adjacent pair registered and none was wrong
-# (README, end-to-end section).
-overrides:
-  tracking: {photometric_weight: 0.0}

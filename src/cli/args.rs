@@ -31,6 +31,8 @@ pub enum Command {
     Info(InfoArgs),
     /// Check poses: warp depth into a frame GAP steps later, count agreement within a tolerance
     CheckPoses(CheckPosesArgs),
+    /// Score a TUM-format trajectory against a reference the TUM RGB-D benchmark's way (timestamp association, rigid alignment, ATE and RPE)
+    Ate(AteArgs),
     /// Fuse a sequence into one TSDF mesh (+ PNG preview) with given or tracked poses
     Fuse(FuseArgs),
     /// Read a PLY mesh or point cloud and print its counts and bounds as JSON
@@ -109,6 +111,23 @@ pub struct InfoArgs {
     /// Frames sampled for the depth statistics
     #[arg(allow_negative_numbers = true, long, default_value_t = 16)]
     pub samples: usize,
+    /// Print one JSON object
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args)]
+pub struct AteArgs {
+    /// Estimated trajectory: `timestamp tx ty tz qx qy qz qw` lines (a run's trajectory.tum)
+    pub estimate: PathBuf,
+    /// Reference trajectory in the same format (a TUM sequence's groundtruth.txt)
+    pub reference: PathBuf,
+    /// Seconds added to the estimate's timestamps before association
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    pub offset: f64,
+    /// Largest timestamp difference of an associated pair (seconds; TUM's 0.02)
+    #[arg(long, default_value_t = crate::tum_benchmark::MAX_DT_S)]
+    pub max_difference: f64,
     /// Print one JSON object
     #[arg(long)]
     pub json: bool,

@@ -165,6 +165,10 @@ pub fn info(args: InfoArgs) -> anyhow::Result<()> {
         return Err(Error::Usage("--samples 0: expected at least 1 frame to sample".into()).into());
     }
     let stats = crate::stages::ingest::sample_depth_stats(&ds, samples)?;
+    let colour = crate::stages::ingest::estimate_colour_registration(
+        &ds,
+        crate::config::pipeline::ColourRegistrationMode::Auto,
+    )?;
     let k = ds.intrinsics;
     if json {
         #[derive(serde::Serialize)]
@@ -176,6 +180,8 @@ pub fn info(args: InfoArgs) -> anyhow::Result<()> {
             depth_median_m: f64,
             depth_max_m: f64,
             depth_sampled_frames: usize,
+            /// What `ingest.colour_registration: auto` would find (absent without colour).
+            colour_registration: Option<crate::datasets::colour_align::ColourRegistration>,
         }
         let v = InfoReport {
             dataset: ds.summary(),
@@ -184,6 +190,7 @@ pub fn info(args: InfoArgs) -> anyhow::Result<()> {
             depth_median_m: stats.median_m,
             depth_max_m: stats.max_m,
             depth_sampled_frames: samples.min(ds.len()),
+            colour_registration: colour,
         };
         println!("{}", serde_json::to_string(&v)?);
     } else {
@@ -205,7 +212,76 @@ pub fn info(args: InfoArgs) -> anyhow::Result<()> {
             samples.min(ds.len())
         );
         let missing = ds.missing_poses();
-        println!("  poses       {}", if missing.is_empty() { "yes".to_string() } else { format!("no: {missing}") });
+        let with_pose = ds.frames.iter().filter(|f| f.pose != crate::datasets::PoseRef::None).count();
+        let poses = if missing.is_empty() {
+            "yes".to_string()
+        } else if with_pose >= 3 {
+            format!("partly: {missing}; a run scores its trajectory on the {with_pose} that have one")
+        } else {
+            format!("no: {missing}")
+        };
+        println!("  poses       {poses}");
+        if let Some(c) = &colour {
+            println!("  colour      {}", c.verdict);
+        }
+    }
+    Ok(())
+}
+
+/// `matchfuse ate`: the TUM benchmark's ATE and RPE of one trajectory file against another.
+pub fn ate(args: AteArgs) -> anyhow::Result<()> {
+    let AteArgs { estimate, reference, offset, max_difference, json } = args;
+    if !(max_difference >= 0.0 && max_difference.is_finite()) || !offset.is_finite() {
+        return Err(Error::Usage(format!(
+            "--max-difference {max_difference} --offset {offset}: expected finite seconds, the difference not negative"
+        ))
+        .into());
+    }
+    let read = |p: &std::path::Path| -> crate::Result<Vec<crate::io::trajectory::Stamped>> {
+        let text = crate::io::text::read_text(p)?;
+        let t = crate::io::trajectory::parse_tum(&text, p, true)?;
+        if t.is_empty() {
+            return Err(Error::input(p, "no poses: expected `timestamp tx ty tz qx qy qz qw` lines"));
+        }
+        Ok(t)
+    };
+    let (est, gt) = (read(&estimate)?, read(&reference)?);
+    let r = crate::tum_benchmark::evaluate(&est, &gt, offset, max_difference).ok_or_else(|| {
+        Error::input(
+            &estimate,
+            format!(
+                "fewer than 3 of its {} poses lie within {max_difference} s of a pose of {} ({} poses{}): nothing to score",
+                est.len(),
+                reference.display(),
+                gt.len(),
+                if offset != 0.0 { format!(", offset {offset} s") } else { String::new() }
+            ),
+        )
+    })?;
+    if json {
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
+    let a = &r.ate_m;
+    println!(
+        "compared_pose_pairs {} of {} estimated ({} without a reference pose within {} s)",
+        r.matched, r.estimated, r.estimated_unmatched, r.max_dt_s
+    );
+    println!("absolute_translational_error.rmse {:.6} m", a.rmse);
+    println!("absolute_translational_error.mean {:.6} m", a.mean);
+    println!("absolute_translational_error.median {:.6} m", a.median);
+    println!("absolute_translational_error.std {:.6} m", a.std);
+    println!("absolute_translational_error.min {:.6} m", a.min);
+    println!("absolute_translational_error.max {:.6} m", a.max);
+    match (&r.rpe_trans_m, &r.rpe_rot_deg) {
+        (Some(t), Some(rot)) => {
+            println!("relative_pose_error ({} pairs, {} s apart)", r.rpe_pairs, r.rpe_delta_s);
+            println!("translational_error.rmse {:.6} m", t.rmse);
+            println!("translational_error.median {:.6} m", t.median);
+            println!("rotational_error.rmse {:.6} deg", rot.rmse);
+            println!("rotational_error.median {:.6} deg", rot.median);
+        }
+        _ => println!("relative_pose_error: the matched poses span less than {} s", r.rpe_delta_s),
     }
     Ok(())
 }

@@ -21,6 +21,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(a) => commands::synth(a),
         Command::Info(a) => commands::info(a),
         Command::CheckPoses(a) => commands::check_poses(a),
+        Command::Ate(a) => commands::ate(a),
         Command::Fuse(a) => commands::fuse(a),
         Command::PlyInfo(a) => commands::ply_info(a),
         Command::Register(a) => commands::register(a),

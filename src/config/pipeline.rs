@@ -363,11 +363,21 @@ pub struct IngestConfig {
     pub depth_min_m: f64,
     /// Depth above this is treated as invalid (metres; 3DMatch drops > 6 m). Default 6.0.
     pub depth_max_m: f64,
+    /// `auto`: estimate from the frames whether colour is registered to depth and resample it onto the depth pixels when it is not (7-Scenes' raw Kinect colour); `off`: take colour as registered. Default `auto`.
+    pub colour_registration: ColourRegistrationMode,
+}
+
+/// `ingest.colour_registration`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ColourRegistrationMode {
+    Auto,
+    Off,
 }
 
 impl Default for IngestConfig {
     fn default() -> Self {
-        IngestConfig { depth_min_m: 0.3, depth_max_m: 6.0 }
+        IngestConfig { depth_min_m: 0.3, depth_max_m: 6.0, colour_registration: ColourRegistrationMode::Auto }
     }
 }
 

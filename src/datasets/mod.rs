@@ -8,6 +8,7 @@
 //! TUM frame-pair layout of `tum-fr1-pairs`.
 
 pub mod apc;
+pub mod colour_align;
 pub mod redwood;
 pub mod sun3d;
 pub mod threedmatch;
@@ -143,6 +144,10 @@ pub struct Dataset {
     /// Frame pairs that belong together when the layout defines them
     /// (TUM pairs); otherwise pairs are formed within sequences.
     pub natural_pairs: Option<Vec<(usize, usize)>>,
+    /// Where each depth pixel's colour is in the colour image, when colour is
+    /// not registered to depth (estimated by `colour_align`); `read_frame`
+    /// resamples colour onto the depth pixels with it.
+    pub colour_mapping: Option<colour_align::ColourMapping>,
 }
 
 impl Dataset {
@@ -254,7 +259,13 @@ impl Dataset {
                         e.depth.display()
                     )));
                 }
-                rgb
+                match &self.colour_mapping {
+                    Some(m) => {
+                        let k = &self.intrinsics;
+                        m.register(&rgb, &depth_m, w as usize, h as usize, k.cx, k.cy, COLOUR_FALLBACK_DEPTH_M)
+                    }
+                    None => rgb,
+                }
             }
             None => Vec::new(),
         };
@@ -308,6 +319,11 @@ impl Dataset {
         out
     }
 }
+
+/// The parallax depth of pixels without depth when colour is resampled onto
+/// depth (indoor scenes' typical range; such pixels take part in nothing
+/// geometric, their colour only fills SIFT's image between valid ones).
+const COLOUR_FALLBACK_DEPTH_M: f64 = 2.0;
 
 /// Read a 4×4 camera-to-world pose text file.
 pub fn read_pose_file(path: &Path) -> Result<Pose> {

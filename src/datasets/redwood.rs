@@ -121,5 +121,6 @@ pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {
         frames,
         sequences: vec![".".into()],
         natural_pairs: None,
+        colour_mapping: None,
     })
 }

@@ -78,6 +78,7 @@ pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {
         frames,
         sequences: vec![".".into()],
         natural_pairs: None,
+        colour_mapping: None,
     })
 }
 

@@ -82,5 +82,6 @@ pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {
         frames,
         sequences: names,
         natural_pairs: None,
+        colour_mapping: None,
     })
 }

@@ -73,5 +73,6 @@ pub fn index(dir: &Path, intrinsics: Option<Intrinsics>) -> Result<Dataset> {
         frames,
         sequences,
         natural_pairs: Some(pairs),
+        colour_mapping: None,
     })
 }

@@ -68,7 +68,8 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         eprintln!("removed {swept} temporary file(s) an interrupted run left in {}", scene.output.display());
     }
     synth_stage(&mut runner, scene)?;
-    let ds = crate::stages::ingest::open_dataset(scene)?;
+    let mut ds = crate::stages::ingest::open_dataset(scene)?;
+    crate::stages::ingest::colour_stage(&mut runner, scene, &mut ds)?;
     runner.report.source = serde_json::to_value(ds.summary()).expect("json");
     let cx = Ctx {
         scene,

@@ -258,7 +258,15 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, fp: &
         ..Default::default()
     };
     let truth = given_poses(ds, frames)?;
-    let traj = truth.as_ref().and_then(|t| trajectory_error(frame_poses, t));
+    // Every frame with a pose scores the trajectory; a dataset whose ground
+    // truth misses some frames (motion capture associated by timestamp)
+    // scores the frames that have one and counts the others.
+    let (scored, without_truth) = match &truth {
+        Some(t) => (Some((frame_poses.to_vec(), t.clone())), 0),
+        None => partial_truth(ds, frames, frame_poses)?,
+    };
+    let traj = scored.as_ref().and_then(|(e, t)| trajectory_error(e, t));
+    let tum = tum_protocol(ds, frames, frame_poses)?;
     metrics.ate_rmse_m = traj.as_ref().map(|t| t.ate_rmse_m);
     metrics.rpe_trans_m = traj.as_ref().map(|t| t.rpe_trans_m);
     let in_fragment = truth.as_ref().and_then(|t| in_fragment_error(frame_poses, t, &fp.fragment));
@@ -277,6 +285,8 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, fp: &
             "ate_rmse_m": metrics.ate_rmse_m,
             "rpe_trans_m": metrics.rpe_trans_m,
             "detail": traj,
+            "frames_without_ground_truth": without_truth,
+            "tum_benchmark": tum,
             "in_fragment": in_fragment,
             "depth_agreement": {
                 "ours": metrics.depth_agreement,
@@ -349,6 +359,37 @@ pub(crate) fn reference_mesh(
             Ok(serde_json::json!({ "path": ref_path.display().to_string() }))
         })?;
     read_mesh_file(&ref_path)
+}
+
+/// When only some of `frames` have a pose: our poses and the dataset's of
+/// those that do (at least three), and how many do not.
+fn partial_truth(ds: &Dataset, frames: &[usize], est: &[Pose]) -> Result<(Option<(Vec<Pose>, Vec<Pose>)>, usize)> {
+    let (mut e, mut t) = (Vec::new(), Vec::new());
+    for (k, &i) in frames.iter().enumerate() {
+        if let Some(p) = ds.pose(i)? {
+            e.push(est[k]);
+            t.push(p);
+        }
+    }
+    let missing = frames.len() - t.len();
+    Ok((if t.len() >= 3 { Some((e, t)) } else { None }, missing))
+}
+
+/// A TUM sequence's trajectory scored the TUM benchmark's way against the
+/// whole of its `groundtruth.txt` (timestamp association within 20 ms, ATE,
+/// RPE over 1 s), as published tables report it.
+fn tum_protocol(ds: &Dataset, frames: &[usize], est: &[Pose]) -> Result<Option<crate::tum_benchmark::TumEvaluation>> {
+    let gt_path = ds.root.join("groundtruth.txt");
+    if ds.layout != crate::datasets::Layout::Tum || !gt_path.is_file() {
+        return Ok(None);
+    }
+    let reference = crate::io::trajectory::parse_tum(&crate::io::text::read_text(&gt_path)?, &gt_path, true)?;
+    let stamped: Vec<crate::io::trajectory::Stamped> = frames
+        .iter()
+        .zip(est)
+        .filter_map(|(&i, p)| ds.frames[i].timestamp.map(|t| crate::io::trajectory::Stamped { timestamp: t, pose: *p }))
+        .collect();
+    Ok(crate::tum_benchmark::evaluate(&stamped, &reference, 0.0, crate::tum_benchmark::MAX_DT_S))
 }
 
 /// The dataset's poses of `frames` (read without decoding the images), or

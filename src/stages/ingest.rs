@@ -4,6 +4,7 @@
 
 use super::runner::{json, stage_key, Cache, Ctx, Runner};
 use crate::config::{Scene, Source};
+use crate::datasets::colour_align::{self, ColourRegistration, EdgeFrame};
 use crate::datasets::Dataset;
 use crate::error::Result;
 use rayon::prelude::*;
@@ -235,10 +236,64 @@ pub(crate) struct IngestSection {
     pub(crate) ingest: IngestSummary,
 }
 
+/// Frames sampled to estimate the colour registration.
+const COLOUR_SAMPLE_FRAMES: usize = 16;
+
+/// Estimate whether the dataset's colour is registered to its depth
+/// (`ingest.colour_registration: auto`) from evenly spaced frames; `None`
+/// when colour is taken as registered without looking (`off`, no colour).
+pub fn estimate_colour_registration(
+    ds: &Dataset,
+    mode: crate::config::pipeline::ColourRegistrationMode,
+) -> Result<Option<ColourRegistration>> {
+    use crate::config::pipeline::ColourRegistrationMode;
+    if mode == ColourRegistrationMode::Off || ds.frames.iter().all(|f| f.color.is_none()) {
+        return Ok(None);
+    }
+    let with_colour: Vec<usize> = (0..ds.len()).filter(|&i| ds.frames[i].color.is_some()).collect();
+    let n = with_colour.len();
+    let picks: Vec<usize> = if n <= COLOUR_SAMPLE_FRAMES {
+        with_colour
+    } else {
+        (0..COLOUR_SAMPLE_FRAMES).map(|k| with_colour[k * (n - 1) / (COLOUR_SAMPLE_FRAMES - 1)]).collect()
+    };
+    let mut raw = ds.clone();
+    raw.colour_mapping = None;
+    let (w, h) = (ds.intrinsics.width as usize, ds.intrinsics.height as usize);
+    let frames = picks
+        .par_iter()
+        .map(|&i| raw.read_frame(i).map(|f| EdgeFrame::new(&f.depth_m, &f.color, w, h)))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(Some(colour_align::estimate(&frames, ds.intrinsics.cx, ds.intrinsics.cy)))
+}
+
+/// The colour-registration step of ingest: estimated once (cached with the
+/// dataset's identity), recorded in the report, and installed in `ds` so
+/// every later `read_frame` returns colour on the depth pixels.
+pub(crate) fn colour_stage(runner: &mut Runner, scene: &Scene, ds: &mut Dataset) -> Result<()> {
+    let mode = scene.pipeline.ingest.colour_registration;
+    let key = stage_key(&["colour", &data_id(ds), &json(&mode)]);
+    let reg: Option<ColourRegistration> =
+        runner.stage(Cache::Scene.stage("colour", &key, &[]), || estimate_colour_registration(ds, mode))?;
+    if let Some(r) = &reg {
+        if r.applied {
+            eprintln!("colour: {}", r.verdict);
+            ds.colour_mapping = Some(r.mapping);
+        }
+        runner.report.section("colour_registration", r);
+    }
+    Ok(())
+}
+
+/// What identifies the frames a run reads (and how their colour is read).
+fn data_id(ds: &Dataset) -> String {
+    format!("{}|{}|{}|{:?}", ds.root.display(), ds.len(), ds.layout.name(), ds.intrinsics.as_array())
+}
+
 /// Returns the stage key.
 pub(crate) fn ingest_stage(runner: &mut Runner, cx: &Ctx) -> Result<String> {
     let ds = cx.ds;
-    let data_id = format!("{}|{}|{}|{:?}", ds.root.display(), ds.len(), ds.layout.name(), ds.intrinsics.as_array());
+    let data_id = format!("{}|{}", data_id(ds), json(&ds.colour_mapping));
     let key = stage_key(&["ingest", &data_id, &json(&cx.p.ingest)]);
     let s: IngestSection = runner.stage(Cache::Scene.stage("ingest", &key, &[]), || {
         let ing = run(cx.scene, ds)?;

@@ -287,3 +287,88 @@ fn ba_solves_a_problem_file_writes_tum_poses_and_names_bad_lines() {
     assert_eq!(o.code, 2, "{}", o.stderr);
     assert!(o.stderr.contains("bad.txt") && o.stderr.contains("line"), "{}", o.stderr);
 }
+
+/// A TUM-layout copy of a synthetic sequence: depth in 1/5000 m, colour,
+/// `rgb.txt`/`depth.txt` at 30 Hz, and a `groundtruth.txt` with 3 ms of
+/// timestamp offset that misses `gap` (motion capture losing the markers).
+fn tum_copy(seq: &Path, out: &Path, gap: std::ops::Range<usize>) -> usize {
+    use matchfuse::io::images::{encode_png_u16, read_depth_raw};
+    std::fs::create_dir_all(out.join("rgb")).unwrap();
+    std::fs::create_dir_all(out.join("depth")).unwrap();
+    let (mut rgb, mut depth, mut gt) =
+        (String::from("# rgb\n"), String::from("# depth\n"), String::from("# timestamp tx ty tz qx qy qz qw\n"));
+    let mut k = 0;
+    loop {
+        let stem = seq.join(format!("seq-01/frame-{k:06}"));
+        let dpath = std::path::PathBuf::from(format!("{}.depth.png", stem.display()));
+        if !dpath.exists() {
+            break;
+        }
+        let t = 1000.0 + k as f64 / 30.0;
+        let (w, h, mm) = read_depth_raw(&dpath).unwrap();
+        let tum: Vec<u16> = mm.iter().map(|&d| d.saturating_mul(5)).collect();
+        std::fs::write(out.join(format!("depth/{t:.6}.png")), encode_png_u16(w, h, &tum).unwrap()).unwrap();
+        std::fs::copy(format!("{}.color.png", stem.display()), out.join(format!("rgb/{t:.6}.png"))).unwrap();
+        rgb.push_str(&format!("{t:.6} rgb/{t:.6}.png\n"));
+        depth.push_str(&format!("{t:.6} depth/{t:.6}.png\n"));
+        if !gap.contains(&k) {
+            let m = matchfuse::io::text::read_matrix4(Path::new(&format!("{}.pose.txt", stem.display()))).unwrap();
+            let p = matchfuse::geometry::pose_from_matrix(&m).unwrap();
+            let (tr, q) = (p.translation.vector, p.rotation.quaternion());
+            gt.push_str(&format!("{:.6} {} {} {} {} {} {} {}\n", t + 0.003, tr.x, tr.y, tr.z, q.i, q.j, q.k, q.w));
+        }
+        k += 1;
+    }
+    std::fs::write(out.join("rgb.txt"), rgb).unwrap();
+    std::fs::write(out.join("depth.txt"), depth).unwrap();
+    std::fs::write(out.join("groundtruth.txt"), gt).unwrap();
+    k
+}
+
+#[test]
+fn a_tum_sequence_is_scored_against_motion_capture_with_frames_missing() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    std::fs::write(
+        d.join("gen.yaml"),
+        "source:\n  synthetic:\n    seed: 7\n    frames: 40\n    noise: kinect\n    camera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\n    trajectory: {loops: 0.08}\noutput: gen\n",
+    )
+    .unwrap();
+    let o = matchfuse(&["synth", "gen.yaml", "--out", "seq"], d);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let n = tum_copy(&d.join("seq"), &d.join("tum"), 12..17);
+    assert_eq!(n, 40);
+    // `info` says the poses are partial and that runs score the rest.
+    let o = matchfuse(&["info", "tum"], d);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    assert!(o.stdout.contains("partly: 5 of 40 frames have no pose"), "{}", o.stdout);
+    std::fs::write(
+        d.join("s.yaml"),
+        "source:\n  dataset:\n    path: tum\nintrinsics: {fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\noutput: out\noverrides:\n  fragment: {frames: 20}\n  features: {keypoints: 1500}\n",
+    )
+    .unwrap();
+    let o = matchfuse(&["run", "s.yaml"], d);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let r = report(&d.join("out"));
+    let t = &r["trajectory"];
+    assert_eq!(t["frames_without_ground_truth"].as_u64(), Some(5), "{t}");
+    assert_eq!(t["detail"]["frames"].as_u64(), Some(35), "{t}");
+    let ate = t["ate_rmse_m"].as_f64().expect("an ATE from the frames with ground truth");
+    assert!(ate < 0.02, "ATE {ate}");
+    // The benchmark's own protocol against groundtruth.txt: 35 matched within
+    // 20 ms, the 5 left out counted, the same trajectory's ATE.
+    let tum = &t["tum_benchmark"];
+    assert_eq!(tum["matched"].as_u64(), Some(35), "{tum}");
+    assert_eq!(tum["estimated_unmatched"].as_u64(), Some(5), "{tum}");
+    assert!((tum["ate_m"]["rmse"].as_f64().unwrap() - ate).abs() < 0.002, "{tum}");
+    // `matchfuse ate` on the run's trajectory.tum gives the same figure.
+    let o = matchfuse(&["ate", "out/trajectory.tum", "tum/groundtruth.txt", "--json"], d);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let cli: serde_json::Value = serde_json::from_str(&o.stdout).unwrap();
+    assert_eq!(cli["matched"].as_u64(), Some(35), "{cli}");
+    assert!((cli["ate_m"]["rmse"].as_f64().unwrap() - tum["ate_m"]["rmse"].as_f64().unwrap()).abs() < 1e-6);
+    // Shifted by a second, nothing associates: a clear error, exit 2.
+    let o = matchfuse(&["ate", "out/trajectory.tum", "tum/groundtruth.txt", "--offset", "100"], d);
+    assert_eq!(o.code, 2, "{}", o.stderr);
+    assert!(o.stderr.contains("out/trajectory.tum") && o.stderr.contains("nothing to score"), "{}", o.stderr);
+}
