@@ -63,6 +63,7 @@ ba:                       # bundle adjustment of fragment poses and landmarks
   odometry_init_weight: 2  # an odometry link in the global initialisation; a pair edge weighs inliers/50 (at most 4)
   line_process: true      # pose graph with a line process before BA: pairs no cycle supports are switched off
   line_process_scale_m: 0.05  # floor of the scale (the larger of this and 3x the pairs' median residual)
+  depth_check: true       # verified pairs whose raw depth frames contradict them (free space) stay out of the pose graph
 refine:                   # every frame re-aligned to the global model after BA
   rounds: 1               # 0 = off
   iterations: [0, 4, 4]   # ICP per pyramid level, finest first; 0 leaves a level out

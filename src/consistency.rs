@@ -266,3 +266,130 @@ pub fn check(ds: &Dataset, gap: usize, every: usize, tolerance_m: f64) -> Result
         fraction: if c == 0 { 0.0 } else { w as f64 / c as f64 },
     })
 }
+
+/// How two sets of depth frames agree under a relative pose, counted the
+/// way free space decides it: a pixel of one frame warped into the other
+/// either lands on the measured surface (within the tolerance: it agrees),
+/// in front of it (it claims space the other frame saw through: a
+/// contradiction) or behind it (occluded there: it says nothing).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct FreeSpaceAgreement {
+    pub agree: usize,
+    pub contradict: usize,
+}
+
+impl FreeSpaceAgreement {
+    /// agree / (agree + contradict); None when nothing was compared.
+    pub fn share(&self) -> Option<f64> {
+        let n = self.agree + self.contradict;
+        (n > 0).then(|| self.agree as f64 / n as f64)
+    }
+}
+
+/// Depth frames of one fragment: depth maps and their fragment_from_camera poses.
+pub struct FrameSet {
+    pub depths: Vec<Vec<f32>>,
+    pub poses: Vec<Pose>,
+}
+
+/// [`FreeSpaceAgreement`] of every frame of `b` warped into every frame of
+/// `a`, and of `a` into `b`, when the fragments are placed `a_from_b`
+/// apart. Every `stride`-th pixel in each direction; cost O(|a|·|b| ·
+/// pixels / stride²).
+pub fn fragment_pair_agreement(
+    k: &Intrinsics,
+    a: &FrameSet,
+    b: &FrameSet,
+    a_from_b: &Pose,
+    stride: usize,
+    tolerance_m: f64,
+) -> FreeSpaceAgreement {
+    let mut jobs = Vec::new();
+    for i in 0..a.depths.len() {
+        for j in 0..b.depths.len() {
+            jobs.push((i, j));
+        }
+    }
+    jobs.par_iter()
+        .map(|&(i, j)| {
+            // frame j of b into frame i of a, and back.
+            let i_from_j = a.poses[i].inverse() * a_from_b * b.poses[j];
+            let mut acc = FreeSpaceAgreement::default();
+            for (src, dst, t) in [(&b.depths[j], &a.depths[i], i_from_j), (&a.depths[i], &b.depths[j], i_from_j.inverse())] {
+                warp_depth_signed(k, src, dst, &t, stride, |dz| {
+                    if dz.abs() <= tolerance_m {
+                        acc.agree += 1;
+                    } else if dz < 0.0 {
+                        acc.contradict += 1;
+                    }
+                });
+            }
+            acc
+        })
+        .reduce(FreeSpaceAgreement::default, |x, y| FreeSpaceAgreement {
+            agree: x.agree + y.agree,
+            contradict: x.contradict + y.contradict,
+        })
+}
+
+/// Like [`warp_depth`], handing on `predicted − measured` (negative: the
+/// warped point lies in front of the surface the target frame measured).
+fn warp_depth_signed(k: &Intrinsics, di: &[f32], dj: &[f32], j_from_i: &Pose, stride: usize, mut out: impl FnMut(f64)) {
+    let (w, h) = (k.width as usize, k.height as usize);
+    for v in (0..h).step_by(stride) {
+        for u in (0..w).step_by(stride) {
+            let d = di[v * w + u];
+            if d <= 0.0 {
+                continue;
+            }
+            let q = j_from_i * Point3::from(k.backproject(u as f64, v as f64, d as f64));
+            let Some((x, y)) = k.project(&q.coords) else { continue };
+            let Some(t) = k.pixel_index(x, y) else { continue };
+            if dj[t] > 0.0 {
+                out(q.z - dj[t] as f64);
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    /// A wall at 2.5 m with a box 1 m in front of it, seen from `x` metres along the wall.
+    fn view(k: &Intrinsics, x: f64) -> Vec<f32> {
+        let (w, h) = (k.width as usize, k.height as usize);
+        let mut d = vec![0f32; w * h];
+        for v in 0..h {
+            for u in 0..w {
+                let (a, b) = ((u as f64 - k.cx) / k.fx, (v as f64 - k.cy) / k.fy);
+                // The box: |X| < 0.3, |Y| < 0.3 at z = 1.5 (world X = camera X + x).
+                let on_box = (a * 1.5 + x).abs() < 0.3 && (b * 1.5).abs() < 0.3;
+                d[v * w + u] = if on_box { 1.5 } else { 2.5 };
+            }
+        }
+        d
+    }
+
+    #[test]
+    fn free_space_agreement_prefers_the_true_relative_pose() {
+        let k = Intrinsics::PRIMESENSE;
+        let at = |x: f64| Pose::from_parts(Translation3::new(x, 0.0, 0.0), UnitQuaternion::identity());
+        // Fragment a: frames at x = 0, 0.1; fragment b (its own origin at x = 0.3): frames at 0.3, 0.4.
+        let a = FrameSet { depths: vec![view(&k, 0.0), view(&k, 0.1)], poses: vec![at(0.0), at(0.1)] };
+        let b = FrameSet { depths: vec![view(&k, 0.3), view(&k, 0.4)], poses: vec![at(0.0), at(0.1)] };
+        let truth = fragment_pair_agreement(&k, &a, &b, &at(0.3), 4, 0.02);
+        assert!(truth.share().unwrap() > 0.97, "{truth:?}");
+        // 10 cm towards the wall: b's surfaces stand in space a saw through.
+        let closer = Pose::from_parts(Translation3::new(0.3, 0.0, 0.1), UnitQuaternion::identity());
+        let wrong = fragment_pair_agreement(&k, &a, &b, &closer, 4, 0.02);
+        assert!(wrong.share().unwrap() < 0.1 && wrong.contradict > 1000, "{wrong:?}");
+        // 15 cm along the wall: the wall still agrees (sliding along a plane
+        // is seen only at the relief), the box's sides contradict.
+        let slid = fragment_pair_agreement(&k, &a, &b, &at(0.45), 4, 0.02);
+        assert!(slid.contradict > 2000 && truth.contradict == 0, "{slid:?} vs {truth:?}");
+        assert!(slid.share().unwrap() < truth.share().unwrap() - 0.03, "{slid:?} vs {truth:?}");
+        assert_eq!(FreeSpaceAgreement::default().share(), None);
+    }
+}

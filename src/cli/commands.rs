@@ -231,7 +231,7 @@ pub fn info(args: InfoArgs) -> anyhow::Result<()> {
 /// `matchfuse ate`: the TUM benchmark's ATE and RPE of one trajectory file against another.
 pub fn ate(args: AteArgs) -> anyhow::Result<()> {
     let AteArgs { estimate, reference, offset, max_difference, json } = args;
-    if !(max_difference >= 0.0 && max_difference.is_finite()) || !offset.is_finite() {
+    if !(max_difference >= 0.0 && max_difference.is_finite() && offset.is_finite()) {
         return Err(Error::Usage(format!(
             "--max-difference {max_difference} --offset {offset}: expected finite seconds, the difference not negative"
         ))

@@ -229,6 +229,9 @@ pub struct BaConfig {
     /// threshold 1/4, at least; the scale used is three times the pair edges' median residual, between this
     /// and five times this. Default 0.05.
     pub line_process_scale_m: f64,
+    /// Before the pose graph, warp the raw depth frames of each verified pair into each other and leave out
+    /// the pairs the depth contradicts (`stages::depth_check`). Default true.
+    pub depth_check: bool,
 }
 
 impl Default for BaConfig {
@@ -246,6 +249,7 @@ impl Default for BaConfig {
             odometry_init_weight: 2.0,
             line_process: true,
             line_process_scale_m: 0.05,
+            depth_check: true,
         }
     }
 }

@@ -66,10 +66,11 @@ impl ColourMapping {
             .fold(0.0, f64::max)
     }
 
-    /// Resample `rgb` (the colour camera's image, `w`×`h`) onto the depth
+    /// Resample `rgb` (the colour camera's image, the size of `k`'s) onto the depth
     /// pixels. Pixels without depth take the parallax of `fallback_z_m`;
     /// pixels that map outside the colour image take the nearest border pixel.
-    pub fn register(&self, rgb: &[u8], depth_m: &[f32], w: usize, h: usize, cx: f64, cy: f64, fallback_z_m: f64) -> Vec<u8> {
+    pub fn register(&self, rgb: &[u8], depth_m: &[f32], k: &crate::geometry::Intrinsics, fallback_z_m: f64) -> Vec<u8> {
+        let (w, h, cx, cy) = (k.width as usize, k.height as usize, k.cx, k.cy);
         let mut out = vec![0u8; rgb.len()];
         out.par_chunks_mut(3 * w).enumerate().for_each(|(v, row)| {
             for u in 0..w {
@@ -519,7 +520,8 @@ mod tests {
         let truth = ColourMapping { scale: 0.9, dx_px: -5.0, dy_px: 0.0, baseline_px_m: 10.0 };
         let (d, c) = scene(&truth, 5);
         let before = EdgeFrame::new(&d, &c, 640, 480);
-        let reg = truth.register(&c, &d, 640, 480, 320.0, 240.0, 2.0);
+        let k = crate::geometry::Intrinsics { width: 640, height: 480, fx: 585.0, fy: 585.0, cx: 320.0, cy: 240.0 };
+        let reg = truth.register(&c, &d, &k, 2.0);
         let after = EdgeFrame::new(&d, &reg, 640, 480);
         let id = ColourMapping::IDENTITY;
         assert!(

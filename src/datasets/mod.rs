@@ -260,10 +260,7 @@ impl Dataset {
                     )));
                 }
                 match &self.colour_mapping {
-                    Some(m) => {
-                        let k = &self.intrinsics;
-                        m.register(&rgb, &depth_m, w as usize, h as usize, k.cx, k.cy, COLOUR_FALLBACK_DEPTH_M)
-                    }
+                    Some(m) => m.register(&rgb, &depth_m, &self.intrinsics.with_size(w, h), COLOUR_FALLBACK_DEPTH_M),
                     None => rgb,
                 }
             }

@@ -87,7 +87,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let (key_ba, poses, ba) = ba_stage(&mut runner, &cx, &key_match, n_frag, &links_ok, &records)?;
 
     let adjusted = frame_poses(&cx.frag_dir, &poses)?;
-    let (key_refine, frame_poses) = refine_stage(&mut runner, &cx, &key_ba, &adjusted)?;
+    let (key_refine, frame_poses, bent) = refine_stage(&mut runner, &cx, &key_ba, &adjusted)?;
     fuse_stage(&mut runner, &cx, &key_refine, &frame_poses)?;
 
     let evaluated = Evaluated { key_ingest: &key_ingest, n_frag, records: &records, ba: &ba };
@@ -97,8 +97,24 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     std::fs::create_dir_all(&result_dir).map_err(|e| Error::io(&result_dir, e))?;
     let report_path = result_dir.join("report.json");
     runner.report.write(&report_path)?;
-    let line = summary_line(scene, n_frag, frame_poses.frames.len(), &metrics, &report_path, &ba.unconnected);
+    // Bent by the refine stage's measure or by the depth check's.
+    let mut bent = bent;
+    bent.extend(&ba.depth_check_fragments.bent);
+    bent.sort_unstable();
+    bent.dedup();
+    let doubts = Doubts { unconnected: &ba.unconnected, bent: &bent, contradicted: &ba.depth_contradicted };
+    let line = summary_line(scene, n_frag, frame_poses.frames.len(), &metrics, &report_path, &doubts);
     Ok(RunSummary { report: runner.report, line, metrics })
+}
+
+/// What the run found doubtful in its own result, for the summary line.
+struct Doubts<'a> {
+    /// Fragments linked to fragment 0 by nothing.
+    unconnected: &'a [usize],
+    /// Fragments judged bent (by the depth check or the refine stage).
+    bent: &'a [usize],
+    /// Verified pairs the depth check left out.
+    contradicted: &'a [[usize; 2]],
 }
 
 /// The run's one-line summary.
@@ -108,8 +124,9 @@ fn summary_line(
     frames: usize,
     metrics: &Metrics,
     report_path: &Path,
-    unconnected: &[usize],
+    doubts: &Doubts,
 ) -> String {
+    let unconnected = doubts.unconnected;
     let fmt_cm = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{:.2} cm", 100.0 * x));
     let mut line = format!(
         "{} [{}]: {} frames, {} fragments, {}/{} pairs registered; ATE {}, RPE {}, mesh accuracy (median) {}, completeness {}; {:.1} s; {}",
@@ -135,6 +152,16 @@ fn summary_line(
     if !unconnected.is_empty() {
         line.push_str(&format!(
             "; fragments {unconnected:?} are linked to fragment 0 by no verified pair or odometry (placed by chaining: the trajectory error across them is not meaningful)"
+        ));
+    }
+    if !doubts.contradicted.is_empty() {
+        let list: Vec<String> = doubts.contradicted.iter().map(|[a, b]| format!("({a}, {b})")).collect();
+        line.push_str(&format!("; pairs contradicted by the depth, left out: {}", list.join(" ")));
+    }
+    if !doubts.bent.is_empty() {
+        line.push_str(&format!(
+            "; fragments {:?} bent by their own tracking (report.json ba.depth_check_fragments, refine.fragments)",
+            doubts.bent
         ));
     }
     if let (Some(a), Some(m)) = (metrics.ate_rmse_m, metrics.mesh_accuracy_median_m) {

@@ -324,7 +324,7 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, fp: &
             "detail": mesh_err,
         }),
     );
-    let recall = registration_recall(ds, &cx.frag_dir, e.n_frag, e.records, &e.ba.rejected(), &e.ba.switched_off())?;
+    let recall = registration_recall(ds, &cx.frag_dir, e.n_frag, e.records, e.ba)?;
     metrics.registration_recall = recall.as_ref().map(|r| r.recall);
     runner.report.section(
         "registration",
@@ -361,9 +361,12 @@ pub(crate) fn reference_mesh(
     read_mesh_file(&ref_path)
 }
 
+/// Our poses and the dataset's of the same frames.
+type ScoredPoses = (Vec<Pose>, Vec<Pose>);
+
 /// When only some of `frames` have a pose: our poses and the dataset's of
 /// those that do (at least three), and how many do not.
-fn partial_truth(ds: &Dataset, frames: &[usize], est: &[Pose]) -> Result<(Option<(Vec<Pose>, Vec<Pose>)>, usize)> {
+fn partial_truth(ds: &Dataset, frames: &[usize], est: &[Pose]) -> Result<(Option<ScoredPoses>, usize)> {
     let (mut e, mut t) = (Vec::new(), Vec::new());
     for (k, &i) in frames.iter().enumerate() {
         if let Some(p) = ds.pose(i)? {
@@ -425,6 +428,12 @@ pub struct RecallReport {
     pub correct_switched_off: usize,
     /// Wrong pairs BA rejected.
     pub wrong_rejected_by_ba: usize,
+    /// Wrong and correct pairs the depth check left out before the pose graph.
+    pub wrong_contradicted_by_depth: usize,
+    pub correct_contradicted_by_depth: usize,
+    /// Wrong pairs whose raw depth frames agree with our relative pose at
+    /// least as well as with the dataset's (the reference is doubtful there).
+    pub wrong_but_depth_prefers_ours: Vec<[usize; 2]>,
 }
 
 /// Registration recall of the verified pairs against the true fragment poses
@@ -435,9 +444,9 @@ pub(crate) fn registration_recall(
     frag_dir: &Path,
     n: usize,
     records: &[PairRecord],
-    ba_rejected: &[[usize; 2]],
-    switched_off: &[[usize; 2]],
+    ba: &BaHandoff,
 ) -> Result<Option<RecallReport>> {
+    let (ba_rejected, switched_off, contradicted) = (&ba.rejected(), &ba.switched_off(), &ba.depth_contradicted);
     let Some(truth) = fragment_truth(ds, frag_dir, n)? else { return Ok(None) };
     let grids: Vec<(OverlapGrid, Vec<Vector3<f64>>)> = (0..n)
         .into_par_iter()
@@ -477,7 +486,21 @@ pub(crate) fn registration_recall(
             correct_switched_off += 1;
         }
     }
-    let wrong_kept_by_ba = wrong_pairs.iter().filter(|p| !ba_rejected.contains(p) && !switched_off.contains(p)).count();
+    let wrong_kept_by_ba = wrong_pairs
+        .iter()
+        .filter(|p| !ba_rejected.contains(p) && !switched_off.contains(p) && !contradicted.contains(p))
+        .count();
+    let wrong_contradicted_by_depth = wrong_pairs.iter().filter(|p| contradicted.contains(p)).count();
+    let correct_contradicted_by_depth = contradicted.iter().filter(|p| !wrong_pairs.contains(p)).count();
+    // A pair "wrong against the dataset's poses" whose raw depth agrees with
+    // our pose at least as well as with the dataset's: the reference, not
+    // the pair, is the doubtful one there.
+    let check = |p: &[usize; 2]| ba.depth_check.iter().flatten().find(|c| [c.a, c.b] == *p);
+    let wrong_but_depth_prefers_ours: Vec<[usize; 2]> = wrong_pairs
+        .iter()
+        .filter(|p| check(p).is_some_and(|c| matches!((c.ours_share, c.given_share), (Some(o), Some(g)) if o >= g)))
+        .copied()
+        .collect();
     let wrong_switched_off = wrong_pairs.iter().filter(|p| switched_off.contains(p)).count();
     let wrong_rejected_by_ba = wrong_pairs.iter().filter(|p| ba_rejected.contains(p)).count();
     Ok(Some(RecallReport {
@@ -490,6 +513,9 @@ pub(crate) fn registration_recall(
         wrong_switched_off,
         correct_switched_off,
         wrong_rejected_by_ba,
+        wrong_contradicted_by_depth,
+        correct_contradicted_by_depth,
+        wrong_but_depth_prefers_ours,
     }))
 }
 

@@ -596,6 +596,16 @@ pub(crate) struct BaHandoff {
     pub(crate) rejected: Vec<PairRef>,
     pub(crate) line_process: Option<SwitchedOff>,
     pub(crate) unconnected: Vec<usize>,
+    /// Pairs the depth check left out.
+    pub(crate) depth_contradicted: Vec<[usize; 2]>,
+    pub(crate) depth_check: Option<Vec<super::depth_check::PairDepthCheck>>,
+    pub(crate) depth_check_fragments: BentByDepth,
+}
+
+/// The fragments the depth check judged bent.
+#[derive(serde::Deserialize)]
+pub(crate) struct BentByDepth {
+    pub(crate) bent: Vec<usize>,
 }
 
 #[derive(serde::Deserialize)]
@@ -661,6 +671,21 @@ pub(crate) fn bundle_adjust(
         (0..n_frag).map(|k| load_features(cx, k)).collect::<Result<_>>()?;
     let frags: Vec<FragmentObs> =
         loaded.iter().map(|(g, c)| FragmentObs { sources: [g.as_ref(), c.as_ref()] }).collect();
+    let truth = fragment_truth(cx.ds, &cx.frag_dir, n_frag)?;
+    // The raw depth's word on each verified pair; the contradicted ones stay out.
+    let checks = if p.ba.depth_check {
+        Some(super::depth_check::check_pairs(cx.ds, &cx.frag_dir, records, bases, truth.as_deref())?)
+    } else {
+        None
+    };
+    let contradicted: Vec<[usize; 2]> =
+        checks.iter().flatten().filter(|c| c.contradicted).map(|c| [c.a, c.b]).collect();
+    let kept: Vec<PairRecord> = records.iter().filter(|r| !contradicted.contains(&[r.a, r.b])).cloned().collect();
+    let records = &kept[..];
+    if !contradicted.is_empty() {
+        let list: Vec<String> = contradicted.iter().map(|[a, b]| format!("({a}, {b})")).collect();
+        eprintln!("depth check: {} verified pair(s) contradicted by the depth frames, left out: {}", list.len(), list.join(" "));
+    }
     let (poses, rep) = optimise(&frags, records, bases, links, &p.ba).map_err(Error::Internal)?;
     // The problem itself, for tools/bench_ba.
     let problem = final_problem(&frags, records, bases, links, &p.ba, &rep).map_err(Error::Internal)?;
@@ -668,8 +693,19 @@ pub(crate) fn bundle_adjust(
     let bp = cx.result_dir.join("ba_problem.txt");
     write_file(&bp, |w| crate::ba::write_text(&problem, &params, w).map_err(|e| Error::io(&bp, e)))?;
     let mut v = serde_json::to_value(&rep).expect("json");
+    v["depth_check"] = serde_json::to_value(&checks).expect("json");
+    v["depth_contradicted"] = serde_json::to_value(&contradicted).expect("json");
+    let (per_fragment, median_share) = super::depth_check::fragment_agreement(checks.as_deref().unwrap_or(&[]));
+    let bent: Vec<usize> = per_fragment.iter().filter(|f| f.bent).map(|f| f.fragment).collect();
+    if !bent.is_empty() {
+        eprintln!(
+            "depth check: fragments {bent:?} bent (their pairs agree with the depth clearly worse than the run's median {:.0}%)",
+            100.0 * median_share.unwrap_or(0.0)
+        );
+    }
+    v["depth_check_fragments"] = serde_json::json!({ "median_share": median_share, "fragments": per_fragment, "bent": bent });
     // BA from the other start, for comparison, when the truth can say which is better.
-    if let Some(truth) = fragment_truth(cx.ds, &cx.frag_dir, n_frag)? {
+    if let Some(truth) = truth {
         let mut other = p.ba.clone();
         other.init = match p.ba.init {
             crate::config::pipeline::BaInit::Global => crate::config::pipeline::BaInit::Odometry,

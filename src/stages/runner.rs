@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Bumped when a stage's output format or algorithm changes.
-pub(crate) const VERSION: &str = "matchfuse-stages-9";
+pub(crate) const VERSION: &str = "matchfuse-stages-10";
 
 /// FNV-1a over the parts, as hex.
 pub fn stage_key(parts: &[&str]) -> String {

@@ -141,7 +141,28 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
     assert_eq!(lp["pair_edges"], r["matching"]["verified_pairs"], "{ba}");
     assert_eq!(det["correct_switched_off"].as_u64(), Some(0), "{}", r["registration"]);
     let n = |k: &str| det[k].as_u64().unwrap();
-    assert_eq!(n("wrong"), n("wrong_switched_off") + n("wrong_rejected_by_ba") + n("wrong_kept_by_ba"), "{det}");
+    assert_eq!(
+        n("wrong"),
+        n("wrong_switched_off") + n("wrong_rejected_by_ba") + n("wrong_kept_by_ba") + n("wrong_contradicted_by_depth"),
+        "{det}"
+    );
+    // Every verified pair was checked against the raw depth, ours beside the
+    // truth's relative pose; on this clean scene the depth contradicts no
+    // correct pair and agrees with each about as well as with the truth.
+    let checks = ba["depth_check"].as_array().expect("depth_check");
+    assert_eq!(checks.len() as u64, r["matching"]["verified_pairs"].as_u64().unwrap(), "{ba}");
+    assert_eq!(n("correct_contradicted_by_depth"), 0, "{det}");
+    let wrong: Vec<&serde_json::Value> = det["wrong_pairs"].as_array().unwrap().iter().collect();
+    for c in checks {
+        if wrong.iter().any(|w| w[0] == c["a"] && w[1] == c["b"]) {
+            continue;
+        }
+        let (ours, given) = (c["ours_share"].as_f64().unwrap(), c["given_share"].as_f64().unwrap());
+        assert!(ours > 0.8 && ours > given - 0.05, "{c}");
+    }
+    // Nothing on this scene bends a fragment; each fragment's bend is reported.
+    assert_eq!(r["refine"]["fragments"].as_array().unwrap().len(), 3, "{}", r["refine"]);
+    assert_eq!(r["refine"]["bent"], serde_json::json!([]), "{}", r["refine"]);
     // A re-run skips every stage.
     let o2 = matchfuse(&["run", "s.yaml"], a.path());
     assert_eq!(o2.code, 0, "{}", o2.stderr);
