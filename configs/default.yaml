@@ -23,7 +23,7 @@ tracking:                 # frame-to-model point-to-plane ICP inside fragments
   max_step_deg: 20
   photometric_weight: 1.0 # intensity term (brightness gain/offset fitted per frame); keeps ICP from sliding along plain walls (0 = off)
   photometric_from_level: 2  # coarsest level (0 = finest) with the intensity term
-  photometric_subspace_ratio: 0.0  # > 0: intensity only along directions the geometry constrains weakly (eigenvalue below this fraction of the largest)
+  photometric_subspace_ratio: 0.05  # intensity only along directions the geometry constrains weakly (eigenvalue below this fraction of the largest; 0 = every direction)
 features:                 # geometric keypoints and descriptors on each fragment
   descriptor: 3dmatch     # 3dmatch | fpfh | spin
   keypoints: 5000         # per fragment (the paper)

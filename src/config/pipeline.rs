@@ -336,10 +336,9 @@ pub struct TrackingConfig {
     pub photometric_from_level: usize,
     /// 0: the photometric term acts in every direction of the pose. Otherwise only in the directions the
     /// geometry constrains weakly: eigenvectors of the point-to-plane normal matrix whose eigenvalue is below
-    /// this fraction of the largest. Default 0. On real Kinect frames (7-Scenes redkitchen, 500 frames) 0.1
-    /// brought the odometry links closer to the given poses (8.0 → 5.9 cm RMS) but bent fragments 3 and 9
-    /// inside (14–15 cm mean) and doubled the end-to-end ATE (3.4 → 7.1 cm); at 0.01 the synthetic test-01
-    /// drifted up to 1 m.
+    /// this fraction of the largest, so real colour (auto-exposure, rolling shutter, JPEG) cannot pull the
+    /// directions the depth already fixes, while plain walls and textureless rooms keep the colour where
+    /// geometry alone slides. Default 0.05 (README, tracking).
     pub photometric_subspace_ratio: f64,
 }
 
@@ -354,7 +353,7 @@ impl Default for TrackingConfig {
             max_step_deg: 20.0,
             photometric_weight: 1.0,
             photometric_from_level: 2,
-            photometric_subspace_ratio: 0.0,
+            photometric_subspace_ratio: 0.05,
         }
     }
 }

@@ -16,12 +16,14 @@
 //! two) or below an absolute floor. Contradicted pairs are left out of the
 //! pose graph and BA.
 //!
-//! The same shares say which fragments are *bent*: at each pair's own
-//! relative pose a rigid fragment's frames agree with the other fragment's
-//! as well as the depth noise allows, whatever its placement; a fragment
-//! whose pairs agree clearly worse than the run's pairs do
-//! ([`BENT_MARGIN`] below the median share, over at least [`BENT_MIN_PAIRS`]
-//! pairs) cannot be fitted by one rigid pose: its tracking bent it.
+//! The same shares say which fragments are *bent*. A pair's best account
+//! of the depth is the better of its own pose and the odometry chain's; a
+//! rigid fragment has partners for which that best account agrees as well
+//! as the depth noise allows, a fragment its tracking bent has none, as no
+//! single rigid pose fits all of its frames. A fragment whose pairs' median
+//! best share is [`BENT_MARGIN`] below the run's median (over at least
+//! [`BENT_MIN_PAIRS`] of its pairs, leaving out the pairs the line process
+//! or BA found wrong) is judged bent.
 //!
 //! Cost: per pair, (frames per fragment)² warps of pixels / stride², twice.
 
@@ -140,16 +142,19 @@ pub fn check_pairs(
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FragmentAgreement {
     pub fragment: usize,
-    /// Checked pairs it is part of, and the median of their shares.
+    /// Checked pairs it is part of, and the median of their best shares.
     pub pairs: usize,
     pub median_share: f64,
     pub bent: bool,
 }
 
-/// Per fragment with checked pairs, its median share and whether it is
-/// judged bent (see the module doc); the run's median share of all pairs.
-pub fn fragment_agreement(checks: &[PairDepthCheck]) -> (Vec<FragmentAgreement>, Option<f64>) {
-    let mut all: Vec<f64> = checks.iter().filter_map(|c| c.ours_share).collect();
+/// Per fragment with checked pairs, the median of its pairs' best shares
+/// (their own pose's or the odometry chain's, whichever agrees more) and
+/// whether it is judged bent (see the module doc); the run's median best
+/// share. Pairs in `wrong` (switched off, rejected) take no part.
+pub fn fragment_agreement(checks: &[PairDepthCheck], wrong: &[[usize; 2]]) -> (Vec<FragmentAgreement>, Option<f64>) {
+    let best = |c: &PairDepthCheck| c.ours_share.map(|o| o.max(c.odometry_share.unwrap_or(0.0)));
+    let mut all: Vec<f64> = checks.iter().filter_map(best).collect();
     if all.is_empty() {
         return (Vec::new(), None);
     }
@@ -157,8 +162,11 @@ pub fn fragment_agreement(checks: &[PairDepthCheck]) -> (Vec<FragmentAgreement>,
     let n = checks.iter().map(|c| c.a.max(c.b) + 1).max().unwrap_or(0);
     let out = (0..n)
         .filter_map(|k| {
-            let mut s: Vec<f64> =
-                checks.iter().filter(|c| c.a == k || c.b == k).filter_map(|c| c.ours_share).collect();
+            let mut s: Vec<f64> = checks
+                .iter()
+                .filter(|c| (c.a == k || c.b == k) && !wrong.contains(&[c.a, c.b]))
+                .filter_map(best)
+                .collect();
             if s.is_empty() {
                 return None;
             }

@@ -695,7 +695,10 @@ pub(crate) fn bundle_adjust(
     let mut v = serde_json::to_value(&rep).expect("json");
     v["depth_check"] = serde_json::to_value(&checks).expect("json");
     v["depth_contradicted"] = serde_json::to_value(&contradicted).expect("json");
-    let (per_fragment, median_share) = super::depth_check::fragment_agreement(checks.as_deref().unwrap_or(&[]));
+    let mut wrong: Vec<[usize; 2]> = rep.rejected.iter().map(|e| [e.a, e.b]).collect();
+    wrong.extend(rep.line_process.iter().flat_map(|l| &l.switched_off).map(|e| [e.a, e.b]));
+    let (per_fragment, median_share) =
+        super::depth_check::fragment_agreement(checks.as_deref().unwrap_or(&[]), &wrong);
     let bent: Vec<usize> = per_fragment.iter().filter(|f| f.bent).map(|f| f.fragment).collect();
     if !bent.is_empty() {
         eprintln!(
