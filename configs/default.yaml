@@ -24,6 +24,7 @@ tracking:                 # frame-to-model point-to-plane ICP inside fragments
   photometric_weight: 1.0 # intensity term (brightness gain/offset fitted per frame); keeps ICP from sliding along plain walls (0 = off)
   photometric_from_level: 2  # coarsest level (0 = finest) with the intensity term
   photometric_subspace_ratio: 0.05  # intensity only along directions the geometry constrains weakly (eigenvalue below this fraction of the largest; 0 = every direction)
+  photometric_constrained_weight: 0.1  # with a subspace: the intensity term's weight in the directions the geometry constrains, as a share (0-1)
 features:                 # geometric keypoints and descriptors on each fragment
   descriptor: 3dmatch     # 3dmatch | fpfh | spin
   keypoints: 5000         # per fragment (the paper)

@@ -340,6 +340,11 @@ pub struct TrackingConfig {
     /// directions the depth already fixes, while plain walls and textureless rooms keep the colour where
     /// geometry alone slides. Default 0.05 (README, tracking).
     pub photometric_subspace_ratio: f64,
+    /// With `photometric_subspace_ratio` > 0: the photometric residuals' weight in the other directions, those
+    /// the geometry constrains, as a share of `photometric_weight` (0 = none there, 1 = full). Default 0.1: the
+    /// ratio of the two residuals' noise on real sensors (a few mm of depth against a few hundredths of the
+    /// intensity range), so colour refines what depth fixes without outweighing it (README, tracking).
+    pub photometric_constrained_weight: f64,
 }
 
 impl Default for TrackingConfig {
@@ -354,6 +359,7 @@ impl Default for TrackingConfig {
             photometric_weight: 1.0,
             photometric_from_level: 2,
             photometric_subspace_ratio: 0.05,
+            photometric_constrained_weight: 0.1,
         }
     }
 }
@@ -544,6 +550,12 @@ impl PipelineConfig {
                 "photometric_subspace_ratio",
                 t.photometric_subspace_ratio,
                 "must be in [0, 1)",
+            );
+            c.rule(
+                (0.0..=1.0).contains(&t.photometric_constrained_weight),
+                "photometric_constrained_weight",
+                t.photometric_constrained_weight,
+                "must be in [0, 1]",
             );
         });
     }

@@ -33,6 +33,10 @@ pub struct IcpParams {
     /// directions the geometry constrains weakly (eigenvalue of the
     /// point-to-plane normal matrix below this fraction of its largest).
     pub photometric_subspace_ratio: f64,
+    /// With a subspace: the photometric residuals' weight, as a share of
+    /// `photometric_weight`, in the directions the geometry does constrain
+    /// (0: none there; 1: the full weight everywhere).
+    pub photometric_constrained_weight: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -110,9 +114,11 @@ impl Acc {
     }
 
     /// The combined system: the geometric one plus the photometric one,
-    /// whole (`ratio` 0) or projected onto the eigenvectors of the
-    /// geometric matrix whose eigenvalue is below `ratio` × its largest.
-    fn system(&self, ratio: f64) -> (Matrix6<f64>, Vector6<f64>) {
+    /// whole (`ratio` 0) or at full weight on the eigenvectors of the
+    /// geometric matrix whose eigenvalue is below `ratio` × its largest and
+    /// at `constrained`² of it elsewhere (the residuals weighted by
+    /// `constrained` in the directions the geometry fixes).
+    fn system(&self, ratio: f64, constrained: f64) -> (Matrix6<f64>, Vector6<f64>) {
         let (ag, bg) = (self.matrix(), Vector6::from_column_slice(&self.b));
         let (ap, bp) = (symmetric(&self.pa), Vector6::from_column_slice(&self.pb));
         if ratio <= 0.0 {
@@ -127,7 +133,8 @@ impl Acc {
                 proj += v * v.transpose();
             }
         }
-        (ag + proj * ap * proj, bg + proj * bp)
+        let c2 = constrained * constrained;
+        (ag + ap * c2 + proj * ap * proj * (1.0 - c2), bg + bp * c2 + proj * bp * (1.0 - c2))
     }
 }
 
@@ -373,7 +380,7 @@ pub fn align(
             }
             // The current frame's brightness fitted to the model's (gain and offset).
             gain = acc.brightness();
-            let (mut a, b) = acc.system(p.photometric_subspace_ratio);
+            let (mut a, b) = acc.system(p.photometric_subspace_ratio, p.photometric_constrained_weight);
             // Tiny Levenberg damping keeps degenerate (planar) views stable.
             let damp = 1e-6 * a.trace() / 6.0;
             for k in 0..6 {
@@ -398,4 +405,42 @@ pub fn align(
         }
     }
     (pose, outcome)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Geometry that fixes five directions and leaves the sixth (x) open;
+    /// photometric residuals that see every direction.
+    fn acc() -> Acc {
+        let mut a = Acc::zero();
+        for k in 1..6 {
+            let mut j = [0.0; 6];
+            j[k] = 1.0;
+            a.add(&j, 0.01, 1.0);
+        }
+        for k in 0..6 {
+            let mut j = [0.0; 6];
+            j[k] = 2.0;
+            a.add_photometric(&j, 0.5);
+        }
+        a
+    }
+
+    #[test]
+    fn the_photometric_term_is_full_where_geometry_is_open_and_scaled_elsewhere() {
+        let a = acc();
+        let (full, bf) = a.system(0.0, 0.1);
+        let (ag, ap) = (a.matrix(), symmetric(&a.pa));
+        assert!((full - (ag + ap)).norm() < 1e-12 && (bf[0] - 1.0).abs() < 1e-12);
+        // Subspace: x (eigenvalue 0) at full weight, the rest at 0.1² of it.
+        let (m, b) = a.system(0.05, 0.1);
+        assert!((m[(0, 0)] - 4.0).abs() < 1e-12, "{m}");
+        assert!((m[(1, 1)] - (1.0 + 0.01 * 4.0)).abs() < 1e-12, "{m}");
+        assert!((b[0] - 1.0).abs() < 1e-12 && (b[1] - (0.01 + 0.01 * 1.0)).abs() < 1e-12, "{b}");
+        // Constrained weight 0: nothing of the term outside the open direction.
+        let (m0, _) = a.system(0.05, 0.0);
+        assert!((m0[(1, 1)] - 1.0).abs() < 1e-12 && (m0[(0, 0)] - 4.0).abs() < 1e-12, "{m0}");
+    }
 }

@@ -277,6 +277,7 @@ impl Tracker {
             photometric_weight: self.cfg.photometric_weight,
             photometric_from_level: self.cfg.photometric_from_level,
             photometric_subspace_ratio: self.cfg.photometric_subspace_ratio,
+            photometric_constrained_weight: self.cfg.photometric_constrained_weight,
         };
         let (pose, out) = icp::align(&cur, &model, view, &predicted, &self.cfg.iterations, &p);
         let step = view.inverse() * pose;
