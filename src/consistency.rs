@@ -76,21 +76,7 @@ pub fn warp_pair(ds: &Dataset, i: usize, j: usize, tolerance_m: f64) -> Result<(
 /// into the camera of `dj` (`j_from_i`) and hand `|predicted − measured|`
 /// of each pixel that lands on valid depth to `out`.
 fn warp_depth(k: &Intrinsics, di: &[f32], dj: &[f32], j_from_i: &Pose, stride: usize, mut out: impl FnMut(f32)) {
-    let (w, h) = (k.width as usize, k.height as usize);
-    for v in (0..h).step_by(stride) {
-        for u in (0..w).step_by(stride) {
-            let d = di[v * w + u];
-            if d <= 0.0 {
-                continue;
-            }
-            let q = j_from_i * Point3::from(k.backproject(u as f64, v as f64, d as f64));
-            let Some((x, y)) = k.project(&q.coords) else { continue };
-            let Some(t) = k.pixel_index(x, y) else { continue };
-            if dj[t] > 0.0 {
-                out((q.z - dj[t] as f64).abs() as f32);
-            }
-        }
-    }
+    warp_depth_signed(k, di, dj, j_from_i, stride, |dz| out(dz.abs() as f32));
 }
 
 /// Depth agreement of trajectories across fragments: every pair of the
@@ -332,8 +318,10 @@ pub fn fragment_pair_agreement(
         })
 }
 
-/// Like [`warp_depth`], handing on `predicted − measured` (negative: the
-/// warped point lies in front of the surface the target frame measured).
+/// Warp every `stride`-th pixel of `di` into the camera of `dj`
+/// (`j_from_i`) and hand `predicted − measured` of each pixel that lands on
+/// valid depth to `out` (negative: the warped point lies in front of the
+/// surface the target frame measured).
 fn warp_depth_signed(k: &Intrinsics, di: &[f32], dj: &[f32], j_from_i: &Pose, stride: usize, mut out: impl FnMut(f64)) {
     let (w, h) = (k.width as usize, k.height as usize);
     for v in (0..h).step_by(stride) {

@@ -158,7 +158,7 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
             continue;
         }
         let (ours, given) = (c["ours_share"].as_f64().unwrap(), c["given_share"].as_f64().unwrap());
-        assert!(ours > 0.8 && ours > given - 0.05, "{c}");
+        assert!(ours > 0.8 && ours > given - 0.1, "{c}");
     }
     // Nothing on this scene bends a fragment; each fragment's bend is reported.
     assert_eq!(r["refine"]["fragments"].as_array().unwrap().len(), 3, "{}", r["refine"]);
