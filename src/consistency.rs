@@ -301,7 +301,9 @@ pub fn fragment_pair_agreement(
             // frame j of b into frame i of a, and back.
             let i_from_j = a.poses[i].inverse() * a_from_b * b.poses[j];
             let mut acc = FreeSpaceAgreement::default();
-            for (src, dst, t) in [(&b.depths[j], &a.depths[i], i_from_j), (&a.depths[i], &b.depths[j], i_from_j.inverse())] {
+            for (src, dst, t) in
+                [(&b.depths[j], &a.depths[i], i_from_j), (&a.depths[i], &b.depths[j], i_from_j.inverse())]
+            {
                 warp_depth_signed(k, src, dst, &t, stride, |dz| {
                     if dz.abs() <= tolerance_m {
                         acc.agree += 1;

@@ -206,7 +206,8 @@ mod tests {
     #[test]
     fn ate_is_zero_up_to_a_rigid_motion_and_sees_a_bump() {
         let reference = circle(400, 0.0, 0.01);
-        let g = Isometry3::from_parts(Translation3::new(2.0, -1.0, 0.5), UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0));
+        let g =
+            Isometry3::from_parts(Translation3::new(2.0, -1.0, 0.5), UnitQuaternion::from_euler_angles(0.3, -0.2, 1.0));
         // Estimate stamps on the reference's (every third), so each matched
         // pair is the same instant.
         let est: Vec<Stamped> =

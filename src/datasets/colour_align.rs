@@ -147,10 +147,8 @@ const MAX_HALF_DISAGREEMENT_SHARE: f64 = 0.10;
 impl EdgeFrame {
     /// From one frame's depth (metres, 0 invalid) and interleaved RGB8.
     pub fn new(depth_m: &[f32], rgb: &[u8], w: usize, h: usize) -> EdgeFrame {
-        let lum: Vec<f32> = rgb
-            .chunks_exact(3)
-            .map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32)
-            .collect();
+        let lum: Vec<f32> =
+            rgb.chunks_exact(3).map(|p| 0.299 * p[0] as f32 + 0.587 * p[1] as f32 + 0.114 * p[2] as f32).collect();
         let mut mag = vec![0f32; w * h];
         for v in 1..h - 1 {
             for u in 1..w - 1 {
@@ -355,14 +353,10 @@ pub fn estimate(frames: &[EdgeFrame], cx: f64, cy: f64) -> ColourRegistration {
     // Split-half check: the even and the odd frames fitted alone must put
     // pixels where the whole sample does, else the edges were too few or
     // too particular (a close-range scene with mostly missing depth).
-    let halves: Vec<Vec<&EdgeFrame>> = (0..2)
-        .map(|r| frames.iter().filter(|f| f.edges.len() >= 50).skip(r).step_by(2).collect())
-        .collect();
+    let halves: Vec<Vec<&EdgeFrame>> =
+        (0..2).map(|r| frames.iter().filter(|f| f.edges.len() >= 50).skip(r).step_by(2).collect()).collect();
     let half_disagreement = if halves.iter().all(|h| h.len() >= 2) {
-        let fits: Vec<ColourMapping> = halves
-            .iter()
-            .map(|h| fit(h, cx, cy).0)
-            .collect();
+        let fits: Vec<ColourMapping> = halves.iter().map(|h| fit(h, cx, cy).0).collect();
         Some(mapping_distance(&fits[0], &fits[1], w, h, cx, cy, z_med))
     } else {
         None
@@ -502,7 +496,10 @@ mod tests {
         for (u, v, z) in [(0.0, 0.0, 1.5), (639.0, 479.0, 2.0), (320.0, 240.0, 1.2), (100.0, 400.0, 2.5)] {
             let (a, b) = e.map(320.0, 240.0, u, v, z);
             let (ta, tb) = truth.map(320.0, 240.0, u, v, z);
-            assert!((a - ta).abs() < 1.5 && (b - tb).abs() < 1.5, "({u},{v},{z}): {a:.1},{b:.1} vs {ta:.1},{tb:.1}; {e:?}");
+            assert!(
+                (a - ta).abs() < 1.5 && (b - tb).abs() < 1.5,
+                "({u},{v},{z}): {a:.1},{b:.1} vs {ta:.1},{tb:.1}; {e:?}"
+            );
         }
         assert!(r.contrast_estimated > 1.5 * r.contrast_identity, "{r:?}");
     }

@@ -684,7 +684,11 @@ pub(crate) fn bundle_adjust(
     let records = &kept[..];
     if !contradicted.is_empty() {
         let list: Vec<String> = contradicted.iter().map(|[a, b]| format!("({a}, {b})")).collect();
-        eprintln!("depth check: {} verified pair(s) contradicted by the depth frames, left out: {}", list.len(), list.join(" "));
+        eprintln!(
+            "depth check: {} verified pair(s) contradicted by the depth frames, left out: {}",
+            list.len(),
+            list.join(" ")
+        );
     }
     let (poses, rep) = optimise(&frags, records, bases, links, &p.ba).map_err(Error::Internal)?;
     // The problem itself, for tools/bench_ba.
@@ -697,8 +701,7 @@ pub(crate) fn bundle_adjust(
     v["depth_contradicted"] = serde_json::to_value(&contradicted).expect("json");
     let mut wrong: Vec<[usize; 2]> = rep.rejected.iter().map(|e| [e.a, e.b]).collect();
     wrong.extend(rep.line_process.iter().flat_map(|l| &l.switched_off).map(|e| [e.a, e.b]));
-    let (per_fragment, median_share) =
-        super::depth_check::fragment_agreement(checks.as_deref().unwrap_or(&[]), &wrong);
+    let (per_fragment, median_share) = super::depth_check::fragment_agreement(checks.as_deref().unwrap_or(&[]), &wrong);
     let bent: Vec<usize> = per_fragment.iter().filter(|f| f.bent).map(|f| f.fragment).collect();
     if !bent.is_empty() {
         eprintln!(
@@ -706,7 +709,8 @@ pub(crate) fn bundle_adjust(
             100.0 * median_share.unwrap_or(0.0)
         );
     }
-    v["depth_check_fragments"] = serde_json::json!({ "median_share": median_share, "fragments": per_fragment, "bent": bent });
+    v["depth_check_fragments"] =
+        serde_json::json!({ "median_share": median_share, "fragments": per_fragment, "bent": bent });
     // BA from the other start, for comparison, when the truth can say which is better.
     if let Some(truth) = truth {
         let mut other = p.ba.clone();

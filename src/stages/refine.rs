@@ -219,7 +219,8 @@ mod tests {
     #[test]
     fn a_rigid_move_is_not_a_bend_and_a_growing_turn_is() {
         let (before, fragment) = frames();
-        let rigid = Pose::from_parts(Translation3::new(0.04, -0.02, 0.01), UnitQuaternion::from_euler_angles(0.02, 0.01, 0.0));
+        let rigid =
+            Pose::from_parts(Translation3::new(0.04, -0.02, 0.01), UnitQuaternion::from_euler_angles(0.02, 0.01, 0.0));
         // Fragment 0 moved rigidly; fragment 1 turned progressively by up to 4° about its first frame.
         let after: Vec<Pose> = before
             .iter()
