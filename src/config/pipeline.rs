@@ -338,12 +338,12 @@ pub struct TrackingConfig {
     /// geometry constrains weakly: eigenvectors of the point-to-plane normal matrix whose eigenvalue is below
     /// this fraction of the largest, so real colour (auto-exposure, rolling shutter, JPEG) cannot pull the
     /// directions the depth already fixes, while plain walls and textureless rooms keep the colour where
-    /// geometry alone slides. Default 0.05 (README, tracking).
+    /// geometry alone slides. Default 0.05 (docs/fusion-and-tracking.md).
     pub photometric_subspace_ratio: f64,
     /// With `photometric_subspace_ratio` > 0: the photometric residuals' weight in the other directions, those
     /// the geometry constrains, as a share of `photometric_weight` (0 = none there, 1 = full). Default 0.1: the
     /// ratio of the two residuals' noise on real sensors (a few mm of depth against a few hundredths of the
-    /// intensity range), so colour refines what depth fixes without outweighing it (README, tracking).
+    /// intensity range), so colour refines what depth fixes without outweighing it (docs/fusion-and-tracking.md).
     pub photometric_constrained_weight: f64,
 }
 

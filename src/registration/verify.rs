@@ -15,7 +15,7 @@
 //! limit on the free-space share is calibrated on real scans: on the real
 //! 3DMatch benchmark (seven SUN3D scenes, 2.5 cm clouds, the first camera
 //! of each fragment only) the true alignments of the ground-truth pairs
-//! stay below it (see the README's registration section for the figures).
+//! stay below it (see docs/registration.md for the figures).
 
 use super::groundtruth::OVERLAP_DISTANCE_M;
 use super::pair::Surface;
