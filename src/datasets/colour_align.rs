@@ -27,8 +27,9 @@
 //! score reads as "edge contrast": how many times stronger than average the
 //! colour gradient is where depth has an edge. A mapping is applied only when
 //! it beats identity clearly and in most frames; otherwise colour is taken
-//! as registered. Cost: O(frames × edge samples × grid) lookups, about a
-//! second for 16 frames.
+//! as registered. Cost: O(frames × edge samples × grid) lookups, three
+//! fits (all frames, then the even and the odd ones apart): about 9 s for
+//! 16 Kinect frames on 2 cores (`matchfuse info`, redkitchen-500).
 
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};

@@ -239,6 +239,11 @@ impl Dataset {
 
     /// Decode frame `i`: depth in metres, colour, pose.
     pub fn read_frame(&self, i: usize) -> Result<Frame> {
+        self.read_frame_with(i, self.colour_mapping.as_ref())
+    }
+
+    /// `read_frame` with colour resampled by `mapping` (None: colour as stored).
+    pub fn read_frame_with(&self, i: usize, mapping: Option<&colour_align::ColourMapping>) -> Result<Frame> {
         let e = &self.frames[i];
         let (w, h, depth_m) = read_depth(&e.depth, self.depth_encoding)?;
         if (w, h) != (self.intrinsics.width, self.intrinsics.height) {
@@ -259,7 +264,7 @@ impl Dataset {
                         e.depth.display()
                     )));
                 }
-                match &self.colour_mapping {
+                match mapping {
                     Some(m) => m.register(&rgb, &depth_m, &self.intrinsics.with_size(w, h), COLOUR_FALLBACK_DEPTH_M),
                     None => rgb,
                 }

@@ -104,9 +104,13 @@ pub fn check_pairs(
     let mut needed: Vec<usize> = verified.iter().flat_map(|r| [r.a, r.b]).collect();
     needed.sort_unstable();
     needed.dedup();
-    let sets: Vec<(usize, FrameSet)> =
+    let loaded: Vec<(usize, FrameSet)> =
         needed.par_iter().map(|&k| frame_set(ds, frag_dir, k).map(|s| (k, s))).collect::<Result<_>>()?;
-    let set = |k: usize| &sets.iter().find(|(j, _)| *j == k).expect("loaded above").1;
+    let mut sets: Vec<Option<FrameSet>> = (0..needed.last().map_or(0, |&k| k + 1)).map(|_| None).collect();
+    for (k, s) in loaded {
+        sets[k] = Some(s);
+    }
+    let set = |k: usize| sets[k].as_ref().expect("loaded above");
     let k = &ds.intrinsics;
     Ok(verified
         .iter()

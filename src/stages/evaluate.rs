@@ -261,11 +261,13 @@ pub(crate) fn evaluate_stage(runner: &mut Runner, cx: &Ctx, e: &Evaluated, fp: &
     // Every frame with a pose scores the trajectory; a dataset whose ground
     // truth misses some frames (motion capture associated by timestamp)
     // scores the frames that have one and counts the others.
-    let (scored, without_truth) = match &truth {
-        Some(t) => (Some((frame_poses.to_vec(), t.clone())), 0),
-        None => partial_truth(ds, frames, frame_poses)?,
+    let (traj, without_truth) = match &truth {
+        Some(t) => (trajectory_error(frame_poses, t), 0),
+        None => {
+            let (scored, missing) = partial_truth(ds, frames, frame_poses)?;
+            (scored.and_then(|(e, t)| trajectory_error(&e, &t)), missing)
+        }
     };
-    let traj = scored.as_ref().and_then(|(e, t)| trajectory_error(e, t));
     let tum = tum_protocol(ds, frames, frame_poses)?;
     metrics.ate_rmse_m = traj.as_ref().map(|t| t.ate_rmse_m);
     metrics.rpe_trans_m = traj.as_ref().map(|t| t.rpe_trans_m);

@@ -257,12 +257,10 @@ pub fn estimate_colour_registration(
     } else {
         (0..COLOUR_SAMPLE_FRAMES).map(|k| with_colour[k * (n - 1) / (COLOUR_SAMPLE_FRAMES - 1)]).collect()
     };
-    let mut raw = ds.clone();
-    raw.colour_mapping = None;
     let (w, h) = (ds.intrinsics.width as usize, ds.intrinsics.height as usize);
     let frames = picks
         .par_iter()
-        .map(|&i| raw.read_frame(i).map(|f| EdgeFrame::new(&f.depth_m, &f.color, w, h)))
+        .map(|&i| ds.read_frame_with(i, None).map(|f| EdgeFrame::new(&f.depth_m, &f.color, w, h)))
         .collect::<Result<Vec<_>>>()?;
     Ok(Some(colour_align::estimate(&frames, ds.intrinsics.cx, ds.intrinsics.cy)))
 }

@@ -401,10 +401,17 @@ fn edge_residual(p: &PairRecord, frags: &[FragmentObs], poses: &[Isometry3<f64>]
     crate::util::stats::median(&mut r)
 }
 
-/// Optimise the fragment poses (world_from_fragment).
+/// The verified pairs with correspondences, but those in `left_out`.
+fn active_pairs<'r>(records: &'r [PairRecord], left_out: &[[usize; 2]]) -> Vec<&'r PairRecord> {
+    records.iter().filter(|p| p.verified && !p.correspondences.is_empty() && !left_out.contains(&[p.a, p.b])).collect()
+}
+
+/// Optimise the fragment poses (world_from_fragment) over the verified
+/// pairs but those in `left_out` (the depth check's).
 pub fn optimise(
     frags: &[FragmentObs],
     records: &[PairRecord],
+    left_out: &[[usize; 2]],
     odometry: &[Isometry3<f64>],
     links: &[Link],
     cfg: &BaConfig,
@@ -412,7 +419,7 @@ pub fn optimise(
     let t0 = std::time::Instant::now();
     let n = frags.len();
     let params = BaParams::from_config(cfg);
-    let mut active: Vec<&PairRecord> = records.iter().filter(|p| p.verified && !p.correspondences.is_empty()).collect();
+    let mut active = active_pairs(records, left_out);
     let line_process =
         if cfg.line_process { Some(switch_off(frags, &mut active, odometry, links, cfg)?) } else { None };
     let mut rejected = Vec::new();
@@ -575,6 +582,7 @@ const LINK_POINTS: usize = 200;
 pub fn final_problem(
     frags: &[FragmentObs],
     records: &[PairRecord],
+    left_out: &[[usize; 2]],
     odometry: &[Isometry3<f64>],
     links: &[Link],
     cfg: &BaConfig,
@@ -584,8 +592,7 @@ pub fn final_problem(
         report.rejected.iter().any(|r| r.a == p.a && r.b == p.b)
             || report.line_process.as_ref().is_some_and(|l| l.switched_off.iter().any(|r| r.a == p.a && r.b == p.b))
     };
-    let active: Vec<&PairRecord> =
-        records.iter().filter(|p| p.verified && !p.correspondences.is_empty()).filter(|p| !off(p)).collect();
+    let active: Vec<&PairRecord> = active_pairs(records, left_out).into_iter().filter(|p| !off(p)).collect();
     let (start, _, _) = start_poses(frags.len(), odometry, &active, links, cfg)?;
     Ok(build_problem(frags, &active, links, &start, cfg).0)
 }
@@ -680,8 +687,6 @@ pub(crate) fn bundle_adjust(
     };
     let contradicted: Vec<[usize; 2]> =
         checks.iter().flatten().filter(|c| c.contradicted).map(|c| [c.a, c.b]).collect();
-    let kept: Vec<PairRecord> = records.iter().filter(|r| !contradicted.contains(&[r.a, r.b])).cloned().collect();
-    let records = &kept[..];
     if !contradicted.is_empty() {
         let list: Vec<String> = contradicted.iter().map(|[a, b]| format!("({a}, {b})")).collect();
         eprintln!(
@@ -690,9 +695,9 @@ pub(crate) fn bundle_adjust(
             list.join(" ")
         );
     }
-    let (poses, rep) = optimise(&frags, records, bases, links, &p.ba).map_err(Error::Internal)?;
+    let (poses, rep) = optimise(&frags, records, &contradicted, bases, links, &p.ba).map_err(Error::Internal)?;
     // The problem itself, for tools/bench_ba.
-    let problem = final_problem(&frags, records, bases, links, &p.ba, &rep).map_err(Error::Internal)?;
+    let problem = final_problem(&frags, records, &contradicted, bases, links, &p.ba, &rep).map_err(Error::Internal)?;
     let params = crate::ba::BaParams::from_config(&p.ba);
     let bp = cx.result_dir.join("ba_problem.txt");
     write_file(&bp, |w| crate::ba::write_text(&problem, &params, w).map_err(|e| Error::io(&bp, e)))?;
@@ -718,7 +723,7 @@ pub(crate) fn bundle_adjust(
             crate::config::pipeline::BaInit::Global => crate::config::pipeline::BaInit::Odometry,
             crate::config::pipeline::BaInit::Odometry => crate::config::pipeline::BaInit::Global,
         };
-        let (alt, alt_rep) = optimise(&frags, records, bases, links, &other).map_err(Error::Internal)?;
+        let (alt, alt_rep) = optimise(&frags, records, &contradicted, bases, links, &other).map_err(Error::Internal)?;
         let err = |ps: &[Pose]| evaluate::trajectory_error(ps, &truth).map(|e| e.ate_rmse_m);
         v["init_comparison"] = serde_json::json!({
             "fragment_ate_rmse_m": { rep.init.clone(): err(&poses), alt_rep.init.clone(): err(&alt),
