@@ -25,6 +25,7 @@ tracking:                 # frame-to-model point-to-plane ICP inside fragments
   photometric_from_level: 2  # coarsest level (0 = finest) with the intensity term
   photometric_subspace_ratio: 0.05  # intensity only along directions the geometry constrains weakly (eigenvalue below this fraction of the largest; 0 = every direction)
   photometric_constrained_weight: 0.1  # with a subspace: the intensity term's weight in the directions the geometry constrains, as a share (0-1)
+  photometric_max_cost_increase: 0.05  # ... raised up to the full weight while the intensity step raises the geometric cost by at most this fraction (0 = never)
 features:                 # geometric keypoints and descriptors on each fragment
   descriptor: 3dmatch     # 3dmatch | fpfh | spin
   keypoints: 5000         # per fragment (the paper)

@@ -123,7 +123,16 @@ pub fn ba(args: BaArgs) -> anyhow::Result<()> {
 pub fn fragments(args: FragmentsArgs) -> anyhow::Result<()> {
     let FragmentsArgs { scene } = args;
     let scene = config::load_scene(&scene)?;
-    let ds = crate::stages::ingest::open_scene_dataset(&scene)?;
+    let mut ds = crate::stages::ingest::open_scene_dataset(&scene)?;
+    // The same colour as `run` tracks with (ingest's colour registration).
+    if let Some(reg) =
+        crate::stages::ingest::estimate_colour_registration(&ds, scene.pipeline.ingest.colour_registration)?
+    {
+        if reg.applied {
+            eprintln!("colour: {}", reg.verdict);
+            ds.colour_mapping = Some(reg.mapping);
+        }
+    }
     let r = crate::stages::fragments::run(&scene, &ds)?;
     for l in crate::stages::fragments::summary_lines(&r) {
         println!("{l}");

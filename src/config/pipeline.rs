@@ -345,6 +345,13 @@ pub struct TrackingConfig {
     /// ratio of the two residuals' noise on real sensors (a few mm of depth against a few hundredths of the
     /// intensity range), so colour refines what depth fixes without outweighing it (docs/fusion-and-tracking.md).
     pub photometric_constrained_weight: f64,
+    /// Per iteration, the colour may take a larger share than `photometric_constrained_weight` in the directions
+    /// the geometry constrains (up to the full weight) only while its step raises the geometric cost by at most
+    /// this fraction over the geometry-only step: colour that agrees with the depth (clean or well-registered
+    /// colour) keeps its full weight, colour that pulls against it (real exposure, misregistration, rolling
+    /// shutter) drops to the constrained share. Default 0.05 (docs/fusion-and-tracking.md); 0 = always the
+    /// constrained share.
+    pub photometric_max_cost_increase: f64,
 }
 
 impl Default for TrackingConfig {
@@ -360,6 +367,7 @@ impl Default for TrackingConfig {
             photometric_from_level: 2,
             photometric_subspace_ratio: 0.05,
             photometric_constrained_weight: 0.1,
+            photometric_max_cost_increase: 0.05,
         }
     }
 }
@@ -556,6 +564,12 @@ impl PipelineConfig {
                 "photometric_constrained_weight",
                 t.photometric_constrained_weight,
                 "must be in [0, 1]",
+            );
+            c.rule(
+                t.photometric_max_cost_increase >= 0.0 && t.photometric_max_cost_increase.is_finite(),
+                "photometric_max_cost_increase",
+                t.photometric_max_cost_increase,
+                "must be >= 0",
             );
         });
     }

@@ -37,6 +37,10 @@ pub struct IcpParams {
     /// `photometric_weight`, in the directions the geometry does constrain
     /// (0: none there; 1: the full weight everywhere).
     pub photometric_constrained_weight: f64,
+    /// The share above is raised (to √share, then to 1) while the step with
+    /// it raises the geometric cost by at most this fraction over the
+    /// geometry-only step's ([`Acc::system_adaptive`]).
+    pub photometric_max_cost_increase: f64,
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -53,6 +57,8 @@ struct Acc {
     b: [f64; 6],
     n: usize,
     sq: f64,
+    /// Σ w·r² of the geometric residuals (the cost the normal equations model).
+    wsq: f64,
     /// Current against model intensity where both exist: n, Σc, Σm, Σc², Σcm
     /// (for the brightness gain and offset).
     ph: [f64; 5],
@@ -65,7 +71,7 @@ struct Acc {
 
 impl Acc {
     fn zero() -> Self {
-        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0, ph: [0.0; 5], pa: [0.0; 21], pb: [0.0; 6] }
+        Acc { a: [0.0; 21], b: [0.0; 6], n: 0, sq: 0.0, wsq: 0.0, ph: [0.0; 5], pa: [0.0; 21], pb: [0.0; 6] }
     }
     #[inline]
     fn add(&mut self, j: &[f64; 6], r: f64, w: f64) {
@@ -86,6 +92,7 @@ impl Acc {
         }
         self.n += o.n;
         self.sq += o.sq;
+        self.wsq += o.wsq;
         for k in 0..5 {
             self.ph[k] += o.ph[k];
         }
@@ -135,6 +142,54 @@ impl Acc {
         }
         let c2 = constrained * constrained;
         (ag + ap * c2 + proj * ap * proj * (1.0 - c2), bg + bp * c2 + proj * bp * (1.0 - c2))
+    }
+
+    /// [`Acc::system`] with the share in the constrained directions chosen
+    /// from the data: the largest of 1, √`constrained` and `constrained`
+    /// whose step raises the geometric cost (its quadratic model) over the
+    /// geometry-only step's by at most `max_increase` × the current
+    /// geometric cost Σ w·r², so the colour moves the pose where the depth
+    /// fixes it only as far as the depth tolerates. The full-weight step
+    /// costs the geometry 1.4 % (median over a fragment's iterations) on
+    /// clean synthetic colour, 58 % on 7-Scenes' registered Kinect colour
+    /// (docs/fusion-and-tracking.md). Returns the system and the share taken.
+    fn system_adaptive(&self, ratio: f64, constrained: f64, max_increase: f64) -> (Matrix6<f64>, Vector6<f64>, f64) {
+        let fallback = |acc: &Acc| {
+            let (a, b) = acc.system(ratio, constrained);
+            (a, b, constrained)
+        };
+        if max_increase <= 0.0 || constrained >= 1.0 || self.pa.iter().all(|&x| x == 0.0) {
+            return fallback(self);
+        }
+        let ag = self.matrix();
+        let Some(dg) = damped_step(&ag, &Vector6::from_column_slice(&self.b)) else {
+            return fallback(self);
+        };
+        let budget = max_increase * self.wsq;
+        for share in [1.0, constrained.sqrt()] {
+            let (a, b) = self.system(ratio, share);
+            let Some(dc) = damped_step(&a, &b) else { continue };
+            let e = dc - dg;
+            if e.dot(&(ag * e)) <= budget {
+                return (a, b, share);
+            }
+        }
+        fallback(self)
+    }
+}
+
+/// The Gauss-Newton step `−(A + εI)⁻¹ b` with the same tiny Levenberg
+/// damping [`align`] uses (keeps degenerate, planar views stable).
+fn damped_step(a: &Matrix6<f64>, b: &Vector6<f64>) -> Option<Vector6<f64>> {
+    let mut a = *a;
+    damp(&mut a);
+    a.cholesky().map(|c| -c.solve(b))
+}
+
+fn damp(a: &mut Matrix6<f64>) {
+    let d = 1e-6 * a.trace() / 6.0;
+    for k in 0..6 {
+        a[(k, k)] += d;
     }
 }
 
@@ -273,6 +328,7 @@ fn accumulate(
                     acc.add(&j, r, wgt);
                     acc.n += 1;
                     acc.sq += r * r;
+                    acc.wsq += wgt * r * r;
                     if photo {
                         // Intensity and gradient bilinear at the projection
                         // (nearest-pixel sampling made a staircase of the cost).
@@ -380,14 +436,12 @@ pub fn align(
             }
             // The current frame's brightness fitted to the model's (gain and offset).
             gain = acc.brightness();
-            let (mut a, b) = acc.system(p.photometric_subspace_ratio, p.photometric_constrained_weight);
-            // Tiny Levenberg damping keeps degenerate (planar) views stable.
-            let damp = 1e-6 * a.trace() / 6.0;
-            for k in 0..6 {
-                a[(k, k)] += damp;
-            }
-            let Some(ch) = a.cholesky() else { break };
-            let xi = -ch.solve(&b);
+            let (a, b, _share) = acc.system_adaptive(
+                p.photometric_subspace_ratio,
+                p.photometric_constrained_weight,
+                p.photometric_max_cost_increase,
+            );
+            let Some(xi) = damped_step(&a, &b) else { break };
             pose = exp_se3(&xi) * pose;
             if level == finest {
                 outcome = IcpOutcome { inliers: acc.n, valid: valid_sampled, rmse_m: (acc.sq / acc.n as f64).sqrt() };
@@ -440,7 +494,53 @@ mod tests {
         assert!((m[(1, 1)] - (1.0 + 0.01 * 4.0)).abs() < 1e-12, "{m}");
         assert!((b[0] - 1.0).abs() < 1e-12 && (b[1] - (0.01 + 0.01 * 1.0)).abs() < 1e-12, "{b}");
         // Constrained weight 0: nothing of the term outside the open direction.
+        let (m0a, _, share) = a.system_adaptive(0.05, 0.0, 0.0);
+        assert!(share == 0.0 && (m0a - m0_expected(&a)).norm() < 1e-12);
         let (m0, _) = a.system(0.05, 0.0);
         assert!((m0[(1, 1)] - 1.0).abs() < 1e-12 && (m0[(0, 0)] - 4.0).abs() < 1e-12, "{m0}");
+    }
+
+    fn m0_expected(a: &Acc) -> Matrix6<f64> {
+        a.system(0.05, 0.0).0
+    }
+
+    /// Colour whose step agrees with the depth keeps its full weight; colour
+    /// that pulls the depth-fixed directions away drops to the constrained share.
+    #[test]
+    fn the_colour_keeps_full_weight_only_while_the_depth_tolerates_its_step() {
+        // Geometry: five directions fixed at 0 (residual 0), x open.
+        let geometry = || {
+            let mut a = Acc::zero();
+            for k in 1..6 {
+                let mut j = [0.0; 6];
+                j[k] = 1.0;
+                for _ in 0..100 {
+                    a.add(&j, 0.0, 1.0);
+                    a.wsq += 1e-4; // 1 cm residual noise
+                }
+            }
+            a
+        };
+        // Agreeing colour: its optimum is the geometry's (zero residual) in every direction.
+        let mut agree = geometry();
+        for k in 0..6 {
+            let mut j = [0.0; 6];
+            j[k] = 2.0;
+            agree.add_photometric(&j, if k == 0 { 0.5 } else { 0.0 });
+        }
+        let (_, _, share) = agree.system_adaptive(0.05, 0.1, 0.05);
+        assert_eq!(share, 1.0);
+        // Disagreeing colour: pulls y by 0.5 / 2 = 0.25 against a geometry that fixes it.
+        let mut pull = geometry();
+        for k in 0..6 {
+            let mut j = [0.0; 6];
+            j[k] = 20.0;
+            pull.add_photometric(&j, if k == 1 { 5.0 } else { 0.0 });
+        }
+        let (m, _, share) = pull.system_adaptive(0.05, 0.1, 0.05);
+        assert_eq!(share, 0.1);
+        assert!((m - pull.system(0.05, 0.1).0).norm() < 1e-12);
+        // With no budget the constrained share always.
+        assert_eq!(agree.system_adaptive(0.05, 0.1, 0.0).2, 0.1);
     }
 }

@@ -278,6 +278,7 @@ impl Tracker {
             photometric_from_level: self.cfg.photometric_from_level,
             photometric_subspace_ratio: self.cfg.photometric_subspace_ratio,
             photometric_constrained_weight: self.cfg.photometric_constrained_weight,
+            photometric_max_cost_increase: self.cfg.photometric_max_cost_increase,
         };
         let (pose, out) = icp::align(&cur, &model, view, &predicted, &self.cfg.iterations, &p);
         let step = view.inverse() * pose;
