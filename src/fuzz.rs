@@ -260,7 +260,7 @@ fn png_bound(_: usize) -> usize {
     (1 << 30) + (1 << 20)
 }
 
-/// YAML: serde_yaml's event tree and our merged copy, 200 bytes a byte.
+/// YAML: yaml_serde's event tree and our merged copy, 200 bytes a byte.
 fn yaml_bound(n: usize) -> usize {
     200 * n + (4 << 20)
 }

@@ -1,5 +1,6 @@
-//! The one module that touches serde_yaml (deprecated upstream; kept behind
-//! this wall so a maintained fork can replace it). Turns parser errors into
+//! The one module that touches the YAML parser (`yaml_serde`, the YAML
+//! organisation's maintained fork of the deprecated serde_yaml; kept behind
+//! this wall so another parser could replace it). Turns parser errors into
 //! located `ConfigIssue`s and finds the line of a dotted field path in block
 //! YAML, so validation errors can point at a line too.
 
@@ -7,32 +8,32 @@ use crate::error::ConfigIssue;
 use serde::de::DeserializeOwned;
 use std::path::Path;
 
-pub use serde_yaml::Value;
+pub use yaml_serde::Value;
 
 /// Deserialize `text` (from `file`) into `T`, locating any error.
 pub fn parse<T: DeserializeOwned>(text: &str, file: &Path) -> Result<T, ConfigIssue> {
-    serde_yaml::from_str(text).map_err(|e| issue_from(e, text, file, &[]))
+    yaml_serde::from_str(text).map_err(|e| issue_from(e, text, file, &[]))
 }
 
 /// Deserialize an already-parsed value; errors are located in `text` under
 /// the path `prefix` (e.g. `overrides`).
 pub fn from_value<T: DeserializeOwned>(v: Value, text: &str, file: &Path, prefix: &[&str]) -> Result<T, ConfigIssue> {
-    // Deserialising a `Value` loses the field path in serde_yaml's messages;
+    // Deserialising a `Value` loses the field path in yaml_serde's messages;
     // going through text keeps it (`tsdf: unknown field …`), and the path is
     // then located in the user's file.
-    let serialized = serde_yaml::to_string(&v).map_err(|e| ConfigIssue {
+    let serialized = yaml_serde::to_string(&v).map_err(|e| ConfigIssue {
         file: file.to_path_buf(),
         line: None,
         column: None,
         field: prefix.join("."),
         message: e.to_string(),
     })?;
-    serde_yaml::from_str(&serialized).map_err(|e| issue_from(e, text, file, prefix))
+    yaml_serde::from_str(&serialized).map_err(|e| issue_from(e, text, file, prefix))
 }
 
-fn issue_from(e: serde_yaml::Error, text: &str, file: &Path, prefix: &[&str]) -> ConfigIssue {
+fn issue_from(e: yaml_serde::Error, text: &str, file: &Path, prefix: &[&str]) -> ConfigIssue {
     let raw = e.to_string();
-    // serde_yaml appends " at line L column C"; we print the location up front.
+    // yaml_serde appends " at line L column C"; we print the location up front.
     let message = match raw.find(" at line ") {
         Some(k) => raw[..k].to_string(),
         None => raw.clone(),
@@ -78,7 +79,7 @@ fn issue_from(e: serde_yaml::Error, text: &str, file: &Path, prefix: &[&str]) ->
     ConfigIssue { file: file.to_path_buf(), line, column, field: full_field, message }
 }
 
-/// serde_yaml prefixes messages with the dotted path of the failing value
+/// yaml_serde prefixes messages with the dotted path of the failing value
 /// (`tsdf.voxel_size_m: invalid type …`).
 fn field_of(message: &str) -> String {
     match message.find(": ") {
@@ -200,9 +201,9 @@ mod tests {
 
     #[test]
     fn merges_nested_mappings() {
-        let mut a: Value = serde_yaml::from_str("a: {b: 1, c: 2}\nd: 3").unwrap();
-        merge(&mut a, serde_yaml::from_str("a: {c: 5}").unwrap());
-        let want: Value = serde_yaml::from_str("a: {b: 1, c: 5}\nd: 3").unwrap();
+        let mut a: Value = yaml_serde::from_str("a: {b: 1, c: 2}\nd: 3").unwrap();
+        merge(&mut a, yaml_serde::from_str("a: {c: 5}").unwrap());
+        let want: Value = yaml_serde::from_str("a: {b: 1, c: 5}\nd: 3").unwrap();
         assert_eq!(a, want);
     }
 }

@@ -820,7 +820,7 @@ mod tests {
         let text = "scenes: [a.yaml]\nvalidation_scenes: [b.yaml]\nwidth: 0.125\niterations: 10\nbatch: 4\n\
                     learning_rate: 0.01\nmomentum: 0.9\nweight_decay: 0.0\nlr_step: 4000\nlr_gamma: 0.5\nseed: 1\n\
                     validation_pairs: 100\nvalidate_every: 5\ncheckpoint_every: 5\noutput: o\n";
-        let step: TrainConfig = serde_yaml::from_str(text).unwrap();
+        let step: TrainConfig = yaml_serde::from_str(text).unwrap();
         let mut multi = step.clone();
         multi.lr_step = 0;
         multi.lr_milestones = vec![4000, 7000, 8500];

@@ -36,11 +36,11 @@ overrides:
 
 /// Write BASE with `patch` deep-merged into it; return the file.
 fn scene_with(dir: &Path, patch: &str) -> PathBuf {
-    let mut v: serde_yaml::Value = serde_yaml::from_str(BASE).unwrap();
-    let p: serde_yaml::Value = serde_yaml::from_str(patch).unwrap();
+    let mut v: yaml_serde::Value = yaml_serde::from_str(BASE).unwrap();
+    let p: yaml_serde::Value = yaml_serde::from_str(patch).unwrap();
     matchfuse::config::yaml::merge(&mut v, p);
     let path = dir.join("scene.yaml");
-    std::fs::write(&path, serde_yaml::to_string(&v).unwrap()).unwrap();
+    std::fs::write(&path, yaml_serde::to_string(&v).unwrap()).unwrap();
     path
 }
 
@@ -395,4 +395,98 @@ fn walk(dir: &Path) -> Vec<PathBuf> {
         }
     }
     out
+}
+
+/// Key paths (`tracking.photometric_weight`) of a nested JSON object.
+fn key_paths(v: &serde_json::Value, prefix: &str, out: &mut Vec<String>) {
+    if let serde_json::Value::Object(m) = v {
+        for (k, x) in m {
+            let p = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+            if x.is_object() {
+                key_paths(x, &p, out);
+            } else {
+                out.push(p);
+            }
+        }
+    }
+}
+
+/// The defaults live in `configs/default.yaml`: it names every field, its
+/// values are the ones `PipelineConfig::default()` gives (what a section a
+/// file leaves out takes, and what `fuse` without a scene takes), and the
+/// README's config table states the same values.
+#[test]
+fn the_built_in_yaml_the_code_and_the_readme_give_the_same_defaults() {
+    use matchfuse::config::pipeline::{PipelineConfig, DEFAULT_PIPELINE_YAML};
+    let parsed: PipelineConfig = yaml_serde::from_str(DEFAULT_PIPELINE_YAML).unwrap();
+    let code = PipelineConfig::default();
+    assert_eq!(parsed, code, "configs/default.yaml and the code's Default impls disagree");
+    let (mut written, mut fields) = (Vec::new(), Vec::new());
+    key_paths(&yaml_serde::from_str(DEFAULT_PIPELINE_YAML).unwrap(), "", &mut written);
+    let code = serde_json::to_value(&code).unwrap();
+    key_paths(&code, "", &mut fields);
+    written.sort();
+    fields.sort();
+    assert_eq!(written, fields, "configs/default.yaml must write out every field");
+
+    let readme = std::fs::read_to_string(repo("README.md")).unwrap();
+    let start = readme.find("| section | field | default | rule |").expect("README config table");
+    let mut seen = Vec::new();
+    for row in readme[start..].lines().skip(2).take_while(|l| l.starts_with('|')) {
+        let cells: Vec<&str> = row.trim_matches('|').split(" | ").map(str::trim).collect();
+        let section = cells[0].trim_matches('`');
+        let names: Vec<&str> = cells[1].split(", ").map(|s| s.trim_matches('`')).collect();
+        let values = split_top_level(cells[2]);
+        assert_eq!(
+            names.len(),
+            values.len(),
+            "README row {section}: {} fields, {} defaults",
+            names.len(),
+            values.len()
+        );
+        for (name, text) in names.iter().zip(&values) {
+            let want = &code[section][*name];
+            assert!(!want.is_null(), "README names {section}.{name}, which the config does not have");
+            assert!(same_value(text, want), "README says {section}.{name} = {text}, the default is {want}");
+            seen.push(format!("{section}.{name}"));
+        }
+    }
+    seen.sort();
+    assert_eq!(seen, fields, "the README's config table must list every field");
+}
+
+/// `a, [1, 2], b` → `["a", "[1, 2]", "b"]`.
+fn split_top_level(s: &str) -> Vec<String> {
+    let (mut out, mut cur, mut depth) = (Vec::new(), String::new(), 0);
+    for ch in s.chars() {
+        match ch {
+            '[' => depth += 1,
+            ']' => depth -= 1,
+            ',' if depth == 0 => {
+                out.push(cur.trim().to_string());
+                cur.clear();
+                continue;
+            }
+            _ => {}
+        }
+        cur.push(ch);
+    }
+    out.push(cur.trim().to_string());
+    out
+}
+
+/// A README default (`0.05`, `` `auto` ``, `[6, 10, 20]`, `true`, "shipped
+/// model" for the built-in weights) against the config's value.
+fn same_value(text: &str, v: &serde_json::Value) -> bool {
+    match v {
+        serde_json::Value::Number(n) => text.parse::<f64>().is_ok_and(|t| (t - n.as_f64().unwrap()).abs() < 1e-12),
+        serde_json::Value::Bool(b) => text == b.to_string(),
+        serde_json::Value::String(s) if s.is_empty() => text == "shipped model",
+        serde_json::Value::String(s) => text == format!("`{s}`"),
+        serde_json::Value::Array(a) => {
+            let inner = split_top_level(text.trim_start_matches('[').trim_end_matches(']'));
+            inner.len() == a.len() && inner.iter().zip(a).all(|(t, x)| same_value(t, x))
+        }
+        _ => false,
+    }
 }

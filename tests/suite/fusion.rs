@@ -14,7 +14,7 @@ use matchfuse::tsdf::{marching_cubes, TsdfParams};
 use nalgebra::Point3;
 
 fn spec(yaml: &str) -> SynthSpec {
-    serde_yaml::from_str(yaml).unwrap()
+    yaml_serde::from_str(yaml).unwrap()
 }
 
 fn params(voxel: f64, trunc: f64) -> TsdfParams {

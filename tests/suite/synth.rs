@@ -11,7 +11,7 @@ use matchfuse::synth::{noise, render::Renderer, synthesize, SynthScene};
 use nalgebra::Point3;
 
 fn spec(yaml: &str) -> SynthSpec {
-    serde_yaml::from_str(yaml).unwrap()
+    yaml_serde::from_str(yaml).unwrap()
 }
 
 #[test]
