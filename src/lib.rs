@@ -6,7 +6,7 @@
 //! tsdf → tracking → stages::{runner, ingest, fragments, fuse, fuse_cmd} →
 //! descriptor/nn → registration → sift → consistency, tum_benchmark → ba →
 //! stages::{features, matching, optimise, evaluate} → pipeline →
-//! bench/fuzz → cli → (bin)`. Every pipeline stage lives in `stages`; the
+//! bench → cli → (bin)`. Every pipeline stage lives in `stages`; the
 //! first ones sit below the descriptor because training mines fragments
 //! built by the fragments stage.
 
@@ -18,7 +18,6 @@ pub mod consistency;
 pub mod datasets;
 pub mod descriptor;
 pub mod error;
-pub mod fuzz;
 pub mod geometry;
 pub mod io;
 pub mod nn;

@@ -1,10 +1,10 @@
-//! The reader fuzz harness (`matchfuse::fuzz`) on generated samples and the
+//! The reader fuzz harness (`fuzzing.rs` beside this file) on generated samples and the
 //! small real files of `tests/data`: no panic, no slow call, no allocation
 //! above each reader's bound (measured by the counting allocator of
 //! `tests/tests.rs`). `tools/fuzz N` runs the long version.
 
 use super::common::data;
-use matchfuse::fuzz::{self, AllocProbe};
+use super::fuzzing::{self as fuzz, AllocProbe};
 
 struct Probe;
 

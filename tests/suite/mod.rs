@@ -5,6 +5,7 @@ mod config;
 mod descriptor;
 mod fusion;
 mod fuzz;
+mod fuzzing;
 mod hostile;
 mod pipeline;
 mod readers;

@@ -11,7 +11,7 @@
 //! the target's bound is a finding. `cargo test` runs a few thousand cases;
 //! `tools/fuzz N` runs N.
 
-use crate::util::rng::Rng;
+use matchfuse::util::rng::Rng;
 use std::path::Path;
 use std::time::Instant;
 
@@ -266,60 +266,62 @@ fn yaml_bound(n: usize) -> usize {
 }
 
 fn read_ply(input: &[u8], _: &Path) -> Result<(), String> {
-    crate::io::ply::read_mesh(input).map(|_| ())
+    matchfuse::io::ply::read_mesh(input).map(|_| ())
 }
 
 fn read_pair_log(input: &[u8], _: &Path) -> Result<(), String> {
     let p = Path::new("fuzz.log");
-    let blocks = crate::io::trajectory::parse_log_lines(text(input)?, p).map_err(err)?;
-    crate::registration::eval::check_pair_log(&blocks, None, p).map_err(err)?;
+    let blocks = matchfuse::io::trajectory::parse_log_lines(text(input)?, p).map_err(err)?;
+    matchfuse::registration::eval::check_pair_log(&blocks, None, p).map_err(err)?;
     let entries: Vec<_> = blocks.into_iter().map(|(_, e)| e).collect();
-    crate::io::trajectory::log_to_trajectory(&entries, p).map(|_| ()).map_err(err)
+    matchfuse::io::trajectory::log_to_trajectory(&entries, p).map(|_| ()).map_err(err)
 }
 
 fn read_trajectory_log(input: &[u8], _: &Path) -> Result<(), String> {
     let p = Path::new("trajectory.log");
-    let entries = crate::io::trajectory::parse_log(text(input)?, p).map_err(err)?;
-    crate::io::trajectory::log_to_trajectory(&entries, p).map(|_| ()).map_err(err)
+    let entries = matchfuse::io::trajectory::parse_log(text(input)?, p).map_err(err)?;
+    matchfuse::io::trajectory::log_to_trajectory(&entries, p).map(|_| ()).map_err(err)
 }
 
 fn read_info(input: &[u8], _: &Path) -> Result<(), String> {
-    crate::registration::eval::parse_info(text(input)?, Path::new("gt.info")).map(|_| ()).map_err(err)
+    matchfuse::registration::eval::parse_info(text(input)?, Path::new("gt.info")).map(|_| ()).map_err(err)
 }
 
 fn read_tum(input: &[u8], _: &Path) -> Result<(), String> {
-    crate::io::trajectory::parse_tum(text(input)?, Path::new("gt.txt"), true).map(|_| ()).map_err(err)
+    matchfuse::io::trajectory::parse_tum(text(input)?, Path::new("gt.txt"), true).map(|_| ()).map_err(err)
 }
 
 fn read_ba(input: &[u8], _: &Path) -> Result<(), String> {
-    crate::ba::read_text(text(input)?).map(|_| ())
+    matchfuse::ba::read_text(text(input)?).map(|_| ())
 }
 
 fn read_matrices(input: &[u8], _: &Path) -> Result<(), String> {
     let t = text(input)?;
     let p = Path::new("m.txt");
-    let a = crate::io::text::parse_matrix4(t, p).map(|_| ());
-    let b = crate::io::text::parse_rows(t, p).and_then(|rows| {
-        let v = crate::io::text::matrix_rows(&rows, 0, 3, 3, p, "a 3x3 matrix")?;
-        crate::io::text::check_intrinsic_matrix(&nalgebra::Matrix3::from_row_slice(&v), p)
+    let a = matchfuse::io::text::parse_matrix4(t, p).map(|_| ());
+    let b = matchfuse::io::text::parse_rows(t, p).and_then(|rows| {
+        let v = matchfuse::io::text::matrix_rows(&rows, 0, 3, 3, p, "a 3x3 matrix")?;
+        matchfuse::io::text::check_intrinsic_matrix(&nalgebra::Matrix3::from_row_slice(&v), p)
     });
     a.or(b).map_err(err)
 }
 
 fn read_camera(input: &[u8], _: &Path) -> Result<(), String> {
-    crate::io::camera::parse_camera(text(input)?, Path::new("camera.txt")).map(|_| ()).map_err(err)
+    matchfuse::io::camera::parse_camera(text(input)?, Path::new("camera.txt")).map(|_| ()).map_err(err)
 }
 
 fn read_weights(input: &[u8], _: &Path) -> Result<(), String> {
-    crate::nn::weights::from_bytes(input, Path::new("w.mfnet")).map(|_| ()).map_err(err)
+    matchfuse::nn::weights::from_bytes(input, Path::new("w.mfnet")).map(|_| ()).map_err(err)
 }
 
 fn read_marvin(input: &[u8], _: &Path) -> Result<(), String> {
-    crate::nn::marvin::from_bytes(input, Path::new("w.marvin")).map(|_| ()).map_err(err)
+    matchfuse::nn::marvin::from_bytes(input, Path::new("w.marvin")).map(|_| ()).map_err(err)
 }
 
 fn read_features(input: &[u8], _: &Path) -> Result<(), String> {
-    crate::stages::features::FragmentFeatures::from_bytes(input, Path::new("geometry_0.bin")).map(|_| ()).map_err(err)
+    matchfuse::stages::features::FragmentFeatures::from_bytes(input, Path::new("geometry_0.bin"))
+        .map(|_| ())
+        .map_err(err)
 }
 
 /// Binary readers hold the parsed values beside their input: 4 bytes a byte
@@ -330,28 +332,28 @@ fn binary_bound(n: usize) -> usize {
 
 fn read_scene(input: &[u8], scratch: &Path) -> Result<(), String> {
     let p = file(input, scratch, "scene.yaml")?;
-    crate::config::load_scene(&p).map(|_| ()).map_err(err)
+    matchfuse::config::load_scene(&p).map(|_| ()).map_err(err)
 }
 
 fn read_pipeline(input: &[u8], scratch: &Path) -> Result<(), String> {
     let p = file(input, scratch, "pipeline.yaml")?;
-    crate::config::load_pipeline(&p).map(|_| ()).map_err(err)
+    matchfuse::config::load_pipeline(&p).map(|_| ()).map_err(err)
 }
 
 fn read_depth(input: &[u8], scratch: &Path) -> Result<(), String> {
     let p = file(input, scratch, "depth.png")?;
-    crate::io::images::read_depth_raw(&p).map(|_| ()).map_err(err)
+    matchfuse::io::images::read_depth_raw(&p).map(|_| ()).map_err(err)
 }
 
 fn read_colour(input: &[u8], scratch: &Path) -> Result<(), String> {
     let p = file(input, scratch, "colour.png")?;
-    crate::io::images::read_color(&p).map(|_| ()).map_err(err)
+    matchfuse::io::images::read_color(&p).map(|_| ()).map_err(err)
 }
 
 /// Every reader with generated valid samples; `extra` adds samples by
 /// target name (e.g. real files copied into tests/data).
 pub fn targets(extra: &[(&str, Vec<u8>)]) -> Vec<Target> {
-    use crate::io::ply::{write_mesh, Mesh, PlyFormat};
+    use matchfuse::io::ply::{write_mesh, Mesh, PlyFormat};
     let mesh = Mesh {
         vertices: vec![[0.0, 0.0, 0.0], [1.0, 0.0, 0.5], [0.25, 1.0, -2.0], [0.5, 0.5, 0.5]],
         colors: vec![[1, 2, 3], [250, 0, 7], [9, 9, 9], [0, 0, 0]],
@@ -377,9 +379,9 @@ pub fn targets(extra: &[(&str, Vec<u8>)]) -> Vec<Target> {
     let infos = vec![format!("0 2 4\n{info6}1 3 4\n{info6}").into_bytes()];
     let tums = vec![b"# timestamp tx ty tz qx qy qz qw\n1305031102.175304 1.3405 0.6266 1.6575 0.6574 0.6126 -0.2949 -0.3248\n1305031102.211214 1.3303 0.6256 1.6464 0.6579 0.6161 -0.2932 -0.3189\n".to_vec()];
     let ba = {
-        let p = crate::ba::synthetic_problem(4, 6, 3, 7);
+        let p = matchfuse::ba::synthetic_problem(4, 6, 3, 7);
         let mut b = Vec::new();
-        crate::ba::write_text(&p, &crate::ba::BaParams::default(), &mut b).expect("in memory");
+        matchfuse::ba::write_text(&p, &matchfuse::ba::BaParams::default(), &mut b).expect("in memory");
         vec![b]
     };
     let mats = vec![m4.as_bytes().to_vec(), b"585 0 320\n0 585 240\n0 0 1\n".to_vec()];
@@ -390,15 +392,15 @@ pub fn targets(extra: &[(&str, Vec<u8>)]) -> Vec<Target> {
     let scenes = vec![
         b"name: demo\nsource:\n  synthetic:\n    seed: 1\n    frames: 300\n    noise: kinect\n    camera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\n    room:\n      width_m: 4.5\n      length_m: 4.0\n    trajectory:\n      loops: 1.0\noutput: out\noverrides:\n  fragment: {frames: 20}\n  features: {keypoints: 1500}\n  tsdf:\n    voxel_size_m: 0.01\n".to_vec(),
     ];
-    let pipelines = vec![crate::config::pipeline::DEFAULT_PIPELINE_YAML.as_bytes().to_vec()];
+    let pipelines = vec![matchfuse::config::pipeline::DEFAULT_PIPELINE_YAML.as_bytes().to_vec()];
     let depth: Vec<u16> = (0..16 * 12).map(|i| (i * 37 % 5000) as u16).collect();
-    let depths = vec![crate::io::images::encode_png_u16(16, 12, &depth).expect("encode")];
+    let depths = vec![matchfuse::io::images::encode_png_u16(16, 12, &depth).expect("encode")];
     let rgb: Vec<u8> = (0..16 * 12 * 3).map(|i| (i * 7 % 256) as u8).collect();
-    let colours = vec![crate::io::images::encode_png_rgb(16, 12, &rgb).expect("encode")];
-    let net = crate::nn::Network::new(0.125, 3);
-    let weights = vec![crate::nn::weights::to_bytes(&net)];
-    let marvin = vec![crate::nn::marvin::write_tensors(&crate::nn::marvin::to_tensors(&net))];
-    let feats = crate::stages::features::FragmentFeatures {
+    let colours = vec![matchfuse::io::images::encode_png_rgb(16, 12, &rgb).expect("encode")];
+    let net = matchfuse::nn::Network::new(0.125, 3);
+    let weights = vec![matchfuse::nn::weights::to_bytes(&net)];
+    let marvin = vec![matchfuse::nn::marvin::write_tensors(&matchfuse::nn::marvin::to_tensors(&net))];
+    let feats = matchfuse::stages::features::FragmentFeatures {
         points: vec![[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]],
         sigma: vec![0.01, 0.02],
         frames: vec![0, 7],
