@@ -1,5 +1,5 @@
 //! The `matchfuse` binary: parse the arguments and run the command
-//! (`matchfuse::cli`); errors a user can fix print one message and exit 2.
+//! (`matchfuse_cli::cli`); errors a user can fix print one message and exit 2.
 
 use clap::Parser;
 
@@ -10,10 +10,10 @@ use clap::Parser;
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 fn main() {
-    let cli = matchfuse::cli::Cli::parse();
-    if let Err(e) = matchfuse::cli::run(cli) {
+    let cli = matchfuse_cli::cli::Cli::parse();
+    if let Err(e) = matchfuse_cli::cli::run(cli) {
         let code = e.chain().find_map(|c| c.downcast_ref::<matchfuse::Error>()).map(|e| e.exit_code()).unwrap_or(1);
-        eprintln!("error: {}", matchfuse::cli::error_message(&e));
+        eprintln!("error: {}", matchfuse_cli::cli::error_message(&e));
         std::process::exit(code);
     }
 }

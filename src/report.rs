@@ -2,7 +2,7 @@
 //! outputs (stages with seconds, counts, quality figures). Later stages add
 //! their sections; keys are stable for scripts.
 
-use crate::error::Result;
+use matchfuse::error::Result;
 use serde::Serialize;
 use std::path::Path;
 
@@ -56,6 +56,6 @@ impl Report {
     /// Write atomically to `path`.
     pub fn write(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(&self.to_json()).expect("report serialises");
-        crate::util::atomic::write_bytes(path, text.as_bytes())
+        matchfuse::util::atomic::write_bytes(path, text.as_bytes())
     }
 }

@@ -30,26 +30,27 @@
 //! Cost: describing is done once per fragment; a pair costs matching
 //! O(k²·d), RANSAC O(trials · matches) and ICP + verification O(points).
 
-use crate::descriptor::Method;
-use crate::error::{Error, Result};
-use crate::geometry::pose::pose_from_matrix;
-use crate::geometry::Intrinsics;
-use crate::io::trajectory::{write_log, LogEntry};
-use crate::nn::Network;
-use crate::registration::compose::FragmentCloud;
-use crate::registration::eval::{read_ground_truth, rmse2, score, InfoEntry, SceneScore, SUCCESS_RMSE2};
-use crate::registration::pair::{register, Features, KeypointSampling, RegisterParams};
-use crate::registration::verify::{verify, Verdict, VerifyParams};
-use crate::util::atomic::{write_bytes, write_file};
+use matchfuse::descriptor::Method;
+use matchfuse::error::{Error, Result};
+use matchfuse::eval::registration::{read_ground_truth, rmse2, score, InfoEntry, SceneScore, SUCCESS_RMSE2};
+use matchfuse::fragments::FragmentSet;
+use matchfuse::geometry::pose::pose_from_matrix;
+use matchfuse::geometry::Intrinsics;
+use matchfuse::io::trajectory::{write_log, LogEntry};
+use matchfuse::nn::Network;
+use matchfuse::registration::compose::FragmentCloud;
+use matchfuse::registration::pair::{register, Features, KeypointSampling, RegisterParams};
+use matchfuse::registration::verify::{verify, Verdict, VerifyParams};
+use matchfuse::util::atomic::{write_bytes, write_file};
 use nalgebra::{Matrix4, Point3};
 use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 
 /// Overlap above which a verified pair is reported (the 3DMatch paper's rule).
 pub const REPORT_OVERLAP: f64 = 0.3;
-pub use crate::descriptor::metric::{FMR_DISTANCE_M, FMR_INLIER_RATIO};
+pub use matchfuse::descriptor::metric::{FMR_DISTANCE_M, FMR_INLIER_RATIO};
 
-pub use crate::registration::eval::GroundTruth;
+pub use matchfuse::eval::registration::GroundTruth;
 
 /// One benchmark scene: its clouds and ground truth.
 #[derive(Debug, Clone)]
@@ -66,15 +67,7 @@ pub struct BenchmarkScene {
 
 /// Whether `dir` holds a scene's clouds (some `cloud_bin_K.ply`).
 fn is_scene(dir: &Path) -> bool {
-    std::fs::read_dir(dir).is_ok_and(|entries| {
-        entries.flatten().any(|e| {
-            let name = e.file_name();
-            let name = name.to_string_lossy();
-            name.strip_prefix("cloud_bin_")
-                .and_then(|r| r.strip_suffix(".ply"))
-                .is_some_and(|k| k.parse::<usize>().is_ok())
-        })
-    })
+    FragmentSet::new(dir).cloud_indices().is_ok_and(|ks| !ks.is_empty())
 }
 
 /// The scenes named by `inputs` (scene folders, or folders of them) with
@@ -87,7 +80,7 @@ pub fn discover(inputs: &[PathBuf], gt_root: Option<&Path>) -> Result<Vec<Benchm
             dirs.push(input.clone());
         } else if input.is_dir() {
             let mut subs: Vec<PathBuf> =
-                crate::datasets::list_dirs(input)?.into_iter().filter(|d| is_scene(d)).collect();
+                matchfuse::datasets::list_dirs(input)?.into_iter().filter(|d| is_scene(d)).collect();
             if subs.is_empty() {
                 return Err(Error::input(
                     input,
@@ -212,8 +205,8 @@ pub struct BenchmarkRun<'a> {
     pub net: &'a Network,
     pub keypoints: usize,
     pub seed: u64,
-    pub estimator: crate::registration::pair::PairEstimator,
-    pub correspondences: crate::registration::pair::Correspondences,
+    pub estimator: matchfuse::registration::pair::PairEstimator,
+    pub correspondences: matchfuse::registration::pair::Correspondences,
     /// The sensor of every fragment (`None`: the scene folder's `camera.txt`, else `Intrinsics::KINECT_V1`).
     pub camera: Option<Intrinsics>,
     pub verify: VerifyParams,
@@ -263,10 +256,10 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
     }
     pairs.sort_unstable();
     let used: BTreeSet<usize> = pairs.iter().flat_map(|&(i, j)| [i, j]).collect();
-    let pb = crate::util::progress_bar(used.len() as u64, "surfaces");
+    let pb = matchfuse::util::progress_bar(used.len() as u64, "surfaces");
     let mut fragments: HashMap<usize, FragmentCloud> = HashMap::new();
     for &k in &used {
-        fragments.insert(k, FragmentCloud::load(&scene.dir.join(format!("cloud_bin_{k}.ply")), run.camera)?);
+        fragments.insert(k, FragmentCloud::load(&FragmentSet::new(&scene.dir).cloud_path(k), run.camera)?);
         pb.inc(1);
     }
     let surface = |k: usize| &fragments[&k].surface;
@@ -294,7 +287,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
 
     let mut methods = Vec::new();
     for &m in run.methods {
-        let pb = crate::util::progress_bar(used.len() as u64, &format!("{} describe", m.name()));
+        let pb = matchfuse::util::progress_bar(used.len() as u64, &format!("{} describe", m.name()));
         let mut feats: HashMap<usize, Features> = HashMap::new();
         for &k in &used {
             let f = fragments[&k].features(run.keypoints, KeypointSampling::Random, run.seed + k as u64, m, run.net);
@@ -302,7 +295,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
             pb.inc(1);
         }
         pb.finish_and_clear();
-        let pb = crate::util::progress_bar(pairs.len() as u64, &format!("{} pairs", m.name()));
+        let pb = matchfuse::util::progress_bar(pairs.len() as u64, &format!("{} pairs", m.name()));
         let mut outcomes = Vec::with_capacity(pairs.len());
         for &(i, j) in &pairs {
             let params = RegisterParams {
@@ -339,7 +332,7 @@ pub fn run_scene(scene: &BenchmarkScene, run: &BenchmarkRun) -> Result<SceneResu
                 matching_seconds: r.matching_seconds,
                 ransac_seconds: r.ransac_seconds,
                 verify_seconds: r.verify_seconds,
-                transform: crate::stages::matching::to_array(&r.transform),
+                transform: matchfuse::registration::fragment_pairs::to_array(&r.transform),
             });
             pb.inc(1);
         }
@@ -433,7 +426,8 @@ pub fn means(results: &[SceneResult], methods: &[Method]) -> Vec<MethodMean> {
             let k = rows.len().max(1) as f64;
             let mean = |f: &dyn Fn(&MethodScene) -> f64| rows.iter().map(|r| f(r)).sum::<f64>() / k;
             let lo: Vec<&ProtocolScore> = rows.iter().filter_map(|r| r.lomatch.as_ref()).collect();
-            let (pr, pp) = crate::registration::eval::mean(&rows.iter().map(|r| r.paper.clone()).collect::<Vec<_>>());
+            let (pr, pp) =
+                matchfuse::eval::registration::mean(&rows.iter().map(|r| r.paper.clone()).collect::<Vec<_>>());
             MethodMean {
                 method: m.name().into(),
                 registration_recall: mean(&|r| r.threedmatch.registration_recall),
@@ -459,7 +453,7 @@ pub fn means(results: &[SceneResult], methods: &[Method]) -> Vec<MethodMean> {
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct BenchmarkReport {
     pub keypoints: usize,
-    pub estimator: crate::registration::pair::PairEstimator,
+    pub estimator: matchfuse::registration::pair::PairEstimator,
     pub seed: u64,
     pub all_pairs: bool,
     pub verify: VerifyParams,

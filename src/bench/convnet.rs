@@ -3,9 +3,9 @@
 //! patches or on patches from a file; optionally writes the descriptors so
 //! a peer (tools/bench_convnet: PyTorch) can check it computes the same.
 
-use crate::error::{Error, Result};
-use crate::nn::{weights, Network, Workspace, PATCH_VOXELS};
-use crate::util::rng::Rng;
+use matchfuse::error::{Error, Result};
+use matchfuse::nn::{weights, Network, Workspace, PATCH_VOXELS};
+use matchfuse::util::rng::Rng;
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -88,8 +88,8 @@ pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
         None => match &b.layers {
             None => Network::new(b.width, 1),
             Some((ch, pools)) => {
-                let ch = if ch.is_empty() { crate::nn::channels(b.width).to_vec() } else { ch.clone() };
-                let pools = if pools.is_empty() { crate::nn::PAPER_POOLS.to_vec() } else { pools.clone() };
+                let ch = if ch.is_empty() { matchfuse::nn::channels(b.width).to_vec() } else { ch.clone() };
+                let pools = if pools.is_empty() { matchfuse::nn::PAPER_POOLS.to_vec() } else { pools.clone() };
                 Network::build(&ch, &pools, 1)
                     .map_err(|e| Error::Usage(format!("--channels {ch:?} --pools {pools:?}: {e}")))?
             }
@@ -154,9 +154,9 @@ pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
     }
     if let Some(p) = &b.output {
         let bytes: Vec<u8> = out.iter().flat_map(|v| v.to_le_bytes()).collect();
-        crate::util::atomic::write_bytes(p, &bytes)?;
+        matchfuse::util::atomic::write_bytes(p, &bytes)?;
     }
-    let med = crate::util::stats::median(&mut runs.clone());
+    let med = matchfuse::util::stats::median(&mut runs.clone());
     Ok(ConvnetReport {
         width: net.width,
         channels: net.convs.iter().map(|c| c.cout).collect(),
@@ -169,7 +169,7 @@ pub fn run(b: &ConvnetBench) -> Result<ConvnetReport> {
         ms_per_patch_median: med,
         patches_per_s: 1e3 / med,
         gflop_per_s: gflop / (med / 1e3),
-        gemm_peak_gflop_per_s: crate::util::stats::median(&mut peaks),
-        fraction_of_gemm_peak: crate::util::stats::median(&mut fractions),
+        gemm_peak_gflop_per_s: matchfuse::util::stats::median(&mut peaks),
+        fraction_of_gemm_peak: matchfuse::util::stats::median(&mut fractions),
     })
 }

@@ -10,11 +10,11 @@
 //! mutual matches within `FMR_DISTANCE_M` says whether a dense fragment and
 //! its downsample give the same descriptors.
 
-use crate::descriptor::lrf::{FrameIndex, PatchFrame};
-use crate::descriptor::metric::{mutual_inlier_ratio, FMR_DISTANCE_M};
-use crate::descriptor::sample_keypoints;
-use crate::descriptor::tdf::{with_scratch, Occupancy, PATCH_VOXELS};
-use crate::nn::Network;
+use matchfuse::descriptor::lrf::{FrameIndex, PatchFrame};
+use matchfuse::descriptor::metric::{mutual_inlier_ratio, FMR_DISTANCE_M};
+use matchfuse::descriptor::sample_keypoints;
+use matchfuse::descriptor::tdf::{with_scratch, Occupancy, PATCH_VOXELS};
+use matchfuse::nn::Network;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::time::Instant;
@@ -88,10 +88,10 @@ pub fn profile(cloud: &[[f32; 3]], keypoints: &[Vector3<f64>], net: &Network) ->
         total_s: t0.elapsed().as_secs_f64(),
         describe_s: {
             let t = Instant::now();
-            let f = crate::registration::pair::describe(
+            let f = matchfuse::registration::pair::describe(
                 cloud,
                 keypoints.to_vec(),
-                crate::descriptor::Method::ThreeDMatch,
+                matchfuse::descriptor::Method::ThreeDMatch,
                 net,
             );
             debug_assert_eq!(f.descriptors, desc);
@@ -118,7 +118,7 @@ pub struct DensityCheck {
 pub fn shifted_downsample(cloud: &[[f32; 3]], voxel: f64) -> Vec<[f32; 3]> {
     let h = (0.5 * voxel) as f32;
     let moved: Vec<[f32; 3]> = cloud.iter().map(|p| [p[0] + h, p[1] + h, p[2] + h]).collect();
-    crate::descriptor::handcrafted::voxel_downsample(&moved, voxel)
+    matchfuse::descriptor::handcrafted::voxel_downsample(&moved, voxel)
         .iter()
         .map(|p| [p.x as f32 - h, p.y as f32 - h, p.z as f32 - h])
         .collect()
@@ -131,7 +131,8 @@ pub fn density_check(cloud: &[[f32; 3]], voxel: f64, count: usize, seed: u64, ne
     let ka = sample_keypoints(cloud, count, seed);
     let kb = sample_keypoints(&down, count, seed ^ 0x5eed);
     let describe = |c: &[[f32; 3]], k: &[Vector3<f64>]| {
-        crate::registration::pair::describe(c, k.to_vec(), crate::descriptor::Method::ThreeDMatch, net).descriptors
+        matchfuse::registration::pair::describe(c, k.to_vec(), matchfuse::descriptor::Method::ThreeDMatch, net)
+            .descriptors
     };
     let (da, db) = (describe(cloud, &ka), describe(&down, &kb));
     let near = |i: usize, j: usize| (ka[i] - kb[j]).norm() <= FMR_DISTANCE_M;
@@ -141,6 +142,6 @@ pub fn density_check(cloud: &[[f32; 3]], voxel: f64, count: usize, seed: u64, ne
         downsampled_points: down.len(),
         mutual_matches,
         inlier_ratio,
-        feature_match: inlier_ratio >= crate::descriptor::metric::FMR_INLIER_RATIO,
+        feature_match: inlier_ratio >= matchfuse::descriptor::metric::FMR_INLIER_RATIO,
     }
 }

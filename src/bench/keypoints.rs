@@ -6,18 +6,18 @@
 //! 95 % recall with the toolbox's protocol. Writes each method's distances
 //! and the labels in the 3DMatch log format.
 
-use crate::descriptor::data::{Fragment, Miner, PairSample, PatchPlan};
-use crate::descriptor::handcrafted::{FpfhIndex, HandcraftedParams, SpinIndex};
-use crate::descriptor::metric::{fpr_at_95, fpr_at_95_any, write_values};
-use crate::error::{Error, Result};
-use crate::nn::train::{load_scenes, load_sets, pair_distances};
-use crate::nn::Network;
+use matchfuse::descriptor::data::{Fragment, Miner, PairSample, PatchPlan};
+use matchfuse::descriptor::handcrafted::{FpfhIndex, HandcraftedParams, SpinIndex};
+use matchfuse::descriptor::metric::{fpr_at_95, fpr_at_95_any, write_values};
+use matchfuse::error::{Error, Result};
+use matchfuse::nn::train::{load_scenes, load_sets, pair_distances};
+use matchfuse::nn::Network;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-pub use crate::descriptor::Method;
+pub use matchfuse::descriptor::Method;
 
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct MethodResult {
@@ -55,8 +55,8 @@ fn handcrafted_distances(frags: &[Fragment], pairs: &[PairSample], method: Metho
         by_frag[p.b.fragment].push((i, true, p.b.center));
     }
     let dim = match method {
-        Method::Fpfh => crate::descriptor::handcrafted::FPFH_DIM,
-        _ => crate::descriptor::handcrafted::SPIN_DIM,
+        Method::Fpfh => matchfuse::descriptor::handcrafted::FPFH_DIM,
+        _ => matchfuse::descriptor::handcrafted::SPIN_DIM,
     };
     let mut desc = vec![vec![0f32; dim]; 2 * pairs.len()];
     for &f in &used {
@@ -106,7 +106,7 @@ pub fn run(b: &KeypointBench) -> Result<KeypointReport> {
     std::fs::create_dir_all(&b.out).map_err(|e| Error::io(&b.out, e))?;
     let gt = b.out.join("gt.log");
     let lv: Vec<f64> = labels.iter().map(|&m| if m { 1.0 } else { 0.0 }).collect();
-    crate::util::atomic::write_file(&gt, |w| write_values(w, &lv).map_err(|e| Error::io(&gt, e)))?;
+    matchfuse::util::atomic::write_file(&gt, |w| write_values(w, &lv).map_err(|e| Error::io(&gt, e)))?;
     let mut methods = Vec::new();
     for &m in &b.methods {
         let t = Instant::now();
@@ -115,7 +115,7 @@ pub fn run(b: &KeypointBench) -> Result<KeypointReport> {
             _ => handcrafted_distances(&frags, &pairs, m),
         };
         let log = b.out.join(format!("{}.log", m.name()));
-        crate::util::atomic::write_file(&log, |w| write_values(w, &d).map_err(|e| Error::io(&log, e)))?;
+        matchfuse::util::atomic::write_file(&log, |w| write_values(w, &d).map_err(|e| Error::io(&log, e)))?;
         methods.push(MethodResult {
             method: m.name().into(),
             fpr95: fpr_at_95(&d, &labels),
@@ -137,8 +137,8 @@ pub fn run(b: &KeypointBench) -> Result<KeypointReport> {
 
 /// Score an external distance log against a label log.
 pub fn score_files(log: &Path, labels: &Path) -> Result<Option<f64>> {
-    let d = crate::descriptor::metric::read_values(log)?;
-    let l = crate::descriptor::metric::read_labels(labels)?;
+    let d = matchfuse::descriptor::metric::read_values(log)?;
+    let l = matchfuse::descriptor::metric::read_labels(labels)?;
     if d.len() != l.len() {
         return Err(Error::input(
             log,

@@ -7,17 +7,17 @@
 //! with the evaluator; pairs whose true overlap is 10–30 % (the 3DLoMatch
 //! range) are scored separately.
 
-use crate::descriptor::data::{gt_fragment_dir, gt_fragments, PatchPlan};
-use crate::descriptor::Method;
-use crate::error::{Error, Result};
-use crate::io::trajectory::{write_log, LogEntry};
-use crate::nn::Network;
-use crate::registration::compose::FragmentCloud;
-use crate::registration::eval::{score, write_info, InfoEntry, SceneScore};
-use crate::registration::groundtruth::ground_truth;
-use crate::registration::pair::{register, KeypointSampling, RegisterParams};
-use crate::registration::verify::VerifyParams;
-use crate::util::atomic::write_file;
+use matchfuse::descriptor::data::{gt_fragment_dir, gt_fragments, PatchPlan};
+use matchfuse::descriptor::Method;
+use matchfuse::error::{Error, Result};
+use matchfuse::eval::registration::{score, write_info, InfoEntry, SceneScore};
+use matchfuse::io::trajectory::{write_log, LogEntry};
+use matchfuse::nn::Network;
+use matchfuse::registration::compose::FragmentCloud;
+use matchfuse::registration::groundtruth::ground_truth;
+use matchfuse::registration::pair::{register, KeypointSampling, RegisterParams};
+use matchfuse::registration::verify::VerifyParams;
+use matchfuse::util::atomic::write_file;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -67,7 +67,7 @@ pub fn run_scene(
     seed: u64,
     verify: &VerifyParams,
 ) -> Result<SceneReport> {
-    let scene = crate::config::load_scene(scene_file)?;
+    let scene = matchfuse::config::load_scene(scene_file)?;
     let mut frags = gt_fragments(&scene, &PatchPlan::of(net))?;
     let dir = gt_fragment_dir(&scene);
     // The clouds move out of the fragments (one copy in memory), into the ground truth and then the surfaces.

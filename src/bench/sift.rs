@@ -9,10 +9,10 @@
 //! keypoints and matches (`--external DIR`, as tools/bench_sift writes them
 //! for OpenCV), so both are judged identically.
 
-use crate::datasets::{Dataset, Frame};
-use crate::error::{Error, Result};
-use crate::geometry::Intrinsics;
-use crate::sift::{detect_and_describe, match_features, Plane, SiftParams};
+use matchfuse::datasets::{Dataset, Frame};
+use matchfuse::error::{Error, Result};
+use matchfuse::geometry::Intrinsics;
+use matchfuse::sift::{detect_and_describe, match_features, Plane, SiftParams};
 use nalgebra::{Point3, Vector2};
 use serde::Serialize;
 use std::path::Path;
@@ -73,7 +73,7 @@ impl SiftScore {
         self.precision = self.correct as f64 / self.matches.max(1) as f64;
         self.recall = self.correct as f64 / self.repeatable.max(1) as f64;
         self.keypoints_per_image = self.keypoints as f64 / (2 * self.pairs).max(1) as f64;
-        self.ms_per_image = crate::util::stats::median(times);
+        self.ms_per_image = matchfuse::util::stats::median(times);
         self
     }
 }
@@ -153,7 +153,7 @@ pub fn run_external(ds: &Dataset, b: &SiftBench, dir: &Path) -> Result<SiftScore
     let mut s = SiftScore::default();
     for (k, (a, c)) in pairs(ds, b).into_iter().enumerate() {
         let path = dir.join(format!("pair_{k}.txt"));
-        let text = crate::io::text::read_text(&path)?;
+        let text = matchfuse::io::text::read_text(&path)?;
         let (mut ka, mut kb, mut m) = (Vec::new(), Vec::new(), Vec::new());
         for (ln, line) in text.lines().enumerate() {
             let v: Vec<&str> = line.split_whitespace().collect();
@@ -183,7 +183,7 @@ pub fn run_external(ds: &Dataset, b: &SiftBench, dir: &Path) -> Result<SiftScore
         s.add(&ds.intrinsics, (&ds.read_frame(a)?, &ds.read_frame(c)?), &ka, &kb, &m, b.tolerance_px)?;
     }
     let tpath = dir.join("times.txt");
-    let mut times: Vec<f64> = crate::io::text::read_text(&tpath)?
+    let mut times: Vec<f64> = matchfuse::io::text::read_text(&tpath)?
         .split_whitespace()
         .map(|t| t.parse::<f64>().map_err(|_| Error::input(&tpath, format!("`{t}` is not a time in ms"))))
         .collect::<Result<_>>()?;
@@ -198,5 +198,5 @@ pub fn write_pair_list(ds: &Dataset, b: &SiftBench, path: &Path) -> Result<()> {
         let cc = ds.frames[c].color.as_ref().ok_or_else(|| Error::Usage("bench sift needs colour images".into()))?;
         s.push_str(&format!("{} {}\n", ca.display(), cc.display()));
     }
-    crate::util::atomic::write_bytes(path, s.as_bytes())
+    matchfuse::util::atomic::write_bytes(path, s.as_bytes())
 }

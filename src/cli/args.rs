@@ -1,11 +1,11 @@
 //! The command line's arguments (clap): one `Args` struct per command.
 
-use crate::config::pipeline::MatchingMode;
-use crate::datasets::Layout;
-use crate::descriptor::Method;
-use crate::registration::pair::{Correspondences, KeypointSampling, PairEstimator};
-use crate::stages::fuse_cmd::FusePoses;
+use crate::cli::fuse::FusePoses;
 use clap::{Args, Parser, Subcommand};
+use matchfuse::config::pipeline::MatchingMode;
+use matchfuse::datasets::Layout;
+use matchfuse::descriptor::Method;
+use matchfuse::registration::pair::{Correspondences, KeypointSampling, PairEstimator};
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -126,7 +126,7 @@ pub struct AteArgs {
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub offset: f64,
     /// Largest timestamp difference of an associated pair (seconds; TUM's 0.02)
-    #[arg(long, default_value_t = crate::tum_benchmark::MAX_DT_S)]
+    #[arg(long, default_value_t = matchfuse::eval::tum::MAX_DT_S)]
     pub max_difference: f64,
     /// Print one JSON object
     #[arg(long)]
@@ -326,7 +326,7 @@ pub struct RegistrationArgs {
     /// The verifier's free-space limit: the largest share of a fragment's tested points an accepted
     /// alignment may put in the other's free space (calibrated on real scans; clean synthetic depth
     /// allows far less, e.g. 0.01)
-    #[arg(allow_negative_numbers = true, long, default_value_t = crate::registration::verify::MAX_FREE_SPACE)]
+    #[arg(allow_negative_numbers = true, long, default_value_t = matchfuse::registration::verify::MAX_FREE_SPACE)]
     pub max_free_space: f64,
     /// With --benchmark: only judge the ground truth's own alignments with the verifier (its
     /// calibration), registering nothing

@@ -2,8 +2,8 @@
 
 use super::args::*;
 use super::check_value;
-use crate::config;
-use crate::Error;
+use matchfuse::config;
+use matchfuse::Error;
 use std::path::PathBuf;
 
 /// `matchfuse bench sift`: Colour features on frame pairs with known geometry: match precision and recall, ms per image (ours, or an external detector's output with --external)
@@ -14,7 +14,7 @@ pub fn sift(args: SiftArgs) -> anyhow::Result<()> {
     check_value(tolerance > 0.0 && tolerance.is_finite(), "--tolerance", tolerance, "a positive distance in pixels")?;
     check_value(ratio > 0.0 && ratio <= 1.0, "--ratio", ratio, "a ratio in (0, 1]")?;
     let scene = config::load_scene(&scene)?;
-    let ds = crate::stages::ingest::open_scene_dataset(&scene)?;
+    let ds = matchfuse::datasets::scene::open_scene_dataset(&scene)?;
     let b = bs::SiftBench { pairs, gap, features, ratio, contrast, upsample, tolerance_px: tolerance };
     if let Some(l) = list {
         bs::write_pair_list(&ds, &b, &l)?;
@@ -52,15 +52,16 @@ pub fn registration(args: RegistrationArgs) -> anyhow::Result<()> {
         json,
     } = args;
     check_value((0.0..=1.0).contains(&max_free_space), "--max-free-space", max_free_space, "a share in [0, 1]")?;
-    use crate::registration::eval as ev;
+    use matchfuse::eval::registration as ev;
     if !(0.0..=1.0).contains(&max_free_space) {
         return Err(Error::Usage(format!("--max-free-space {max_free_space}: expected a share from 0 to 1")).into());
     }
-    let verify = crate::registration::verify::VerifyParams { max_free_space, ..Default::default() };
+    let verify = matchfuse::registration::verify::VerifyParams { max_free_space, ..Default::default() };
     if benchmark {
         let methods = if truth_only { Vec::new() } else { methods };
-        let camera = camera.as_deref().map(crate::io::camera::parse_camera_flag).transpose().map_err(Error::Usage)?;
-        let net = crate::nn::load_or_shipped(weights.as_deref())?;
+        let camera =
+            camera.as_deref().map(matchfuse::io::camera::parse_camera_flag).transpose().map_err(Error::Usage)?;
+        let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
         let run = crate::bench::benchmark::BenchmarkRun {
             methods: &methods,
             net: &net,
@@ -108,7 +109,7 @@ pub fn registration(args: RegistrationArgs) -> anyhow::Result<()> {
         }
         return Ok(());
     }
-    let net = crate::nn::load_or_shipped(weights.as_deref())?;
+    let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
     let mut reports = Vec::new();
     for s in &inputs {
         let r = crate::bench::registration::run_scene(s, &methods, &net, keypoints, sampling, seed, &verify)?;
@@ -183,7 +184,7 @@ pub fn keypoints(args: KeypointsArgs) -> anyhow::Result<()> {
     } else {
         scenes
     };
-    let net = crate::nn::load_or_shipped(weights.as_deref())?;
+    let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
     let b = kp::KeypointBench {
         scenes,
         fragment_sets,
@@ -224,16 +225,16 @@ pub fn describe(args: DescribeArgs) -> anyhow::Result<()> {
     }
     use crate::bench::describe as bd;
     if runs == 0 || keypoints == 0 {
-        return Err(crate::Error::Usage("--runs and --keypoints must be >= 1".into()).into());
+        return Err(matchfuse::Error::Usage("--runs and --keypoints must be >= 1".into()).into());
     }
     if let Some(v) = downsample {
         if !(v.is_finite() && v > 0.0) {
-            return Err(crate::Error::Usage(format!("--downsample {v}: expected a voxel size > 0 (metres)")).into());
+            return Err(matchfuse::Error::Usage(format!("--downsample {v}: expected a voxel size > 0 (metres)")).into());
         }
     }
-    let net = crate::nn::load_or_shipped(weights.as_deref())?;
-    let points = crate::registration::pair::read_cloud(&cloud)?;
-    let kps = crate::descriptor::sample_keypoints(&points, keypoints, seed);
+    let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
+    let points = matchfuse::registration::pair::read_cloud(&cloud)?;
+    let kps = matchfuse::descriptor::sample_keypoints(&points, keypoints, seed);
     let mut runs_p: Vec<bd::DescribeProfile> = (0..runs).map(|_| bd::profile(&points, &kps, &net).0).collect();
     runs_p.sort_by(|a, b| a.describe_s.total_cmp(&b.describe_s));
     let median = runs_p[runs_p.len() / 2].clone();

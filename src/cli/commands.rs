@@ -1,10 +1,10 @@
 //! One function per top-level command (the bench commands are in `bench`).
 
 use super::args::*;
-use crate::config::{self, Source};
-use crate::datasets::Dataset;
-use crate::Error;
 use anyhow::Context;
+use matchfuse::config::{self, Source};
+use matchfuse::datasets::Dataset;
+use matchfuse::Error;
 
 /// `matchfuse run`: Run the pipeline on a scene: synth (if synthetic and not on disk) → ingest → fragments → features → matching → BA → global TSDF → export; up-to-date stages are skipped
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
@@ -50,19 +50,19 @@ pub fn compare(args: CompareArgs) -> anyhow::Result<()> {
     /// One row of compare.json.
     #[derive(serde::Serialize)]
     struct CompareRow<'a> {
-        matching: crate::config::pipeline::MatchingMode,
+        matching: matchfuse::config::pipeline::MatchingMode,
         metrics: &'a crate::pipeline::Metrics,
     }
     let j: Vec<CompareRow> = rows.iter().map(|(m, x)| CompareRow { matching: *m, metrics: x }).collect();
     let path = scene.output.join("compare").join("compare.json");
-    crate::util::atomic::write_bytes(&path, serde_json::to_string_pretty(&j)?.as_bytes())?;
+    matchfuse::util::atomic::write_bytes(&path, serde_json::to_string_pretty(&j)?.as_bytes())?;
     Ok(())
 }
 
 /// `matchfuse ba`: Solve a bundle-adjustment problem file (as `run` writes to ba_problem.txt), or write a synthetic one
 pub fn ba(args: BaArgs) -> anyhow::Result<()> {
     let BaArgs { problem, generate, iterations, out } = args;
-    use crate::ba;
+    use matchfuse::ba;
     if let Some(g) = generate {
         let v: Vec<usize> =
             g.split(',').map(|x| x.trim().parse::<usize>()).collect::<Result<_, _>>().map_err(|_| {
@@ -82,18 +82,18 @@ pub fn ba(args: BaArgs) -> anyhow::Result<()> {
             .into());
         }
         let need = ba::synthetic_problem_bytes(v[0], v[1], v[2]);
-        let free = crate::util::memory::available_bytes().map_or(usize::MAX, |b| b / 10 * 9);
+        let free = matchfuse::util::memory::available_bytes().map_or(usize::MAX, |b| b / 10 * 9);
         if need > free {
             return Err(Error::Usage(format!(
                 "--generate {g}: the problem needs about {} MiB, more than the {} MiB this machine has free",
-                crate::util::memory::mib(need),
-                crate::util::memory::mib(free)
+                matchfuse::util::memory::mib(need),
+                matchfuse::util::memory::mib(free)
             ))
             .into());
         }
         let p = ba::synthetic_problem(v[0], v[1], v[2], 1);
         let params = ba::BaParams::default();
-        crate::util::atomic::write_file(&problem, |w| {
+        matchfuse::util::atomic::write_file(&problem, |w| {
             ba::write_text(&p, &params, w).map_err(|e| Error::io(&problem, e))
         })?;
         println!(
@@ -105,15 +105,15 @@ pub fn ba(args: BaArgs) -> anyhow::Result<()> {
         );
         return Ok(());
     }
-    let text = crate::io::text::read_text(&problem)?;
+    let text = matchfuse::io::text::read_text(&problem)?;
     let (mut p, kernel, kernel_scale) = ba::read_text(&text).map_err(|e| Error::input(&problem, e))?;
     let params = ba::BaParams { kernel, kernel_scale, max_iterations: iterations, ..Default::default() };
     let s = ba::solve(&mut p, &params).map_err(Error::Internal)?;
     if let Some(out) = out {
-        use crate::io::trajectory::{write_tum, Stamped};
+        use matchfuse::io::trajectory::{write_tum, Stamped};
         let stamped: Vec<Stamped> =
             p.poses.iter().enumerate().map(|(i, &pose)| Stamped { timestamp: i as f64, pose }).collect();
-        crate::util::atomic::write_file(&out, |w| write_tum(w, &stamped).map_err(|e| Error::io(&out, e)))?;
+        matchfuse::util::atomic::write_file(&out, |w| write_tum(w, &stamped).map_err(|e| Error::io(&out, e)))?;
     }
     println!("{}", serde_json::to_string(&s)?);
     Ok(())
@@ -123,18 +123,18 @@ pub fn ba(args: BaArgs) -> anyhow::Result<()> {
 pub fn fragments(args: FragmentsArgs) -> anyhow::Result<()> {
     let FragmentsArgs { scene } = args;
     let scene = config::load_scene(&scene)?;
-    let mut ds = crate::stages::ingest::open_scene_dataset(&scene)?;
+    let mut ds = matchfuse::datasets::scene::open_scene_dataset(&scene)?;
     // The same colour as `run` tracks with (ingest's colour registration).
     if let Some(reg) =
-        crate::stages::ingest::estimate_colour_registration(&ds, scene.pipeline.ingest.colour_registration)?
+        matchfuse::datasets::colour_align::estimate_colour_registration(&ds, scene.pipeline.ingest.colour_registration)?
     {
         if reg.applied {
             eprintln!("colour: {}", reg.verdict);
             ds.colour_mapping = Some(reg.mapping);
         }
     }
-    let r = crate::stages::fragments::run(&scene, &ds)?;
-    for l in crate::stages::fragments::summary_lines(&r) {
+    let r = matchfuse::fragments::build(&scene, &ds)?;
+    for l in matchfuse::fragments::summary_lines(&r) {
         println!("{l}");
     }
     println!(
@@ -158,7 +158,7 @@ pub fn synth(args: SynthArgs) -> anyhow::Result<()> {
         return Err(Error::input(&scene, "source is a dataset, not `synthetic:`: nothing to synthesise").into());
     };
     let dir = out.unwrap_or_else(|| dir.clone());
-    let r = crate::synth::synthesize(spec, &dir)?;
+    let r = matchfuse::synth::synthesize(spec, &dir)?;
     println!(
         "synth {}: {} frames, {} triangles, {} furniture pieces in {:.1} s ({:.1} frames/s; render {:.1} ms/frame/core) -> {}",
         sc.name, r.frames, r.triangles, r.furniture.len(), r.seconds, r.frames_per_second, r.render_ms_per_frame_one_core, dir.display()
@@ -173,24 +173,24 @@ pub fn info(args: InfoArgs) -> anyhow::Result<()> {
     if samples == 0 {
         return Err(Error::Usage("--samples 0: expected at least 1 frame to sample".into()).into());
     }
-    let stats = crate::stages::ingest::sample_depth_stats(&ds, samples)?;
-    let colour = crate::stages::ingest::estimate_colour_registration(
+    let stats = matchfuse::datasets::stats::sample_depth_stats(&ds, samples)?;
+    let colour = matchfuse::datasets::colour_align::estimate_colour_registration(
         &ds,
-        crate::config::pipeline::ColourRegistrationMode::Auto,
+        matchfuse::config::pipeline::ColourRegistrationMode::Auto,
     )?;
     let k = ds.intrinsics;
     if json {
         #[derive(serde::Serialize)]
         struct InfoReport {
             #[serde(flatten)]
-            dataset: crate::datasets::DatasetSummary,
+            dataset: matchfuse::datasets::DatasetSummary,
             depth_valid_fraction: f64,
             depth_min_m: f64,
             depth_median_m: f64,
             depth_max_m: f64,
             depth_sampled_frames: usize,
             /// What `ingest.colour_registration: auto` would find (absent without colour).
-            colour_registration: Option<crate::datasets::colour_align::ColourRegistration>,
+            colour_registration: Option<matchfuse::datasets::colour_align::ColourRegistration>,
         }
         let v = InfoReport {
             dataset: ds.summary(),
@@ -221,7 +221,7 @@ pub fn info(args: InfoArgs) -> anyhow::Result<()> {
             samples.min(ds.len())
         );
         let missing = ds.missing_poses();
-        let with_pose = ds.frames.iter().filter(|f| f.pose != crate::datasets::PoseRef::None).count();
+        let with_pose = ds.frames.iter().filter(|f| f.pose != matchfuse::datasets::PoseRef::None).count();
         let poses = if missing.is_empty() {
             "yes".to_string()
         } else if with_pose >= 3 {
@@ -246,16 +246,16 @@ pub fn ate(args: AteArgs) -> anyhow::Result<()> {
         ))
         .into());
     }
-    let read = |p: &std::path::Path| -> crate::Result<Vec<crate::io::trajectory::Stamped>> {
-        let text = crate::io::text::read_text(p)?;
-        let t = crate::io::trajectory::parse_tum(&text, p, true)?;
+    let read = |p: &std::path::Path| -> matchfuse::Result<Vec<matchfuse::io::trajectory::Stamped>> {
+        let text = matchfuse::io::text::read_text(p)?;
+        let t = matchfuse::io::trajectory::parse_tum(&text, p, true)?;
         if t.is_empty() {
             return Err(Error::input(p, "no poses: expected `timestamp tx ty tz qx qy qz qw` lines"));
         }
         Ok(t)
     };
     let (est, gt) = (read(&estimate)?, read(&reference)?);
-    let r = crate::tum_benchmark::evaluate(&est, &gt, offset, max_difference).ok_or_else(|| {
+    let r = matchfuse::eval::tum::evaluate(&est, &gt, offset, max_difference).ok_or_else(|| {
         Error::input(
             &estimate,
             format!(
@@ -303,9 +303,9 @@ pub fn check_poses(args: CheckPosesArgs) -> anyhow::Result<()> {
     }
     let mut ds = Dataset::open(&dir, layout, None)?;
     if !poses.is_empty() {
-        crate::consistency::override_poses(&mut ds, &poses)?;
+        matchfuse::consistency::override_poses(&mut ds, &poses)?;
     }
-    let r = crate::consistency::check(&ds, gap, every, tolerance)?;
+    let r = matchfuse::consistency::check(&ds, gap, every, tolerance)?;
     if json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
@@ -347,8 +347,8 @@ pub fn check_poses(args: CheckPosesArgs) -> anyhow::Result<()> {
 /// `matchfuse fuse`: Fuse a sequence into one TSDF mesh (+ PNG preview) with given or tracked poses
 pub fn fuse(args: FuseArgs) -> anyhow::Result<()> {
     let FuseArgs { input, frames, voxel, trunc, poses, out, json } = args;
-    let opts = crate::stages::fuse_cmd::FuseOptions { frames, voxel, trunc, poses, out, json };
-    crate::stages::fuse_cmd::run(&input, &opts)?;
+    let opts = crate::cli::fuse::FuseOptions { frames, voxel, trunc, poses, out, json };
+    crate::cli::fuse::run(&input, &opts)?;
     Ok(())
 }
 
@@ -356,8 +356,8 @@ pub fn fuse(args: FuseArgs) -> anyhow::Result<()> {
 pub fn ply_info(args: PlyInfoArgs) -> anyhow::Result<()> {
     let PlyInfoArgs { file } = args;
     let bytes = std::fs::read(&file).map_err(|e| Error::io(&file, e))?;
-    let m = crate::io::ply::read_mesh(&bytes).map_err(|e| Error::input(&file, e))?;
-    let b = crate::stages::fuse::bounds(&m);
+    let m = matchfuse::io::ply::read_mesh(&bytes).map_err(|e| Error::input(&file, e))?;
+    let b = matchfuse::fusion::bounds(&m);
     let v = serde_json::json!({
         "file": file.display().to_string(),
         "vertices": m.vertices.len(),
@@ -386,12 +386,12 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
         camera,
         correspondences,
     } = args;
-    use crate::registration::pair;
+    use matchfuse::registration::pair;
     if keypoints < 3 {
         return Err(Error::Usage("--keypoints must be >= 3".into()).into());
     }
-    let net = crate::nn::load_or_shipped(weights.as_deref())?;
-    let camera = camera.as_deref().map(crate::io::camera::parse_camera_flag).transpose().map_err(Error::Usage)?;
+    let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
+    let camera = camera.as_deref().map(matchfuse::io::camera::parse_camera_flag).transpose().map_err(Error::Usage)?;
     if ab.is_some() && truth.is_none() {
         return Err(Error::Usage("--pair chooses A and B in the --truth trajectory: give --truth too".into()).into());
     }
@@ -403,7 +403,7 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
     let truth = match &truth {
         None => None,
         Some(t) => {
-            use crate::io::trajectory::{log_to_trajectory, read_log};
+            use matchfuse::io::trajectory::{log_to_trajectory, read_log};
             let poses = log_to_trajectory(&read_log(t)?, t)?;
             Some(match poses.len() {
                 1 => poses[0],
@@ -416,7 +416,7 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
             })
         }
     };
-    let request = crate::registration::compose::RegisterRequest {
+    let request = matchfuse::registration::compose::RegisterRequest {
         method,
         keypoints,
         sampling,
@@ -424,14 +424,14 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
         camera,
         params: pair::RegisterParams { seed, correspondences, ..Default::default() },
     };
-    let report = crate::registration::compose::register_files(&a, &b, &request, &net, truth.as_ref())?;
+    let report = matchfuse::registration::compose::register_files(&a, &b, &request, &net, truth.as_ref())?;
     let m = report.result.transform.to_homogeneous();
     for row in 0..4 {
         println!("{:>12.6} {:>12.6} {:>12.6} {:>12.6}", m[(row, 0)], m[(row, 1)], m[(row, 2)], m[(row, 3)]);
     }
-    let entry = crate::io::trajectory::LogEntry { i: 0, j: 1, n: 2, matrix: m };
-    crate::util::atomic::write_file(&out, |w| {
-        crate::io::trajectory::write_log(w, &[entry]).map_err(|e| Error::io(&out, e))
+    let entry = matchfuse::io::trajectory::LogEntry { i: 0, j: 1, n: 2, matrix: m };
+    matchfuse::util::atomic::write_file(&out, |w| {
+        matchfuse::io::trajectory::write_log(w, &[entry]).map_err(|e| Error::io(&out, e))
     })?;
     for line in report.lines(&out) {
         println!("{line}");
@@ -442,7 +442,7 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
 /// `matchfuse train`: Train the 3DMatch descriptor network (self-supervised, from training scenes' fragments)
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     let TrainArgs { config } = args;
-    let r = crate::nn::train::run(&config)?;
+    let r = matchfuse::nn::train::run(&config)?;
     println!(
         "train: {} iterations, loss {:.4}, validation FPR@95 {}, {} parameters, {:.0} s -> {}",
         r.iterations,

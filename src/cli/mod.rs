@@ -6,10 +6,11 @@
 pub mod args;
 mod bench;
 mod commands;
+pub mod fuse;
 
-use crate::Error;
 pub use args::Cli;
 use args::{BenchCommand, Command};
+use matchfuse::Error;
 
 /// Run one parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {

@@ -13,21 +13,21 @@
 //! `mesh.obj`, `preview.png`, `trajectory.log`, `trajectory.tum`,
 //! `report.json`.
 
-use crate::config::pipeline::MatchingMode;
-use crate::config::Scene;
-use crate::error::{Error, Result};
 use crate::report::Report;
+use crate::stages::evaluate::evaluate_stage;
 pub use crate::stages::evaluate::Metrics;
-use crate::stages::evaluate::{evaluate_stage, Evaluated};
 use crate::stages::features::features_stage;
 use crate::stages::fragments::fragments_stage;
-use crate::stages::fuse::{frame_poses, fuse_stage};
-use crate::stages::ingest::{ingest_stage, synth_stage};
+use crate::stages::fuse::fuse_stage;
+use crate::stages::ingest::{colour_stage, ingest_stage, synth_stage};
 use crate::stages::matching::matching_stage;
 use crate::stages::optimise::ba_stage;
 use crate::stages::refine::refine_stage;
 pub use crate::stages::runner::StopAfter;
 use crate::stages::runner::{Ctx, Runner, StageCache};
+use matchfuse::config::pipeline::MatchingMode;
+use matchfuse::config::Scene;
+use matchfuse::error::{Error, Result};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -63,35 +63,37 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         rcache: StageCache { dir: result_dir.join("stages") },
     };
     // What an interrupted earlier run left half-written is removed first.
-    let swept = crate::util::atomic::sweep_stale(&scene.output, 3) + crate::util::atomic::sweep_stale(&result_dir, 3);
+    let swept =
+        matchfuse::util::atomic::sweep_stale(&scene.output, 3) + matchfuse::util::atomic::sweep_stale(&result_dir, 3);
     if swept > 0 {
         eprintln!("removed {swept} temporary file(s) an interrupted run left in {}", scene.output.display());
     }
     synth_stage(&mut runner, scene)?;
-    let mut ds = crate::stages::ingest::open_dataset(scene)?;
-    crate::stages::ingest::colour_stage(&mut runner, scene, &mut ds)?;
+    let mut ds = matchfuse::datasets::scene::open_dataset(scene)?;
+    colour_stage(&mut runner, scene, &mut ds)?;
     runner.report.source = serde_json::to_value(ds.summary()).expect("json");
     let cx = Ctx {
         scene,
         ds: &ds,
         p: &scene.pipeline,
         mode: scene.pipeline.matching.mode,
-        frag_dir: scene.output.join("fragments"),
+        frags: matchfuse::fragments::FragmentSet::new(scene.output.join("fragments")),
         feat_dir: scene.output.join("features"),
         result_dir: &result_dir,
     };
     let key_ingest = ingest_stage(&mut runner, &cx)?;
-    let (key_frag, n_frag, links_ok) = fragments_stage(&mut runner, &cx, &key_ingest)?;
+    let (key_frag, fragments) = fragments_stage(&mut runner, &cx, &key_ingest)?;
+    let n_frag = fragments.fragments.len();
+    let links_ok: Vec<bool> = fragments.fragments.iter().map(|f| f.link_ok.unwrap_or(true)).collect();
     let (key_geo, key_col) = features_stage(&mut runner, &cx, &key_frag, n_frag)?;
     let (key_match, records) = matching_stage(&mut runner, &cx, &key_geo, &key_col, n_frag)?;
-    let (key_ba, poses, ba) = ba_stage(&mut runner, &cx, &key_match, n_frag, &links_ok, &records)?;
+    let (key_ba, poses, ba) = ba_stage(&mut runner, &cx, &key_match, &links_ok, &records)?;
 
-    let adjusted = frame_poses(&cx.frag_dir, &poses)?;
+    let adjusted = matchfuse::fragments::frame_poses(&cx.frags, &poses)?;
     let (key_refine, frame_poses, bent) = refine_stage(&mut runner, &cx, &key_ba, &adjusted)?;
     fuse_stage(&mut runner, &cx, &key_refine, &frame_poses)?;
 
-    let evaluated = Evaluated { key_ingest: &key_ingest, n_frag, records: &records, ba: &ba };
-    let mut metrics = evaluate_stage(&mut runner, &cx, &evaluated, &frame_poses)?;
+    let mut metrics = evaluate_stage(&mut runner, &cx, &key_ingest, &records, &ba, &frame_poses)?;
     metrics.seconds = t_all.elapsed().as_secs_f64();
     runner.report.section("total_seconds", metrics.seconds);
     std::fs::create_dir_all(&result_dir).map_err(|e| Error::io(&result_dir, e))?;
@@ -102,7 +104,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     bent.extend(&ba.depth_check_fragments.bent);
     bent.sort_unstable();
     bent.dedup();
-    let doubts = Doubts { unconnected: &ba.unconnected, bent: &bent, contradicted: &ba.depth_contradicted };
+    let doubts = Doubts { unconnected: &ba.optimise.unconnected, bent: &bent, contradicted: &ba.depth_contradicted };
     let line = summary_line(scene, n_frag, frame_poses.frames.len(), &metrics, &report_path, &doubts);
     Ok(RunSummary { report: runner.report, line, metrics })
 }

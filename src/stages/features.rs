@@ -1,232 +1,16 @@
-//! The features stage: per fragment, geometric keypoints with their
-//! descriptors (3DMatch by default) and SIFT features of its keyframes
-//! lifted to 3-D, both in fragment coordinates, each with a measurement σ.
-//! Written as one small binary file per fragment and modality
-//! (`features/geometry_K.bin`, `features/colour_K.bin`), so fragments are
-//! independent keys (a shard can compute any subset).
-//!
-//! Cost: geometry O(keypoints · ConvNet) per fragment (≈ 0.4 ms per patch
-//! with the shipped model on 2 cores, its construction and forward: 2.1 s
-//! for 5 000 keypoints of a dense real fragment, `matchfuse bench
-//! describe`); colour O(keyframes · SIFT) (≈ 40 ms of SIFT per 640×480
-//! keyframe, `tools/bench_sift`, plus reading and lifting the frame).
+//! The features stage over [`matchfuse::features`]: per modality a cache entry
+//! keyed by the fragments' key and the modality's config (geometry also by
+//! the descriptor weights' bytes); outputs `features/geometry_K.bin` and
+//! `features/colour_K.bin`, one file a fragment.
 
-use super::fragments::read_bases;
-use super::runner::{bytes_key, json, stage_key, stop_check, timed, Cache, Ctx, Runner};
-use crate::ba::depth_sigma;
-use crate::config::Scene;
-use crate::datasets::Dataset;
-use crate::error::{Error, Result};
-use crate::io::trajectory::read_log;
-use crate::nn::Network;
-use crate::registration::pair::{describe, sample_keypoints};
-use crate::sift::{detect_and_describe, lift, Plane, SiftParams};
-use crate::util::atomic::write_bytes;
+use super::runner::{bytes_key, config_key, stop_check, timed, Cache, Ctx, Runner};
 use indicatif::ParallelProgressIterator;
-use nalgebra::{Point3, Vector3};
+use matchfuse::error::Result;
+use matchfuse::features::{colour, colour_path, geometry, geometry_path, load_network, read, write, FragmentFeatures};
+use matchfuse::features::{ColourFeaturesSummary, FeaturesSection, GeometryFeaturesSummary};
 use rayon::prelude::*;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
-
-/// Points (fragment coordinates), their σ, the frame each came from (colour; 0 for geometry) and descriptors.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct FragmentFeatures {
-    pub points: Vec<[f32; 3]>,
-    pub sigma: Vec<f32>,
-    pub frames: Vec<u32>,
-    pub dim: usize,
-    pub descriptors: Vec<f32>,
-}
-
-const MAGIC: &[u8; 8] = b"MFFEAT1\n";
-
-impl FragmentFeatures {
-    pub fn len(&self) -> usize {
-        self.points.len()
-    }
-    pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
-    }
-    pub fn point(&self, i: usize) -> Vector3<f64> {
-        let p = self.points[i];
-        Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64)
-    }
-    pub fn descriptor(&self, i: usize) -> &[f32] {
-        &self.descriptors[i * self.dim..(i + 1) * self.dim]
-    }
-
-    /// Little-endian: magic, u32 count, u32 dim, count×3 f32 points,
-    /// count f32 σ, count u32 frames, count×dim f32 descriptors.
-    pub fn to_bytes(&self) -> Vec<u8> {
-        let n = self.len();
-        let mut b = Vec::with_capacity(16 + n * (20 + 4 * self.dim));
-        b.extend_from_slice(MAGIC);
-        b.extend_from_slice(&(n as u32).to_le_bytes());
-        b.extend_from_slice(&(self.dim as u32).to_le_bytes());
-        for p in &self.points {
-            for v in p {
-                b.extend_from_slice(&v.to_le_bytes());
-            }
-        }
-        for v in &self.sigma {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
-        for v in &self.frames {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
-        for v in &self.descriptors {
-            b.extend_from_slice(&v.to_le_bytes());
-        }
-        b
-    }
-
-    pub fn from_bytes(b: &[u8], path: &Path) -> Result<Self> {
-        let bad = |what: &str| Error::input(path, format!("not a matchfuse features file: {what}"));
-        if b.len() < 16 || &b[..8] != MAGIC {
-            return Err(bad("bad magic"));
-        }
-        let n = u32::from_le_bytes(b[8..12].try_into().unwrap()) as usize;
-        let dim = u32::from_le_bytes(b[12..16].try_into().unwrap()) as usize;
-        let expected = dim.checked_mul(4).and_then(|d| d.checked_add(20)).and_then(|r| r.checked_mul(n));
-        if expected.and_then(|e| e.checked_add(16)) != Some(b.len()) {
-            return Err(bad(&format!("{} bytes for {n} features of {dim} dimensions", b.len())));
-        }
-        let f32s = |off: usize, count: usize| -> Vec<f32> {
-            b[off..off + 4 * count].chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().unwrap())).collect()
-        };
-        let pts = f32s(16, 3 * n);
-        let sigma = f32s(16 + 12 * n, n);
-        let frames: Vec<u32> =
-            b[16 + 16 * n..16 + 20 * n].chunks_exact(4).map(|c| u32::from_le_bytes(c.try_into().unwrap())).collect();
-        let descriptors = f32s(16 + 20 * n, n * dim);
-        Ok(FragmentFeatures {
-            points: pts.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
-            sigma,
-            frames,
-            dim,
-            descriptors,
-        })
-    }
-}
-
-pub fn geometry_path(dir: &Path, k: usize) -> PathBuf {
-    dir.join(format!("geometry_{k}.bin"))
-}
-pub fn colour_path(dir: &Path, k: usize) -> PathBuf {
-    dir.join(format!("colour_{k}.bin"))
-}
-
-pub fn read(path: &Path) -> Result<FragmentFeatures> {
-    let b = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    FragmentFeatures::from_bytes(&b, path)
-}
-
-/// The surface points of fragment `k` (`cloud_bin_K.ply`).
-pub fn read_cloud(fragments: &Path, k: usize) -> Result<Vec<[f32; 3]>> {
-    crate::registration::pair::read_points(&fragments.join(format!("cloud_bin_{k}.ply")))
-}
-
-/// Median distance from each point to its nearest other point (a sample of up to 2000).
-pub fn spacing(points: &[Vector3<f64>]) -> f64 {
-    if points.len() < 2 {
-        return 0.0;
-    }
-    let pts: Vec<[f32; 3]> = points.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
-    let tree: kiddo::ImmutableKdTree<f32, 3> = kiddo::ImmutableKdTree::new_from_slice(&pts).expect("finite");
-    crate::descriptor::handcrafted::spacing_of(&tree, &pts, 2000)
-}
-
-/// Geometric features of fragment `k`: random keypoints on its cloud, the
-/// configured descriptor; σ combines the depth noise at the keypoint's
-/// distance from the fragment's first camera and half the keypoint spacing
-/// (two matched keypoints are independent samples of nearby surface).
-pub fn geometry(
-    scene: &Scene,
-    fragments: &Path,
-    k: usize,
-    net: &Network,
-    orientation: &nalgebra::UnitQuaternion<f64>,
-) -> Result<(FragmentFeatures, f64)> {
-    let t0 = Instant::now();
-    let f = &scene.pipeline.features;
-    let cloud = read_cloud(fragments, k)?;
-    let method = f.descriptor;
-    let kps = sample_keypoints(&cloud, f.keypoints, f.seed ^ (k as u64).wrapping_mul(0x9e37_79b9));
-    let half_spacing = 0.5 * spacing(&kps);
-    // Describe in the common orientation (the first fragment's camera axes
-    // through the odometry), so patches of different fragments are aligned
-    // up to drift, not up to the camera's heading.
-    let r = orientation.to_rotation_matrix();
-    let rf = r.cast::<f32>();
-    let rotated: Vec<[f32; 3]> = cloud.iter().map(|p| (rf * Vector3::from(*p)).into()).collect();
-    let rk: Vec<Vector3<f64>> = kps.iter().map(|p| r * p).collect();
-    let mut feats = describe(&rotated, rk, method, net);
-    feats.keypoints = kps;
-    let out = FragmentFeatures {
-        sigma: feats
-            .keypoints
-            .iter()
-            .map(|p| (depth_sigma(p.norm()).powi(2) + half_spacing * half_spacing).sqrt() as f32)
-            .collect(),
-        points: feats.keypoints.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(),
-        frames: vec![0; feats.keypoints.len()],
-        dim: feats.dim,
-        descriptors: feats.descriptors,
-    };
-    Ok((out, t0.elapsed().as_secs_f64()))
-}
-
-pub fn sift_params(scene: &Scene) -> SiftParams {
-    let c = &scene.pipeline.colour;
-    SiftParams {
-        max_features: c.max_features,
-        contrast_threshold: c.contrast_threshold,
-        edge_threshold: c.edge_threshold,
-        upsample: c.upsample,
-        ..Default::default()
-    }
-}
-
-/// Colour features of fragment `k`: SIFT on every `keyframe_every`-th frame,
-/// lifted with depth and moved into fragment coordinates with the frame's
-/// pose from `fragment_K.log`. σ: depth noise plus one pixel laterally.
-pub fn colour(scene: &Scene, ds: &Dataset, fragments: &Path, k: usize) -> Result<(FragmentFeatures, f64)> {
-    let t0 = Instant::now();
-    let c = &scene.pipeline.colour;
-    let log = read_log(&fragments.join(format!("fragment_{k}.log")))?;
-    let params = sift_params(scene);
-    let mut out = FragmentFeatures { dim: crate::sift::DESCRIPTOR_DIM, ..Default::default() };
-    let range = (scene.pipeline.ingest.depth_min_m as f32, scene.pipeline.ingest.depth_max_m as f32);
-    for (n, e) in log.iter().enumerate() {
-        if n % c.keyframe_every != 0 {
-            continue;
-        }
-        let frame = ds.read_frame(e.i)?;
-        if frame.color.is_empty() {
-            continue;
-        }
-        let pose = crate::geometry::pose::pose_from_matrix(&e.matrix).map_err(|err| {
-            Error::input(fragments.join(format!("fragment_{k}.log")), format!("frame {}: {err}", e.i))
-        })?;
-        let img = Plane::from_rgb(frame.width as usize, frame.height as usize, &frame.color);
-        let f = detect_and_describe(&img, &params);
-        let lifted = lift(&f.keypoints, &frame.depth_m, &ds.intrinsics, range, c.depth_edge_fraction as f32);
-        for (i, p) in lifted.iter().enumerate() {
-            let Some(p) = p else { continue };
-            let q = pose * Point3::from(*p);
-            let lateral = p.z / ds.intrinsics.fx;
-            out.points.push([q.x as f32, q.y as f32, q.z as f32]);
-            out.sigma.push((depth_sigma(p.z).powi(2) + lateral * lateral).sqrt() as f32);
-            out.frames.push(e.i as u32);
-            out.descriptors.extend_from_slice(&f.descriptors[i * out.dim..(i + 1) * out.dim]);
-        }
-    }
-    Ok((out, t0.elapsed().as_secs_f64()))
-}
-
-pub fn write(path: &Path, f: &FragmentFeatures) -> Result<()> {
-    write_bytes(path, &f.to_bytes())
-}
 
 /// Returns the geometry and colour feature keys.
 pub(crate) fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_frag: usize) -> Result<(String, String)> {
@@ -235,61 +19,60 @@ pub(crate) fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_fr
     // The descriptor weights' content is part of the key (a new shipped
     // model, or a weights file rewritten in place, recomputes features).
     let net = if mode.geometry() { Some(load_network(scene)?) } else { None };
-    let net_id = net.as_ref().map(|n| bytes_key(&crate::nn::weights::to_bytes(n))).unwrap_or_default();
-    let key_geo = stage_key(&["features-geometry", key_frag, &json(&p.features), &net_id]);
-    let key_col = stage_key(&["features-colour", key_frag, &json(&p.colour)]);
-    let mut section = serde_json::Map::new();
+    let net_id = net.as_ref().map(|n| bytes_key(&matchfuse::nn::weights::to_bytes(n))).unwrap_or_default();
+    let key_geo = config_key("features-geometry", &[key_frag, &net_id], &p.features);
+    let key_col = config_key("features-colour", &[key_frag], &(&p.colour, &p.ingest));
+    let mut section = FeaturesSection::default();
     let mut skipped = true;
     if let Some(net) = &net {
         let outs: Vec<PathBuf> = (0..n_frag).map(|k| geometry_path(&cx.feat_dir, k)).collect();
-        let (v, s): (serde_json::Value, bool) =
-            runner.cached(Cache::Scene.stage("features-geometry", &key_geo, &outs), || {
-                let bases = read_bases(&cx.frag_dir)?;
-                let pb = crate::util::progress_bar(n_frag as u64, "geometry");
-                let secs: Vec<f64> = (0..n_frag)
-                    .map(|k| {
-                        let orientation = if p.features.common_orientation {
-                            (bases[0].inverse() * bases[k]).rotation
-                        } else {
-                            nalgebra::UnitQuaternion::identity()
-                        };
-                        let (f, s) = geometry(scene, &cx.frag_dir, k, net, &orientation)?;
-                        write(&outs[k], &f)?;
-                        pb.inc(1);
-                        Ok(s)
-                    })
-                    .collect::<Result<_>>()?;
-                pb.finish_and_clear();
-                Ok(serde_json::json!({
-                    "descriptor": p.features.descriptor, "keypoints": p.features.keypoints,
-                    "seconds_per_fragment": secs,
-                }))
-            })?;
+        let (v, s) = runner.cached(Cache::Scene.stage("features-geometry", &key_geo, &outs), || {
+            let bases = cx.frags.read_bases()?;
+            let pb = matchfuse::util::progress_bar(n_frag as u64, "geometry");
+            let secs: Vec<f64> = (0..n_frag)
+                .map(|k| {
+                    let orientation = if p.features.common_orientation {
+                        (bases[0].inverse() * bases[k]).rotation
+                    } else {
+                        nalgebra::UnitQuaternion::identity()
+                    };
+                    let (f, s) = geometry(scene, &cx.frags, k, net, &orientation)?;
+                    write(&outs[k], &f)?;
+                    pb.inc(1);
+                    Ok(s)
+                })
+                .collect::<Result<_>>()?;
+            pb.finish_and_clear();
+            Ok(GeometryFeaturesSummary {
+                descriptor: p.features.descriptor,
+                keypoints: p.features.keypoints,
+                seconds_per_fragment: secs,
+            })
+        })?;
         skipped &= s;
-        section.insert("geometry".into(), v);
+        section.geometry = Some(v);
     }
     if mode.colour() {
         let outs: Vec<PathBuf> = (0..n_frag).map(|k| colour_path(&cx.feat_dir, k)).collect();
-        let (v, s): (serde_json::Value, bool) =
-            runner.cached(Cache::Scene.stage("features-colour", &key_col, &outs), || {
-                let pb = crate::util::progress_bar(n_frag as u64, "colour");
-                let res: Vec<(usize, f64)> = (0..n_frag)
-                    .into_par_iter()
-                    .progress_with(pb.clone())
-                    .map(|k| {
-                        let (f, s) = colour(scene, cx.ds, &cx.frag_dir, k)?;
-                        write(&outs[k], &f)?;
-                        Ok((f.len(), s))
-                    })
-                    .collect::<Result<_>>()?;
-                pb.finish_and_clear();
-                Ok(serde_json::json!({
-                    "features_per_fragment": res.iter().map(|r| r.0).collect::<Vec<_>>(),
-                    "seconds_per_fragment": res.iter().map(|r| r.1).collect::<Vec<_>>(),
-                }))
-            })?;
+        let (v, s) = runner.cached(Cache::Scene.stage("features-colour", &key_col, &outs), || {
+            let pb = matchfuse::util::progress_bar(n_frag as u64, "colour");
+            let res: Vec<(usize, f64)> = (0..n_frag)
+                .into_par_iter()
+                .progress_with(pb.clone())
+                .map(|k| {
+                    let (f, s) = colour(scene, cx.ds, &cx.frags, k)?;
+                    write(&outs[k], &f)?;
+                    Ok((f.len(), s))
+                })
+                .collect::<Result<_>>()?;
+            pb.finish_and_clear();
+            Ok(ColourFeaturesSummary {
+                features_per_fragment: res.iter().map(|r| r.0).collect(),
+                seconds_per_fragment: res.iter().map(|r| r.1).collect(),
+            })
+        })?;
         skipped &= s;
-        section.insert("colour".into(), v);
+        section.colour = Some(v);
     }
     timed(&mut runner.report, "features", skipped, t, ());
     runner.report.section("features", &section);
@@ -302,34 +85,4 @@ pub(crate) fn load_features(cx: &Ctx, k: usize) -> Result<(Option<FragmentFeatur
     let g = if cx.mode.geometry() { Some(read(&geometry_path(&cx.feat_dir, k))?) } else { None };
     let c = if cx.mode.colour() { Some(read(&colour_path(&cx.feat_dir, k))?) } else { None };
     Ok((g, c))
-}
-
-pub(crate) fn load_network(scene: &Scene) -> Result<crate::nn::Network> {
-    let w = &scene.pipeline.features.weights;
-    if w.is_empty() {
-        crate::nn::shipped()
-    } else {
-        let base = scene.pipeline_file.parent().map(Path::to_path_buf).unwrap_or_default();
-        crate::nn::weights::load(&base.join(w))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn features_round_trip_and_reject_truncation() {
-        let f = FragmentFeatures {
-            points: vec![[1.0, 2.0, 3.0], [-1.0, 0.5, 2.0]],
-            sigma: vec![0.01, 0.02],
-            frames: vec![3, 7],
-            dim: 4,
-            descriptors: (0..8).map(|i| i as f32 * 0.5).collect(),
-        };
-        let b = f.to_bytes();
-        assert_eq!(FragmentFeatures::from_bytes(&b, Path::new("x.bin")).unwrap(), f);
-        let e = FragmentFeatures::from_bytes(&b[..b.len() - 4], Path::new("x.bin")).unwrap_err();
-        assert!(e.to_string().contains("x.bin"), "{e}");
-    }
 }

@@ -1,219 +1,19 @@
-//! Ingest: open the scene's dataset (synthesising it first if needed), decode
-//! every selected frame in parallel — streaming, one frame per worker in
-//! memory — and gather depth statistics. Decoding errors name the file.
+//! The first stages: synthesis of a synthetic scene's frames
+//! ([`matchfuse::synth::ensure`]), the colour registration
+//! ([`matchfuse::datasets::colour_align`]) and ingest (every frame decoded
+//! once, depth statistics: [`matchfuse::datasets::stats::scan`]).
 
-use super::runner::{json, stage_key, Cache, Ctx, Runner};
-use crate::config::{Scene, Source};
-use crate::datasets::colour_align::{self, ColourRegistration, EdgeFrame};
-use crate::datasets::Dataset;
-use crate::error::Result;
-use rayon::prelude::*;
-use serde::Serialize;
+use super::runner::{config_key, Cache, Ctx, Runner};
+use matchfuse::config::{Scene, Source};
+use matchfuse::datasets::colour_align::{estimate_colour_registration, ColourRegistration};
+use matchfuse::datasets::stats::IngestSummary;
+use matchfuse::datasets::Dataset;
+use matchfuse::error::Result;
 use std::time::Instant;
-
-/// Depth histogram at 1 mm resolution up to 20 m, for exact-enough medians
-/// without keeping the pixels.
-#[derive(Clone)]
-pub struct DepthHistogram {
-    bins: Vec<u64>,
-    pub min_m: f64,
-    pub max_m: f64,
-    pub valid: u64,
-    pub total: u64,
-}
-
-const BIN_M: f64 = 0.001;
-const BINS: usize = 20_000;
-
-impl Default for DepthHistogram {
-    fn default() -> Self {
-        DepthHistogram { bins: vec![0; BINS], min_m: f64::INFINITY, max_m: 0.0, valid: 0, total: 0 }
-    }
-}
-
-impl DepthHistogram {
-    pub fn add_frame(&mut self, depth_m: &[f32]) {
-        self.total += depth_m.len() as u64;
-        for &d in depth_m {
-            if d > 0.0 {
-                let d = d as f64;
-                self.valid += 1;
-                self.min_m = self.min_m.min(d);
-                self.max_m = self.max_m.max(d);
-                self.bins[((d / BIN_M) as usize).min(BINS - 1)] += 1;
-            }
-        }
-    }
-
-    pub fn merge(mut self, o: &DepthHistogram) -> Self {
-        for (a, b) in self.bins.iter_mut().zip(&o.bins) {
-            *a += b;
-        }
-        self.min_m = self.min_m.min(o.min_m);
-        self.max_m = self.max_m.max(o.max_m);
-        self.valid += o.valid;
-        self.total += o.total;
-        self
-    }
-
-    pub fn quantile(&self, q: f64) -> f64 {
-        if self.valid == 0 {
-            return 0.0;
-        }
-        let target = (q * self.valid as f64).ceil().max(1.0) as u64;
-        let mut acc = 0;
-        for (k, &c) in self.bins.iter().enumerate() {
-            acc += c;
-            if acc >= target {
-                return (k as f64 + 0.5) * BIN_M;
-            }
-        }
-        self.max_m
-    }
-
-    pub fn stats(&self) -> DepthStats {
-        let finite = |x: f64| if x.is_finite() { x } else { 0.0 };
-        DepthStats {
-            valid_fraction: if self.total == 0 { 0.0 } else { self.valid as f64 / self.total as f64 },
-            min_m: finite(self.min_m),
-            median_m: self.quantile(0.5),
-            max_m: self.max_m,
-        }
-    }
-}
-
-#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq)]
-pub struct DepthStats {
-    pub valid_fraction: f64,
-    pub min_m: f64,
-    pub median_m: f64,
-    pub max_m: f64,
-}
-
-#[derive(Debug, Clone, Serialize, serde::Deserialize)]
-pub struct IngestSummary {
-    pub frames: usize,
-    pub with_color: usize,
-    pub with_pose: usize,
-    /// Statistics of all valid depth.
-    pub depth: DepthStats,
-    /// Fraction of pixels inside `ingest.depth_min_m..depth_max_m`.
-    pub in_range_fraction: f64,
-    pub seconds: f64,
-    pub frames_per_second: f64,
-}
-
-/// Open a scene's dataset, synthesising a synthetic scene's sequence first
-/// when it is not on disk.
-pub fn open_scene_dataset(scene: &Scene) -> Result<Dataset> {
-    if let crate::config::Source::Synthetic { spec, dir } = &scene.source {
-        crate::synth::ensure(spec, dir)?;
-    }
-    open_dataset(scene)
-}
-
-/// Open the dataset a scene points at (after synthesis, for synthetic scenes).
-pub fn open_dataset(scene: &Scene) -> Result<Dataset> {
-    let (path, layout) = match &scene.source {
-        crate::config::Source::Dataset { path, layout } => (path.clone(), *layout),
-        crate::config::Source::Synthetic { dir, .. } => (dir.clone(), Some(crate::datasets::Layout::ThreeDMatch)),
-    };
-    let mut ds = Dataset::open(&path, layout, scene.intrinsics_override())?;
-    let total = ds.len();
-    ds.select(scene.frames.start, scene.frames.end, scene.frames.stride);
-    if ds.is_empty() {
-        return Err(crate::Error::input(
-            &scene.file,
-            format!(
-                "frames: start {} / end {:?} / stride {} select no frames of {} ({} frames)",
-                scene.frames.start,
-                scene.frames.end,
-                scene.frames.stride,
-                path.display(),
-                total
-            ),
-        ));
-    }
-    Ok(ds)
-}
-
-/// Decode every frame and gather statistics.
-pub fn run(scene: &Scene, ds: &Dataset) -> Result<IngestSummary> {
-    let start = std::time::Instant::now();
-    let (lo, hi) = (scene.pipeline.ingest.depth_min_m as f32, scene.pipeline.ingest.depth_max_m as f32);
-    let pb = crate::util::progress_bar(ds.len() as u64, "ingest");
-    #[derive(Default)]
-    struct Acc {
-        hist: DepthHistogram,
-        in_range: u64,
-        color: usize,
-        pose: usize,
-    }
-    let acc = (0..ds.len())
-        .into_par_iter()
-        .map(|i| -> Result<Acc> {
-            let f = ds.read_frame(i)?;
-            pb.inc(1);
-            let mut a = Acc::default();
-            a.hist.add_frame(&f.depth_m);
-            a.in_range = f.depth_m.iter().filter(|&&d| d >= lo && d <= hi).count() as u64;
-            a.color = usize::from(!f.color.is_empty());
-            a.pose = usize::from(f.world_from_camera.is_some());
-            Ok(a)
-        })
-        .try_reduce(Acc::default, |a, b| {
-            Ok(Acc {
-                hist: a.hist.merge(&b.hist),
-                in_range: a.in_range + b.in_range,
-                color: a.color + b.color,
-                pose: a.pose + b.pose,
-            })
-        })?;
-    pb.finish_and_clear();
-    if acc.in_range == 0 {
-        return Err(crate::Error::input(
-            &ds.root,
-            format!(
-                "none of the {} frames has a depth pixel in {lo}..{hi} m (ingest.depth_min_m, depth_max_m): nothing to reconstruct",
-                ds.len()
-            ),
-        ));
-    }
-    let secs = start.elapsed().as_secs_f64();
-    Ok(IngestSummary {
-        frames: ds.len(),
-        with_color: acc.color,
-        with_pose: acc.pose,
-        depth: acc.hist.stats(),
-        in_range_fraction: if acc.hist.total == 0 { 0.0 } else { acc.in_range as f64 / acc.hist.total as f64 },
-        seconds: secs,
-        frames_per_second: ds.len() as f64 / secs.max(1e-9),
-    })
-}
-
-/// Depth statistics over up to `samples` evenly spaced frames.
-pub fn sample_depth_stats(ds: &Dataset, samples: usize) -> Result<DepthStats> {
-    let n = ds.len();
-    let picks: Vec<usize> = if n <= samples {
-        (0..n).collect()
-    } else {
-        (0..samples).map(|k| k * (n - 1) / (samples - 1).max(1)).collect()
-    };
-    let h = picks
-        .par_iter()
-        .map(|&i| -> Result<DepthHistogram> {
-            let mut h = DepthHistogram::default();
-            h.add_frame(&ds.read_frame(i)?.depth_m);
-            Ok(h)
-        })
-        .try_reduce(DepthHistogram::default, |a, b| Ok(a.merge(&b)))?;
-    Ok(h.stats())
-}
-
 pub(crate) fn synth_stage(runner: &mut Runner, scene: &Scene) -> Result<()> {
     if let Source::Synthetic { spec, dir } = &scene.source {
         let t = Instant::now();
-        if let Some(s) = crate::synth::ensure(spec, dir)? {
+        if let Some(s) = matchfuse::synth::ensure(spec, dir)? {
             eprintln!(
                 "synth: {} frames in {:.1} s ({:.1} frames/s) -> {}",
                 s.frames,
@@ -227,50 +27,12 @@ pub(crate) fn synth_stage(runner: &mut Runner, scene: &Scene) -> Result<()> {
     }
     Ok(())
 }
-
-/// The ingest stage's section: frame count, depth statistics, the summary.
-#[derive(Serialize, serde::Deserialize)]
-pub(crate) struct IngestSection {
-    pub(crate) depth: DepthStats,
-    pub(crate) frames: usize,
-    pub(crate) ingest: IngestSummary,
-}
-
-/// Frames sampled to estimate the colour registration.
-const COLOUR_SAMPLE_FRAMES: usize = 16;
-
-/// Estimate whether the dataset's colour is registered to its depth
-/// (`ingest.colour_registration: auto`) from evenly spaced frames; `None`
-/// when colour is taken as registered without looking (`off`, no colour).
-pub fn estimate_colour_registration(
-    ds: &Dataset,
-    mode: crate::config::pipeline::ColourRegistrationMode,
-) -> Result<Option<ColourRegistration>> {
-    use crate::config::pipeline::ColourRegistrationMode;
-    if mode == ColourRegistrationMode::Off || ds.frames.iter().all(|f| f.color.is_none()) {
-        return Ok(None);
-    }
-    let with_colour: Vec<usize> = (0..ds.len()).filter(|&i| ds.frames[i].color.is_some()).collect();
-    let n = with_colour.len();
-    let picks: Vec<usize> = if n <= COLOUR_SAMPLE_FRAMES {
-        with_colour
-    } else {
-        (0..COLOUR_SAMPLE_FRAMES).map(|k| with_colour[k * (n - 1) / (COLOUR_SAMPLE_FRAMES - 1)]).collect()
-    };
-    let (w, h) = (ds.intrinsics.width as usize, ds.intrinsics.height as usize);
-    let frames = picks
-        .par_iter()
-        .map(|&i| ds.read_frame_with(i, None).map(|f| EdgeFrame::new(&f.depth_m, &f.color, w, h)))
-        .collect::<Result<Vec<_>>>()?;
-    Ok(Some(colour_align::estimate(&frames, ds.intrinsics.cx, ds.intrinsics.cy)))
-}
-
 /// The colour-registration step of ingest: estimated once (cached with the
 /// dataset's identity), recorded in the report, and installed in `ds` so
 /// every later `read_frame` returns colour on the depth pixels.
 pub(crate) fn colour_stage(runner: &mut Runner, scene: &Scene, ds: &mut Dataset) -> Result<()> {
     let mode = scene.pipeline.ingest.colour_registration;
-    let key = stage_key(&["colour", &data_id(ds), &json(&mode)]);
+    let key = config_key("colour", &[&data_id(ds)], &mode);
     let reg: Option<ColourRegistration> =
         runner.stage(Cache::Scene.stage("colour", &key, &[]), || estimate_colour_registration(ds, mode))?;
     if let Some(r) = &reg {
@@ -282,38 +44,18 @@ pub(crate) fn colour_stage(runner: &mut Runner, scene: &Scene, ds: &mut Dataset)
     }
     Ok(())
 }
-
 /// What identifies the frames a run reads (and how their colour is read).
 fn data_id(ds: &Dataset) -> String {
     format!("{}|{}|{}|{:?}", ds.root.display(), ds.len(), ds.layout.name(), ds.intrinsics.as_array())
 }
-
 /// Returns the stage key.
 pub(crate) fn ingest_stage(runner: &mut Runner, cx: &Ctx) -> Result<String> {
     let ds = cx.ds;
-    let data_id = format!("{}|{}", data_id(ds), json(&ds.colour_mapping));
-    let key = stage_key(&["ingest", &data_id, &json(&cx.p.ingest)]);
-    let s: IngestSection = runner.stage(Cache::Scene.stage("ingest", &key, &[]), || {
-        let ing = run(cx.scene, ds)?;
-        Ok(IngestSection { depth: ing.depth.clone(), frames: ing.frames, ingest: ing })
-    })?;
+    let key = config_key("ingest", &[&data_id(ds)], &(&ds.colour_mapping, &cx.p.ingest));
+    let s: IngestSummary =
+        runner.stage(Cache::Scene.stage("ingest", &key, &[]), || matchfuse::datasets::stats::scan(cx.scene, ds))?;
     runner.report.section("frames", s.frames);
     runner.report.section("depth", &s.depth);
-    runner.report.section("ingest", &s.ingest);
+    runner.report.section("ingest", &s);
     Ok(key)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn histogram_median() {
-        let mut h = DepthHistogram::default();
-        h.add_frame(&[0.0, 1.0, 2.0, 3.0, 0.0]);
-        let s = h.stats();
-        assert!((s.median_m - 2.0).abs() < 0.001, "{s:?}");
-        assert_eq!(s.valid_fraction, 0.6);
-        assert_eq!((s.min_m, s.max_m), (1.0, 3.0));
-    }
 }

@@ -5,12 +5,10 @@
 //! `runner` does the caching, timing and `--stop-after` for all of them.
 //! `fuse_cmd` is the stand-alone `matchfuse fuse`.
 
-pub mod depth_check;
 pub mod evaluate;
 pub mod features;
 pub mod fragments;
 pub mod fuse;
-pub mod fuse_cmd;
 pub mod ingest;
 pub mod matching;
 pub mod optimise;

@@ -1,122 +1,15 @@
-//! The refine stage: each round fuses every frame at its current pose into
-//! the global TSDF and re-aligns every frame to it
-//! ([`crate::tracking::refine`]). Writes `frames_refined.log` (the frames'
-//! `world_from_camera`, headers `frame frame frames`) into the result folder;
-//! with `refine.rounds: 0` the frames keep their bundle-adjusted poses.
-//!
-//! A fragment is *bent* when re-alignment moves its frames in a way no rigid
-//! motion of the whole fragment explains: its own tracking drifted inside it
-//! (frames far from where the global model, built mostly from the other
-//! fragments, puts them), so its pairs with other fragments are rigid
-//! approximations of a curved thing. [`fragment_bends`] measures each
-//! fragment's non-rigid share of the refinement and names those beyond
-//! [`BENT_ROTATION_DEG`] or [`BENT_TRANSLATION_M`].
+//! The refine stage over [`matchfuse::tracking::refine::refine`]: keyed by the
+//! BA key and the refine, tracking and fusion config; writes
+//! `frames_refined.log` (the frames' `world_from_camera`, headers `frame
+//! frame frames`) into the result folder. With `refine.rounds: 0` the
+//! frames keep their bundle-adjusted poses.
 
-use super::fuse::{fuse_selected, write_frame_log, FramePoses};
-use super::runner::{bytes_key, json, stage_key, Cache, Ctx, Runner};
-use crate::error::{Error, Result};
-use crate::io::text::read_text;
-use crate::io::trajectory::{log_to_trajectory, parse_log};
-use crate::tracking::refine::{realign, RoundSummary};
-use serde::{Deserialize, Serialize};
-
-/// The stage's report section.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RefineSection {
-    pub rounds: Vec<RoundSummary>,
-    /// Per fragment, how far refinement bent it (see the module doc).
-    pub fragments: Vec<FragmentBend>,
-    /// Fragments judged bent.
-    pub bent: Vec<usize>,
-}
-
-/// How refinement moved one fragment's frames: the rigid part (one motion
-/// for the whole fragment) and what is left after it.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct FragmentBend {
-    pub fragment: usize,
-    /// Frames that took part (those whose re-alignment was not refused).
-    pub frames: usize,
-    /// The rigid part: the mean correction's rotation (degrees) and its move of the frames' centres (metres, mean).
-    pub rigid_turn_deg: f64,
-    pub rigid_move_m: f64,
-    /// The rest: the largest angle between a frame's correction and the mean one (degrees) …
-    pub bend_rotation_deg: f64,
-    /// … and the largest distance between where a frame's correction and the mean one put its camera centre (metres).
-    pub bend_translation_m: f64,
-    pub bent: bool,
-}
-
-/// A fragment is judged bent beyond this residual rotation of its frames'
-/// corrections (degrees; refinement's own per-frame noise on real Kinect
-/// frames is a few tenths of a degree) …
-pub const BENT_ROTATION_DEG: f64 = 1.5;
-/// … or this residual move of a camera centre (metres).
-pub const BENT_TRANSLATION_M: f64 = 0.03;
-
-/// Each fragment's rigid and non-rigid share of the move from `before` to
-/// `after` (world_from_camera per frame; `fragment` per frame; frames in
-/// `refused` kept their pose and are left out).
-pub fn fragment_bends(
-    before: &[crate::geometry::Pose],
-    after: &[crate::geometry::Pose],
-    fragment: &[usize],
-    refused: &[bool],
-) -> Vec<FragmentBend> {
-    use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
-    let n_frag = fragment.iter().max().map_or(0, |&k| k + 1);
-    (0..n_frag)
-        .filter_map(|k| {
-            let idx: Vec<usize> = (0..before.len()).filter(|&i| fragment[i] == k && !refused[i]).collect();
-            if idx.is_empty() {
-                return None;
-            }
-            // Per frame, the world-frame correction C = after · before⁻¹.
-            let corr: Vec<crate::geometry::Pose> = idx.iter().map(|&i| after[i] * before[i].inverse()).collect();
-            // Mean rotation: sign-aligned quaternion average; mean translation
-            // of the corrections' moves of the frames' centres.
-            let q0 = corr[0].rotation.into_inner();
-            let sum = corr.iter().fold(Quaternion::new(0.0, 0.0, 0.0, 0.0), |acc, c| {
-                let q = c.rotation.into_inner();
-                if q.dot(&q0) < 0.0 {
-                    acc - q
-                } else {
-                    acc + q
-                }
-            });
-            let r_mean = UnitQuaternion::from_quaternion(sum);
-            let centres: Vec<Vector3<f64>> = idx.iter().map(|&i| before[i].translation.vector).collect();
-            // The mean correction's translation that moves the centres as the corrections do, on average.
-            let t_mean = idx
-                .iter()
-                .zip(&corr)
-                .zip(&centres)
-                .map(|((_, c), p)| (c * Point3::from(*p)).coords - r_mean * p)
-                .sum::<Vector3<f64>>()
-                / idx.len() as f64;
-            let mean = crate::geometry::Pose::from_parts(t_mean.into(), r_mean);
-            let mut bend_r: f64 = 0.0;
-            let mut bend_t: f64 = 0.0;
-            let mut rigid_move = 0.0;
-            for (c, p) in corr.iter().zip(&centres) {
-                bend_r = bend_r.max((mean.rotation.inverse() * c.rotation).angle().to_degrees());
-                let (by_c, by_mean) = (c * Point3::from(*p), mean * Point3::from(*p));
-                bend_t = bend_t.max((by_c - by_mean).norm());
-                rigid_move += (by_mean.coords - p).norm();
-            }
-            let bent = bend_r > BENT_ROTATION_DEG || bend_t > BENT_TRANSLATION_M;
-            Some(FragmentBend {
-                fragment: k,
-                frames: idx.len(),
-                rigid_turn_deg: r_mean.angle().to_degrees(),
-                rigid_move_m: rigid_move / idx.len() as f64,
-                bend_rotation_deg: bend_r,
-                bend_translation_m: bend_t,
-                bent,
-            })
-        })
-        .collect()
-}
+use super::runner::{bytes_key, config_key, Cache, Ctx, Runner};
+use matchfuse::error::{Error, Result};
+use matchfuse::fragments::FramePoses;
+use matchfuse::io::text::read_text;
+use matchfuse::io::trajectory::{log_to_trajectory, parse_log, write_frame_log};
+use matchfuse::tracking::refine::{refine, RefineSection};
 
 /// Returns a key of the refined poses (the stage's key and the bytes of
 /// `frames_refined.log`), the frames at those poses and the fragments
@@ -127,63 +20,15 @@ pub(crate) fn refine_stage(
     key_ba: &str,
     fp: &FramePoses,
 ) -> Result<(String, FramePoses, Vec<usize>)> {
-    let key = stage_key(&[
-        "refine",
-        key_ba,
-        &json(&cx.p.refine),
-        &json(&cx.p.tracking),
-        &json(&cx.p.global),
-        &json(&cx.p.tsdf),
-        &json(&cx.p.ingest),
-    ]);
+    let p = cx.p;
+    let key = config_key("refine", &[key_ba], &(&p.refine, &p.tracking, &p.global, &p.tsdf, &p.ingest));
     let path = cx.result_dir.join("frames_refined.log");
-    let section: RefineSection = runner.stage(Cache::Result.stage("refine", &key, std::slice::from_ref(&path)), || {
-        let rc = &cx.p.refine;
-        // The frames of the global model (`global.frame_step`) at the refinement's resolution.
-        let res = (rc.voxel_size_m, rc.truncation_m, cx.p.global.frame_step);
-        let mut poses = fp.poses.clone();
-        let mut rounds = Vec::new();
-        for r in 0..rc.rounds {
-            let (model, _, _) =
-                fuse_selected(cx.scene, cx.ds, &fp.frames, &poses, res, &format!("refine {}: fuse", r + 1))?;
-            let pb = crate::util::progress_bar(fp.frames.len() as u64, &format!("refine {}: align", r + 1));
-            let (next, summary) =
-                realign(cx.ds, model, &fp.frames, &poses, &cx.p.tracking, rc, Some(&pb))?;
-            pb.finish_and_clear();
-            eprintln!(
-                "refine round {}: {} of {} frames re-aligned, moved median {:.2} cm (95 % {:.2}, max {:.2}); {} kept their pose; {:.1} s",
-                r + 1,
-                summary.refined,
-                summary.frames,
-                100.0 * summary.moved_median_m,
-                100.0 * summary.moved_p95_m,
-                100.0 * summary.moved_max_m,
-                summary.kept.len(),
-                summary.seconds
-            );
-            poses = next;
-            rounds.push(summary);
-        }
-        write_frame_log(&path, &fp.frames, &poses, cx.ds.len())?;
-        let mut refused = vec![false; fp.frames.len()];
-        for r in &rounds {
-            for kept in &r.kept {
-                if let Some(i) = fp.frames.iter().position(|&f| f == kept.frame) {
-                    refused[i] = true;
-                }
-            }
-        }
-        let fragments = fragment_bends(&fp.poses, &poses, &fp.fragment, &refused);
-        let bent: Vec<usize> = fragments.iter().filter(|b| b.bent).map(|b| b.fragment).collect();
-        if !bent.is_empty() {
-            eprintln!(
-                "refine: fragments {bent:?} bent (their frames moved non-rigidly by up to {:.1} deg, {:.1} cm): their tracking drifted inside them",
-                fragments.iter().filter(|b| b.bent).map(|b| b.bend_rotation_deg).fold(0.0, f64::max),
-                100.0 * fragments.iter().filter(|b| b.bent).map(|b| b.bend_translation_m).fold(0.0, f64::max)
-            );
-        }
-        Ok(RefineSection { rounds, fragments, bent })
-    })?;
+    let section: RefineSection =
+        runner.stage(Cache::Result.stage("refine", &key, std::slice::from_ref(&path)), || {
+            let (poses, section) = refine(cx.scene, cx.ds, fp)?;
+            write_frame_log(&path, &fp.frames, &poses, cx.ds.len())?;
+            Ok(section)
+        })?;
     runner.report.section("refine", &section);
     // The poses handed on are the ones on disk, for a fresh run and a resumed one alike.
     // Read once: the poses, and the key later stages take from their text.
@@ -193,59 +38,6 @@ pub(crate) fn refine_stage(
     if log.len() != fp.frames.len() || log.iter().zip(&fp.frames).any(|(e, &f)| e.i != f) {
         return Err(Error::input(&path, format!("expected the poses of the run's {} frames", fp.frames.len())));
     }
-    let key_out = stage_key(&[&key, &bytes_key(text.as_bytes())]);
+    let key_out = config_key("refined-poses", &[&key, &bytes_key(text.as_bytes())], &());
     Ok((key_out, FramePoses { poses, ..fp.clone() }, section.bent))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::geometry::Pose;
-    use nalgebra::{Translation3, UnitQuaternion};
-
-    /// Two fragments of 20 frames along a line.
-    fn frames() -> (Vec<Pose>, Vec<usize>) {
-        let poses = (0..40)
-            .map(|i| {
-                Pose::from_parts(
-                    Translation3::new(0.05 * i as f64, 0.0, 1.0),
-                    UnitQuaternion::from_euler_angles(0.0, 0.02 * i as f64, 0.0),
-                )
-            })
-            .collect();
-        (poses, (0..40).map(|i| i / 20).collect())
-    }
-
-    #[test]
-    fn a_rigid_move_is_not_a_bend_and_a_growing_turn_is() {
-        let (before, fragment) = frames();
-        let rigid =
-            Pose::from_parts(Translation3::new(0.04, -0.02, 0.01), UnitQuaternion::from_euler_angles(0.02, 0.01, 0.0));
-        // Fragment 0 moved rigidly; fragment 1 turned progressively by up to 4° about its first frame.
-        let after: Vec<Pose> = before
-            .iter()
-            .enumerate()
-            .map(|(i, p)| {
-                if i < 20 {
-                    rigid * p
-                } else {
-                    let c = before[20].translation.vector;
-                    let r = UnitQuaternion::from_euler_angles(0.0, 0.0, (4.0f64).to_radians() * (i - 20) as f64 / 19.0);
-                    let about = Pose::from_parts(Translation3::from(c - r * c), r);
-                    about * p
-                }
-            })
-            .collect();
-        let refused = vec![false; 40];
-        let b = fragment_bends(&before, &after, &fragment, &refused);
-        assert_eq!(b.len(), 2);
-        assert!(!b[0].bent && b[0].bend_rotation_deg < 1e-6 && b[0].bend_translation_m < 1e-9, "{:?}", b[0]);
-        assert!((b[0].rigid_move_m - rigid.translation.vector.norm()).abs() < 0.03, "{:?}", b[0]);
-        assert!(b[1].bent && (1.5..2.5).contains(&b[1].bend_rotation_deg), "{:?}", b[1]);
-        // Refused frames (kept their pose) take no part.
-        let mut refused = vec![false; 40];
-        refused[20..40].iter_mut().for_each(|r| *r = true);
-        let b = fragment_bends(&before, &after, &fragment, &refused);
-        assert_eq!(b.len(), 1);
-    }
 }

@@ -2,18 +2,18 @@
 //! disk), timing and `--stop-after`, done once for every stage; and `Ctx`,
 //! what every stage of a run reads.
 
-use crate::config::pipeline::MatchingMode;
-use crate::config::Scene;
-use crate::datasets::Dataset;
-use crate::error::{Error, Result};
 use crate::report::Report;
-use crate::util::atomic::write_bytes;
+use matchfuse::config::pipeline::MatchingMode;
+use matchfuse::config::Scene;
+use matchfuse::datasets::Dataset;
+use matchfuse::error::{Error, Result};
+use matchfuse::util::atomic::write_bytes;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Bumped when a stage's output format or algorithm changes.
-pub(crate) const VERSION: &str = "matchfuse-stages-10";
+pub(crate) const VERSION: &str = "matchfuse-stages-11";
 
 /// FNV-1a over the parts, as hex.
 pub fn stage_key(parts: &[&str]) -> String {
@@ -28,6 +28,15 @@ pub(crate) fn bytes_key(bytes: &[u8]) -> String {
 fn fnv1a(bytes: impl Iterator<Item = u8>) -> String {
     let h = bytes.fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ b as u64).wrapping_mul(0x100_0000_01b3));
     format!("{h:016x}")
+}
+
+/// A stage's key: its name, the keys of the stages it reads, and the typed
+/// config it takes (serialised whole, so no field of it can be left out).
+pub(crate) fn config_key<C: Serialize>(name: &str, upstream: &[&str], config: &C) -> String {
+    let config = json(config);
+    let parts: Vec<&str> =
+        std::iter::once(name).chain(upstream.iter().copied()).chain(std::iter::once(config.as_str())).collect();
+    stage_key(&parts)
 }
 
 /// A config section as the text its key hashes.
@@ -93,9 +102,9 @@ pub(crate) fn timed<T>(report: &mut Report, name: &str, skipped: bool, t: Instan
 pub(crate) struct Ctx<'a> {
     pub(crate) scene: &'a Scene,
     pub(crate) ds: &'a Dataset,
-    pub(crate) p: &'a crate::config::PipelineConfig,
+    pub(crate) p: &'a matchfuse::config::PipelineConfig,
     pub(crate) mode: MatchingMode,
-    pub(crate) frag_dir: PathBuf,
+    pub(crate) frags: matchfuse::fragments::FragmentSet,
     pub(crate) feat_dir: PathBuf,
     pub(crate) result_dir: &'a Path,
 }

@@ -111,7 +111,7 @@ fn dense_and_downsampled_fragments_give_matching_descriptors() {
     // 2.5 cm voxel downsample on a grid shifted by half a voxel, keypoints
     // drawn independently on each: their mutual matches must land on the
     // same places. (The density-blind model of configs/train.yaml scores 33.5 % here.)
-    use matchfuse::bench::describe::density_check;
+    use matchfuse_cli::bench::describe::density_check;
     let net = matchfuse::nn::shipped().unwrap();
     let dense = matchfuse::registration::pair::read_cloud(&data("redkitchen-dense/cloud_bin_0_crop.ply")).unwrap();
     let c = density_check(&dense, 0.025, 500, 3, &net);

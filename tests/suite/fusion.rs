@@ -6,9 +6,9 @@ use kiddo::{ImmutableKdTree, SquaredEuclidean};
 use matchfuse::config::pipeline::PipelineConfig;
 use matchfuse::config::scene::SynthSpec;
 use matchfuse::datasets::Dataset;
+use matchfuse::fusion::fuse_frames;
 use matchfuse::geometry::mesh_distance::MeshDistance;
 use matchfuse::io::ply::read_mesh;
-use matchfuse::stages::fuse::fuse_frames;
 use matchfuse::synth::synthesize;
 use matchfuse::tsdf::{marching_cubes, TsdfParams};
 use nalgebra::Point3;
@@ -132,7 +132,7 @@ fn refinement_unbends_frames_against_the_global_model() {
     }
     let after = err(&current, 15..30);
     let first_half = err(&current, 0..15);
-    let ate = |ps: &[Pose]| matchfuse::stages::evaluate::trajectory_error(ps, &truth).unwrap().ate_rmse_m;
+    let ate = |ps: &[Pose]| matchfuse::eval::trajectory_error(ps, &truth).unwrap().ate_rmse_m;
     let (ate_before, ate_after) = (ate(&poses), ate(&current));
     assert!(after < 0.3 * before, "bent half: {before} m before, {after} m after");
     // The bent frames blur the model the first half is aligned to as well,

@@ -272,7 +272,7 @@ fn read_ply(input: &[u8], _: &Path) -> Result<(), String> {
 fn read_pair_log(input: &[u8], _: &Path) -> Result<(), String> {
     let p = Path::new("fuzz.log");
     let blocks = matchfuse::io::trajectory::parse_log_lines(text(input)?, p).map_err(err)?;
-    matchfuse::registration::eval::check_pair_log(&blocks, None, p).map_err(err)?;
+    matchfuse::eval::registration::check_pair_log(&blocks, None, p).map_err(err)?;
     let entries: Vec<_> = blocks.into_iter().map(|(_, e)| e).collect();
     matchfuse::io::trajectory::log_to_trajectory(&entries, p).map(|_| ()).map_err(err)
 }
@@ -284,7 +284,7 @@ fn read_trajectory_log(input: &[u8], _: &Path) -> Result<(), String> {
 }
 
 fn read_info(input: &[u8], _: &Path) -> Result<(), String> {
-    matchfuse::registration::eval::parse_info(text(input)?, Path::new("gt.info")).map(|_| ()).map_err(err)
+    matchfuse::eval::registration::parse_info(text(input)?, Path::new("gt.info")).map(|_| ()).map_err(err)
 }
 
 fn read_tum(input: &[u8], _: &Path) -> Result<(), String> {
@@ -319,9 +319,7 @@ fn read_marvin(input: &[u8], _: &Path) -> Result<(), String> {
 }
 
 fn read_features(input: &[u8], _: &Path) -> Result<(), String> {
-    matchfuse::stages::features::FragmentFeatures::from_bytes(input, Path::new("geometry_0.bin"))
-        .map(|_| ())
-        .map_err(err)
+    matchfuse::features::FragmentFeatures::from_bytes(input, Path::new("geometry_0.bin")).map(|_| ()).map_err(err)
 }
 
 /// Binary readers hold the parsed values beside their input: 4 bytes a byte
@@ -400,7 +398,7 @@ pub fn targets(extra: &[(&str, Vec<u8>)]) -> Vec<Target> {
     let net = matchfuse::nn::Network::new(0.125, 3);
     let weights = vec![matchfuse::nn::weights::to_bytes(&net)];
     let marvin = vec![matchfuse::nn::marvin::write_tensors(&matchfuse::nn::marvin::to_tensors(&net))];
-    let feats = matchfuse::stages::features::FragmentFeatures {
+    let feats = matchfuse::features::FragmentFeatures {
         points: vec![[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]],
         sigma: vec![0.01, 0.02],
         frames: vec![0, 7],
