@@ -5,7 +5,7 @@ use clap::Parser;
 
 /// mimalloc keeps freed memory for reuse; glibc's malloc unmaps every large
 /// buffer on free, and page-faulting image-sized buffers back in cost half
-/// of SIFT's time (Cargo.toml).
+/// of SIFT's time (docs/benchmarks.md).
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 

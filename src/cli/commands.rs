@@ -133,7 +133,8 @@ pub fn fragments(args: FragmentsArgs) -> anyhow::Result<()> {
             ds.colour_mapping = Some(reg.mapping);
         }
     }
-    let r = matchfuse::fragments::build(&scene, &ds)?;
+    let cfg = matchfuse::fragments::BuildConfig::of(&scene.pipeline);
+    let r = matchfuse::fragments::build(&cfg, &ds, &scene.output.join("fragments"), &scene.file)?;
     for l in matchfuse::fragments::summary_lines(&r) {
         println!("{l}");
     }

@@ -7,7 +7,7 @@ use super::runner::{config_key, Cache, Ctx, Runner};
 use matchfuse::error::Result;
 use matchfuse::eval::{mesh_section, registration_section, trajectory_section, MeshReference};
 use matchfuse::fragments::FramePoses;
-use matchfuse::fusion::fuse_global;
+use matchfuse::fusion::{fuse_global, FusionConfig};
 use matchfuse::io::mesh::{read_mesh_file, write_mesh_file};
 use matchfuse::mapping::BaSection;
 use matchfuse::registration::fragment_pairs::PairRecord;
@@ -80,10 +80,11 @@ fn reference_mesh(
     truth: &[matchfuse::geometry::Pose],
 ) -> Result<matchfuse::io::ply::Mesh> {
     let ref_path = cx.result_dir.join("mesh_given_poses.ply");
-    let key = config_key("reference-mesh", &[key_ingest], &(&fp.frames, &cx.p.global, &cx.p.tsdf));
+    let cfg = FusionConfig::of(cx.p);
+    let key = config_key("reference-mesh", &[key_ingest], &(&fp.frames, &cfg));
     let _: (String, bool) =
         runner.cached(Cache::Result.stage("reference-mesh", &key, std::slice::from_ref(&ref_path)), || {
-            let (vol, _, _) = fuse_global(cx.scene, cx.ds, &fp.frames, truth, "reference mesh")?;
+            let (vol, _, _) = fuse_global(&cfg, cx.ds, &fp.frames, truth, "reference mesh")?;
             let m = matchfuse::tsdf::marching_cubes::extract_checked(&vol)?;
             write_mesh_file(&ref_path, &m)?;
             Ok(ref_path.display().to_string())

@@ -7,7 +7,7 @@ use super::runner::{bytes_key, config_key, stop_check, timed, Cache, Ctx, Runner
 use indicatif::ParallelProgressIterator;
 use matchfuse::error::Result;
 use matchfuse::features::{colour, colour_path, geometry, geometry_path, load_network, read, write, FragmentFeatures};
-use matchfuse::features::{ColourFeaturesSummary, FeaturesSection, GeometryFeaturesSummary};
+use matchfuse::features::{ColourFeaturesSummary, ColourInput, FeaturesSection, GeometryFeaturesSummary};
 use rayon::prelude::*;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -21,7 +21,8 @@ pub(crate) fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_fr
     let net = if mode.geometry() { Some(load_network(scene)?) } else { None };
     let net_id = net.as_ref().map(|n| bytes_key(&matchfuse::nn::weights::to_bytes(n))).unwrap_or_default();
     let key_geo = config_key("features-geometry", &[key_frag, &net_id], &p.features);
-    let key_col = config_key("features-colour", &[key_frag], &(&p.colour, &p.ingest));
+    let colour_cfg = ColourInput::of(p);
+    let key_col = config_key("features-colour", &[key_frag], &colour_cfg);
     let mut section = FeaturesSection::default();
     let mut skipped = true;
     if let Some(net) = &net {
@@ -36,7 +37,7 @@ pub(crate) fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_fr
                     } else {
                         nalgebra::UnitQuaternion::identity()
                     };
-                    let (f, s) = geometry(scene, &cx.frags, k, net, &orientation)?;
+                    let (f, s) = geometry(&p.features, &cx.frags, k, net, &orientation)?;
                     write(&outs[k], &f)?;
                     pb.inc(1);
                     Ok(s)
@@ -60,7 +61,7 @@ pub(crate) fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_fr
                 .into_par_iter()
                 .progress_with(pb.clone())
                 .map(|k| {
-                    let (f, s) = colour(scene, cx.ds, &cx.frags, k)?;
+                    let (f, s) = colour(&colour_cfg, cx.ds, &cx.frags, k)?;
                     write(&outs[k], &f)?;
                     Ok((f.len(), s))
                 })

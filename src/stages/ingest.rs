@@ -53,7 +53,7 @@ pub(crate) fn ingest_stage(runner: &mut Runner, cx: &Ctx) -> Result<String> {
     let ds = cx.ds;
     let key = config_key("ingest", &[&data_id(ds)], &(&ds.colour_mapping, &cx.p.ingest));
     let s: IngestSummary =
-        runner.stage(Cache::Scene.stage("ingest", &key, &[]), || matchfuse::datasets::stats::scan(cx.scene, ds))?;
+        runner.stage(Cache::Scene.stage("ingest", &key, &[]), || matchfuse::datasets::stats::scan(&cx.p.ingest, ds))?;
     runner.report.section("frames", s.frames);
     runner.report.section("depth", &s.depth);
     runner.report.section("ingest", &s);

@@ -1,5 +1,5 @@
 //! The refine stage over [`matchfuse::tracking::refine::refine`]: keyed by the
-//! BA key and the refine, tracking and fusion config; writes
+//! BA key and the config refinement reads ([`RefineInput`]); writes
 //! `frames_refined.log` (the frames' `world_from_camera`, headers `frame
 //! frame frames`) into the result folder. With `refine.rounds: 0` the
 //! frames keep their bundle-adjusted poses.
@@ -9,7 +9,7 @@ use matchfuse::error::{Error, Result};
 use matchfuse::fragments::FramePoses;
 use matchfuse::io::text::read_text;
 use matchfuse::io::trajectory::{log_to_trajectory, parse_log, write_frame_log};
-use matchfuse::tracking::refine::{refine, RefineSection};
+use matchfuse::tracking::refine::{refine, RefineInput, RefineSection};
 
 /// Returns a key of the refined poses (the stage's key and the bytes of
 /// `frames_refined.log`), the frames at those poses and the fragments
@@ -20,12 +20,12 @@ pub(crate) fn refine_stage(
     key_ba: &str,
     fp: &FramePoses,
 ) -> Result<(String, FramePoses, Vec<usize>)> {
-    let p = cx.p;
-    let key = config_key("refine", &[key_ba], &(&p.refine, &p.tracking, &p.global, &p.tsdf, &p.ingest));
+    let cfg = RefineInput::of(cx.p);
+    let key = config_key("refine", &[key_ba], &cfg);
     let path = cx.result_dir.join("frames_refined.log");
     let section: RefineSection =
         runner.stage(Cache::Result.stage("refine", &key, std::slice::from_ref(&path)), || {
-            let (poses, section) = refine(cx.scene, cx.ds, fp)?;
+            let (poses, section) = refine(&cfg, cx.ds, fp)?;
             write_frame_log(&path, &fp.frames, &poses, cx.ds.len())?;
             Ok(section)
         })?;

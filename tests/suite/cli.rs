@@ -22,6 +22,7 @@ fn run_synthesises_ingests_and_reports() {
     assert!(o.stdout.contains("small [both]: 12 frames"), "{}", o.stdout);
     let report: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(tmp.path().join("out/report.json")).unwrap()).unwrap();
+    super::report_schema::assert_valid(&report);
     assert_eq!(report["frames"], 12);
     assert_eq!(report["source"]["layout"], "3dmatch");
     assert!(report["stages"].as_array().unwrap().iter().any(|s| s["name"] == "ingest"));

@@ -10,4 +10,5 @@ mod hostile;
 mod pipeline;
 mod readers;
 mod registration;
+pub mod report_schema;
 mod synth;

@@ -24,8 +24,11 @@ fn find_file(dir: &Path, name: &str) -> Option<std::path::PathBuf> {
     None
 }
 
+/// The run's report, checked against the documented schema.
 fn report(dir: &Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap()
+    let r = serde_json::from_str(&std::fs::read_to_string(dir.join("report.json")).unwrap()).unwrap();
+    super::report_schema::assert_valid(&r);
+    r
 }
 
 /// The names of the outputs that differ between two runs.

@@ -4,7 +4,7 @@
 //! the refinement's model, the reference mesh of the dataset's poses, and
 //! `matchfuse fuse`.
 
-use crate::config::Scene;
+use crate::config::pipeline::{GlobalConfig, IngestConfig, PipelineConfig, TsdfConfig};
 use crate::datasets::Dataset;
 use crate::error::{Error, Result};
 use crate::geometry::pose::look_at;
@@ -130,31 +130,47 @@ pub fn up_from_poses(poses: &[Pose]) -> Vector3<f64> {
     }
 }
 
+/// What fusing a run's frames reads of the pipeline config, and all it
+/// reads (the keys of the stages that fuse hash it whole).
+#[derive(Debug, Clone, Serialize)]
+pub struct FusionConfig {
+    pub global: GlobalConfig,
+    pub tsdf: TsdfConfig,
+    /// The depth range integrated.
+    pub ingest: IngestConfig,
+}
+
+impl FusionConfig {
+    pub fn of(p: &PipelineConfig) -> Self {
+        Self { global: p.global.clone(), tsdf: p.tsdf.clone(), ingest: p.ingest.clone() }
+    }
+}
+
 /// The global TSDF of every `frame_step`-th frame at its pose, and how many frames it fused.
 pub fn fuse_global(
-    scene: &Scene,
+    cfg: &FusionConfig,
     ds: &Dataset,
     frames: &[usize],
     poses: &[Pose],
     label: &str,
 ) -> Result<(crate::tsdf::TsdfVolume, FuseStats, usize)> {
-    let g = &scene.pipeline.global;
-    fuse_selected(scene, ds, frames, poses, (g.voxel_size_m, g.truncation_m, g.frame_step), label)
+    let g = &cfg.global;
+    fuse_selected(cfg, ds, frames, poses, (g.voxel_size_m, g.truncation_m, g.frame_step), label)
 }
 
 /// [`fuse_global`] at another voxel size and truncation (metres) and frame step.
 pub fn fuse_selected(
-    scene: &Scene,
+    cfg: &FusionConfig,
     ds: &Dataset,
     frames: &[usize],
     poses: &[Pose],
     (voxel_size_m, truncation_m, frame_step): (f64, f64, usize),
     label: &str,
 ) -> Result<(crate::tsdf::TsdfVolume, FuseStats, usize)> {
-    let mut tsdf_cfg = scene.pipeline.tsdf.clone();
+    let mut tsdf_cfg = cfg.tsdf.clone();
     tsdf_cfg.voxel_size_m = voxel_size_m;
     tsdf_cfg.truncation_m = truncation_m;
-    let params = crate::tsdf::TsdfParams::from_config(&tsdf_cfg, &scene.pipeline.ingest);
+    let params = crate::tsdf::TsdfParams::from_config(&tsdf_cfg, &cfg.ingest);
     let sel: Vec<usize> = (0..frames.len()).step_by(frame_step).collect();
     let f_sel: Vec<usize> = sel.iter().map(|&i| frames[i]).collect();
     let p_sel: Vec<Pose> = sel.iter().map(|&i| poses[i]).collect();
@@ -182,14 +198,14 @@ pub struct FuseSection {
 /// (binary PLY with colours, and OBJ), a PNG preview, and the trajectory
 /// as `.log` and TUM text into `dir`.
 pub fn fuse_and_export(
-    scene: &Scene,
+    cfg: &FusionConfig,
     ds: &Dataset,
     frames: &[usize],
     poses: &[Pose],
     dir: &Path,
 ) -> Result<FuseSection> {
-    let g = &scene.pipeline.global;
-    let (vol, stats, fused) = fuse_global(scene, ds, frames, poses, "fuse")?;
+    let g = &cfg.global;
+    let (vol, stats, fused) = fuse_global(cfg, ds, frames, poses, "fuse")?;
     let t = Instant::now();
     let mesh = crate::tsdf::marching_cubes::extract_checked(&vol)?;
     let mc_seconds = t.elapsed().as_secs_f64();

@@ -26,11 +26,12 @@ pub struct PipelineConfig {
 
 /// A local descriptor method (`features.descriptor`; `--descriptor` and
 /// `--methods` on the command line). Its names and methods are in `descriptor`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum Method {
     #[serde(rename = "3dmatch")]
-    #[value(name = "3dmatch")]
+    #[cfg_attr(feature = "clap", value(name = "3dmatch"))]
     ThreeDMatch,
     Fpfh,
     Spin,
@@ -40,15 +41,15 @@ pub enum Method {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FeaturesConfig {
-    /// `3dmatch`, `fpfh` or `spin`. Default `3dmatch`.
+    /// `3dmatch`, `fpfh` or `spin`.
     pub descriptor: Method,
-    /// Keypoints per fragment (the paper: 5000). Default 5000 (≈ 3 s per dense real fragment with the shipped model on 2 cores).
+    /// Keypoints per fragment (the paper: 5000).
     pub keypoints: usize,
-    /// A `.mfnet` weights file (relative to the pipeline file's folder); empty = the shipped model. Default empty.
+    /// A `.mfnet` weights file (relative to the pipeline file's folder); empty = the shipped model.
     pub weights: String,
-    /// Seed of the keypoint sampling. Default 1.
+    /// Seed of the keypoint sampling.
     pub seed: u64,
-    /// Crop every fragment's patches in one orientation (the first fragment's camera axes, through the odometry) instead of each fragment's own camera axes. Default true.
+    /// Crop every fragment's patches in one orientation (the first fragment's camera axes, through the odometry) instead of each fragment's own camera axes.
     pub common_orientation: bool,
 }
 
@@ -68,19 +69,19 @@ impl Default for FeaturesConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ColourConfig {
-    /// Every k-th frame of a fragment is a keyframe (its first frame always). Default 10.
+    /// Every k-th frame of a fragment is a keyframe (its first frame always).
     pub keyframe_every: usize,
-    /// Keypoints per keyframe at most, strongest first. Default 1500.
+    /// Keypoints per keyframe at most, strongest first.
     pub max_features: usize,
-    /// DoG contrast threshold (OpenCV's 0.04). Default 0.04.
+    /// DoG contrast threshold (OpenCV's 0.04).
     pub contrast_threshold: f64,
-    /// Principal-curvature ratio limit. Default 10.
+    /// Principal-curvature ratio limit.
     pub edge_threshold: f64,
-    /// Double the image first. Default false.
+    /// Double the image first.
     pub upsample: bool,
-    /// Lowe's ratio test. Default 0.8.
+    /// Lowe's ratio test.
     pub ratio: f64,
-    /// A keypoint whose 3×3 depth neighbourhood spans more than this fraction of its depth is on a depth edge and dropped. Default 0.03.
+    /// A keypoint whose 3×3 depth neighbourhood spans more than this fraction of its depth is on a depth edge and dropped.
     pub depth_edge_fraction: f64,
 }
 
@@ -98,13 +99,14 @@ impl Default for ColourConfig {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "lowercase")]
 pub enum MatchingMode {
     /// 3DMatch (or the configured descriptor) matches only.
     Geometry,
     /// SIFT matches only.
-    #[value(alias = "color")]
+    #[cfg_attr(feature = "clap", value(alias = "color"))]
     Colour,
     /// Both, merged.
     Both,
@@ -130,28 +132,28 @@ impl MatchingMode {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MatchingConfig {
-    /// `geometry`, `colour` or `both`. Default `both`.
+    /// `geometry`, `colour` or `both`.
     pub mode: MatchingMode,
-    /// Pairs registered per fragment, best by descriptor-space retrieval (consecutive fragments always). Default 8.
+    /// Pairs registered per fragment, best by descriptor-space retrieval (consecutive fragments always).
     pub candidates_per_fragment: usize,
-    /// Descriptors per fragment used by the retrieval score. Default 256.
+    /// Descriptors per fragment used by the retrieval score.
     pub retrieval_descriptors: usize,
-    /// RANSAC inliers a modality needs to verify a pair. Default 15.
+    /// RANSAC inliers a modality needs to verify a pair.
     pub min_inliers: usize,
-    /// ... and this fraction of its matches. Default 0.
+    /// ... and this fraction of its matches.
     pub min_inlier_ratio: f64,
     /// Overlap a verified pair needs: the larger of either fragment's fraction of points within 3 cm
-    /// of the other after alignment (the verifier's rule, which also checks free space). Default 0.2.
+    /// of the other after alignment (the verifier's rule, which also checks free space).
     pub min_overlap: f64,
-    /// RANSAC inlier threshold for geometric matches (3DMatch: 0.05 m). Default 0.05.
+    /// RANSAC inlier threshold for geometric matches (3DMatch: 0.05 m).
     pub geometry_threshold_m: f64,
-    /// RANSAC inlier threshold for colour matches. Default 0.03.
+    /// RANSAC inlier threshold for colour matches.
     pub colour_threshold_m: f64,
-    /// Models of the two modalities agree within this rotation (degrees) ... Default 5.
+    /// Models of the two modalities agree within this rotation (degrees) ...
     pub agree_deg: f64,
-    /// ... and translation (metres). Default 0.1.
+    /// ... and translation (metres).
     pub agree_m: f64,
-    /// RANSAC seed. Default 1.
+    /// RANSAC seed.
     pub seed: u64,
 }
 
@@ -200,37 +202,37 @@ pub enum BaInit {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct BaConfig {
-    /// `global` or `odometry`. Default `global`.
+    /// `global` or `odometry`.
     pub init: BaInit,
-    /// `squared`, `huber`, `cauchy` or `geman_mcclure`. Default `cauchy`.
+    /// `squared`, `huber`, `cauchy` or `geman_mcclure`.
     pub kernel: RobustKernel,
-    /// Kernel scale in whitened units (σ). Default 3.
+    /// Kernel scale in whitened units (σ).
     pub kernel_scale: f64,
-    /// Levenberg–Marquardt iterations at most. Default 50.
+    /// Levenberg–Marquardt iterations at most.
     pub max_iterations: usize,
-    /// A pair edge whose median correspondence residual after BA exceeds this is rejected (metres; the worst one per round). Default 0.05.
+    /// A pair edge whose median correspondence residual after BA exceeds this is rejected (metres; the worst one per round).
     pub reject_edge_m: f64,
-    /// Rounds of edge rejection at most. Default 50.
+    /// Rounds of edge rejection at most.
     pub max_rejections: usize,
-    /// Use the tracking link between consecutive fragments as constraints. Default true.
+    /// Use the tracking link between consecutive fragments as constraints.
     pub odometry: bool,
-    /// σ of the odometry link's virtual correspondences (metres). Default 0.005, the drift of tracking over a
-    /// 50-frame fragment (0.1–0.9 cm mean on the test rooms); at 0.02 the pair edges' coarser correspondences
-    /// outweighed it and BA made the fragment poses worse than the odometry chain (test-flatwalls: 0.57 vs 0.23 cm).
+    /// σ of the odometry link's virtual correspondences (metres): about the drift of tracking
+    /// over a fragment; much larger and the pair edges' coarser correspondences outweigh the odometry
+    /// (docs/reconstruction.md).
     pub odometry_sigma_m: f64,
-    /// Virtual correspondences per odometry link. Default 20.
+    /// Virtual correspondences per odometry link.
     pub odometry_points: usize,
-    /// Weight of an odometry link against a pair edge (weight 1) in the global initialisation's L1 averaging. Default 2.
+    /// Weight of an odometry link against a pair edge (weight 1) in the global initialisation's L1 averaging.
     pub odometry_init_weight: f64,
     /// Before BA, optimise the pose graph of odometry links and pair edges with a line process (Choi et al. 2015)
-    /// and switch off the pair edges no cycle supports. Default true.
+    /// and switch off the pair edges no cycle supports.
     pub line_process: bool,
     /// RMS displacement of a pair edge's points (metres) at which its line-process weight falls to the prune
     /// threshold 1/4, at least; the scale used is three times the pair edges' median residual, between this
-    /// and five times this. Default 0.05.
+    /// and five times this.
     pub line_process_scale_m: f64,
     /// Before the pose graph, warp the raw depth frames of each verified pair into each other and leave out
-    /// the pairs the depth contradicts (`stages::depth_check`). Default true.
+    /// the pairs the depth contradicts (`stages::depth_check`).
     pub depth_check: bool,
 }
 
@@ -262,19 +264,19 @@ impl Default for BaConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RefineConfig {
-    /// Rounds of fusing and re-aligning; 0 = off. Default 1 (on redkitchen-500 a second round moved frames a
-    /// median 0.14 cm and changed neither the ATE nor the depth agreement by more than 0.3 points).
+    /// Rounds of fusing and re-aligning; 0 = off (a second round moves frames
+    /// little; docs/reconstruction.md).
     pub rounds: usize,
-    /// ICP iterations per pyramid level, finest first; 0 leaves a level out. Default [0, 4, 4]: half and
+    /// ICP iterations per pyramid level, finest first; 0 leaves a level out; the default uses half and
     /// quarter resolution (the start is within a few centimetres, and the global model's voxels are 1 cm).
     pub iterations: Vec<usize>,
-    /// Voxel edge of the model frames are aligned to (metres). Default 0.006.
+    /// Voxel edge of the model frames are aligned to (metres).
     pub voxel_size_m: f64,
-    /// Its truncation (metres). Default 0.03.
+    /// Its truncation (metres).
     pub truncation_m: f64,
-    /// A frame keeps its adjusted pose when re-alignment would move it farther (metres). Default 0.1.
+    /// A frame keeps its adjusted pose when re-alignment would move it farther (metres).
     pub max_move_m: f64,
-    /// ... or turn it more (degrees). Default 5.
+    /// ... or turn it more (degrees).
     pub max_turn_deg: f64,
 }
 
@@ -295,11 +297,11 @@ impl Default for RefineConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct GlobalConfig {
-    /// Voxel edge (metres). Default 0.01.
+    /// Voxel edge (metres).
     pub voxel_size_m: f64,
-    /// Truncation (metres). Default 0.04.
+    /// Truncation (metres).
     pub truncation_m: f64,
-    /// Integrate every k-th frame. Default 1.
+    /// Integrate every k-th frame.
     pub frame_step: usize,
 }
 
@@ -314,34 +316,33 @@ impl Default for GlobalConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TrackingConfig {
-    /// Gauss-Newton iterations per pyramid level, finest first; its length is the number of levels. Default [6, 10, 20] (the coarsest level needs many: at 1.2°/frame, 8 left 3 cm errors).
+    /// Gauss-Newton iterations per pyramid level, finest first; its length is the number of levels. The coarsest level needs the most iterations: it has to cover a fast turn.
     pub iterations: Vec<usize>,
-    /// Correspondences farther apart are rejected (metres, finest level; doubled per coarser level). Default 0.05.
+    /// Correspondences farther apart are rejected (metres, finest level; doubled per coarser level).
     pub max_distance_m: f64,
-    /// Correspondences whose normals differ more are rejected (degrees). Default 30.
+    /// Correspondences whose normals differ more are rejected (degrees).
     pub max_normal_angle_deg: f64,
-    /// A frame fails when fewer of its valid pixels find a correspondence. Default 0.25.
+    /// A frame fails when fewer of its valid pixels find a correspondence.
     pub min_inlier_fraction: f64,
-    /// A frame fails when it moves farther than this from the previous one (metres). Default 0.2.
+    /// A frame fails when it moves farther than this from the previous one (metres).
     pub max_step_m: f64,
-    /// ... or turns more than this (degrees). Default 20.
+    /// ... or turns more than this (degrees).
     pub max_step_deg: f64,
-    /// Weight of the photometric residual (intensity in [0, 1] against metres); 0 = geometry only. Default 1:
-    /// without it, ICP slides along walls with little relief (measured on test-01 frames 50–99: 18 cm drift);
-    /// at 0.3 it was too weak where the only intensity edges are object outlines (test-textureless frames
-    /// 550–599: 19.7 cm mean drift, 0.6 cm at 1).
+    /// Weight of the photometric residual (intensity in [0, 1] against metres); 0 = geometry only.
+    /// Without it ICP slides along walls with little relief; much weaker and it loses the rooms whose only
+    /// intensity edges are object outlines (measurements in docs/fusion-and-tracking.md).
     pub photometric_weight: f64,
-    /// Coarsest pyramid level (0 = finest) that uses the photometric term. Default 2 (all three levels);
-    /// close-range captures with auto-exposure do better with 1.
+    /// Coarsest pyramid level (0 = finest) that uses the photometric term. The default, 2, uses all three
+    /// levels; close-range captures with auto-exposure do better with 1.
     pub photometric_from_level: usize,
     /// 0: the photometric term acts in every direction of the pose. Otherwise only in the directions the
     /// geometry constrains weakly: eigenvectors of the point-to-plane normal matrix whose eigenvalue is below
     /// this fraction of the largest, so real colour (auto-exposure, rolling shutter, JPEG) cannot pull the
     /// directions the depth already fixes, while plain walls and textureless rooms keep the colour where
-    /// geometry alone slides. Default 0.05 (docs/fusion-and-tracking.md).
+    /// geometry alone slides (docs/fusion-and-tracking.md).
     pub photometric_subspace_ratio: f64,
     /// With `photometric_subspace_ratio` > 0: the photometric residuals' weight in the other directions, those
-    /// the geometry constrains, as a share of `photometric_weight` (0 = none there, 1 = full). Default 0.1: the
+    /// the geometry constrains, as a share of `photometric_weight` (0 = none there, 1 = full). About the
     /// ratio of the two residuals' noise on real sensors (a few mm of depth against a few hundredths of the
     /// intensity range), so colour refines what depth fixes without outweighing it (docs/fusion-and-tracking.md).
     pub photometric_constrained_weight: f64,
@@ -349,7 +350,7 @@ pub struct TrackingConfig {
     /// the geometry constrains (up to the full weight) only while its step raises the geometric cost by at most
     /// this fraction over the geometry-only step: colour that agrees with the depth (clean or well-registered
     /// colour) keeps its full weight, colour that pulls against it (real exposure, misregistration, rolling
-    /// shutter) drops to the constrained share. Default 0.05 (docs/fusion-and-tracking.md); 0 = always the
+    /// shutter) drops to the constrained share (docs/fusion-and-tracking.md); 0 = always the
     /// constrained share.
     pub photometric_max_cost_increase: f64,
 }
@@ -376,11 +377,11 @@ impl Default for TrackingConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct IngestConfig {
-    /// Depth below this is treated as invalid (metres). Default 0.3.
+    /// Depth below this is treated as invalid (metres).
     pub depth_min_m: f64,
-    /// Depth above this is treated as invalid (metres; 3DMatch drops > 6 m). Default 6.0.
+    /// Depth above this is treated as invalid (metres; 3DMatch drops > 6 m).
     pub depth_max_m: f64,
-    /// `auto`: estimate from the frames whether colour is registered to depth and resample it onto the depth pixels when it is not (7-Scenes' raw Kinect colour); `off`: take colour as registered. Default `auto`.
+    /// `auto`: estimate from the frames whether colour is registered to depth and resample it onto the depth pixels when it is not (7-Scenes' raw Kinect colour); `off`: take colour as registered.
     pub colour_registration: ColourRegistrationMode,
 }
 
@@ -411,11 +412,11 @@ pub enum FragmentPoses {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct FragmentConfig {
-    /// Frames fused into one fragment. Default 50.
+    /// Frames fused into one fragment.
     pub frames: usize,
-    /// Frames shared by consecutive fragments. Default 0.
+    /// Frames shared by consecutive fragments.
     pub overlap: usize,
-    /// `track` or `given`. Default `track`.
+    /// `track` or `given`.
     pub poses: FragmentPoses,
 }
 
@@ -429,13 +430,13 @@ impl Default for FragmentConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct TsdfConfig {
-    /// Voxel edge in metres. Default 0.006.
+    /// Voxel edge in metres.
     pub voxel_size_m: f64,
-    /// Truncation distance in metres; must exceed the voxel size. Default 0.03.
+    /// Truncation distance in metres; must exceed the voxel size.
     pub truncation_m: f64,
-    /// Cap on the running-average weight. Default 128.
+    /// Cap on the running-average weight.
     pub max_weight: f64,
-    /// Memory the volume may use before the stage stops with an error (MiB). Default 4096.
+    /// Memory the volume may use before the stage stops with an error (MiB).
     pub memory_budget_mb: usize,
 }
 

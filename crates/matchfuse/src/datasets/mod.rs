@@ -41,11 +41,12 @@ pub struct DatasetSummary {
     pub has_color: bool,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Layout {
     #[serde(rename = "3dmatch")]
-    #[value(name = "3dmatch")]
+    #[cfg_attr(feature = "clap", value(name = "3dmatch"))]
     ThreeDMatch,
     Sun3d,
     Tum,

@@ -2,7 +2,7 @@
 //! (streaming, one frame per worker in memory) into a 1 mm histogram.
 //! Decoding errors name the file.
 
-use crate::config::Scene;
+use crate::config::pipeline::IngestConfig;
 use crate::datasets::Dataset;
 use crate::error::Result;
 use rayon::prelude::*;
@@ -95,9 +95,9 @@ pub struct IngestSummary {
     pub frames_per_second: f64,
 }
 /// Decode every frame and gather statistics.
-pub fn scan(scene: &Scene, ds: &Dataset) -> Result<IngestSummary> {
+pub fn scan(ingest: &IngestConfig, ds: &Dataset) -> Result<IngestSummary> {
     let start = std::time::Instant::now();
-    let (lo, hi) = (scene.pipeline.ingest.depth_min_m as f32, scene.pipeline.ingest.depth_max_m as f32);
+    let (lo, hi) = (ingest.depth_min_m as f32, ingest.depth_max_m as f32);
     let pb = crate::util::progress_bar(ds.len() as u64, "ingest");
     #[derive(Default)]
     struct Acc {

@@ -191,7 +191,8 @@ impl PatchScratch {
 /// axis, so every distance ≤ T is exact and every other one is > T: the
 /// TDF equals the exact transform's (test `patch_equals_crop_of_dense_grid`).
 /// Each pass only computes what the next reads (the central 30 columns,
-/// then the central 30 rows): 5 000 patches took 1.14 s instead of 3.34 s.
+/// then the central 30 rows), about a third of the full passes' time
+/// (docs/benchmarks.md).
 pub(crate) fn finish_window(scratch: &mut PatchScratch, out: &mut [f32]) {
     const T: usize = TRUNC_VOXELS;
     // The window's margin is the truncation.

@@ -12,6 +12,7 @@
 //! keyframe, `tools/bench_sift`, plus reading and lifting the frame).
 
 use crate::ba::depth_sigma;
+use crate::config::pipeline::{ColourConfig, FeaturesConfig, IngestConfig, PipelineConfig};
 use crate::config::Scene;
 use crate::datasets::Dataset;
 use crate::error::{Error, Result};
@@ -159,14 +160,13 @@ pub fn spacing(points: &[Vector3<f64>]) -> f64 {
 /// distance from the fragment's first camera and half the keypoint spacing
 /// (two matched keypoints are independent samples of nearby surface).
 pub fn geometry(
-    scene: &Scene,
+    f: &FeaturesConfig,
     fragments: &FragmentSet,
     k: usize,
     net: &Network,
     orientation: &nalgebra::UnitQuaternion<f64>,
 ) -> Result<(FragmentFeatures, f64)> {
     let t0 = Instant::now();
-    let f = &scene.pipeline.features;
     let cloud = fragments.read_cloud(k)?;
     let method = f.descriptor;
     let kps = sample_keypoints(&cloud, f.keypoints, f.seed ^ (k as u64).wrapping_mul(0x9e37_79b9));
@@ -194,8 +194,7 @@ pub fn geometry(
     Ok((out, t0.elapsed().as_secs_f64()))
 }
 
-pub fn sift_params(scene: &Scene) -> SiftParams {
-    let c = &scene.pipeline.colour;
+pub fn sift_params(c: &ColourConfig) -> SiftParams {
     SiftParams {
         max_features: c.max_features,
         contrast_threshold: c.contrast_threshold,
@@ -205,16 +204,31 @@ pub fn sift_params(scene: &Scene) -> SiftParams {
     }
 }
 
+/// What colour features read of the pipeline config, and all they read
+/// (the colour features' key hashes it whole).
+#[derive(Debug, Clone, Serialize)]
+pub struct ColourInput {
+    pub colour: ColourConfig,
+    /// The depth range a keypoint's depth must fall in.
+    pub ingest: IngestConfig,
+}
+
+impl ColourInput {
+    pub fn of(p: &PipelineConfig) -> Self {
+        Self { colour: p.colour.clone(), ingest: p.ingest.clone() }
+    }
+}
+
 /// Colour features of fragment `k`: SIFT on every `keyframe_every`-th frame,
 /// lifted with depth and moved into fragment coordinates with the frame's
 /// pose from `fragment_K.log`. σ: depth noise plus one pixel laterally.
-pub fn colour(scene: &Scene, ds: &Dataset, fragments: &FragmentSet, k: usize) -> Result<(FragmentFeatures, f64)> {
+pub fn colour(cfg: &ColourInput, ds: &Dataset, fragments: &FragmentSet, k: usize) -> Result<(FragmentFeatures, f64)> {
     let t0 = Instant::now();
-    let c = &scene.pipeline.colour;
+    let c = &cfg.colour;
     let (frames, poses) = fragments.read_frames(k)?;
-    let params = sift_params(scene);
+    let params = sift_params(c);
     let mut out = FragmentFeatures { dim: crate::sift::DESCRIPTOR_DIM, ..Default::default() };
-    let range = (scene.pipeline.ingest.depth_min_m as f32, scene.pipeline.ingest.depth_max_m as f32);
+    let range = (cfg.ingest.depth_min_m as f32, cfg.ingest.depth_max_m as f32);
     for (n, (&frame_index, pose)) in frames.iter().zip(&poses).enumerate() {
         if n % c.keyframe_every != 0 {
             continue;

@@ -14,8 +14,9 @@ pub mod set;
 
 pub use set::FragmentSet;
 
-use crate::config::pipeline::FragmentPoses;
-use crate::config::Scene;
+use crate::config::pipeline::{
+    FragmentConfig, FragmentPoses, IngestConfig, PipelineConfig, TrackingConfig, TsdfConfig,
+};
 use crate::datasets::Dataset;
 use crate::error::{Error, Result};
 use crate::geometry::Pose;
@@ -101,13 +102,13 @@ fn build_one(
     k: usize,
     frames: &[usize],
     next_first: Option<usize>,
-    scene: &Scene,
+    cfg: &BuildConfig,
     params: TsdfParams,
     dir: &Path,
 ) -> Result<Built> {
     let t0 = Instant::now();
-    let mode = scene.pipeline.fragment.poses;
-    let mut tracker = Tracker::new(ds.intrinsics, params, scene.pipeline.tracking.clone());
+    let mode = cfg.fragment.poses;
+    let mut tracker = Tracker::new(ds.intrinsics, params, cfg.tracking.clone());
     let mut poses = Vec::with_capacity(frames.len());
     let mut failed = Vec::new();
     let mut given: Vec<Option<Pose>> = Vec::new();
@@ -183,18 +184,39 @@ fn build_one(
     Ok(Built { summary, link, given_first: given[0] })
 }
 
-/// Build all fragments of `ds` into `<output>/fragments`.
-pub fn build(scene: &Scene, ds: &Dataset) -> Result<FragmentsReport> {
-    let t0 = Instant::now();
-    let fc = &scene.pipeline.fragment;
-    if fc.poses == FragmentPoses::Given && !ds.has_poses() {
-        return Err(Error::input(&scene.file, format!("fragment.poses = given: {} (use `track`)", ds.missing_poses())));
+/// What building fragments reads of the pipeline config, and all it reads
+/// (the fragments stage's key hashes it whole).
+#[derive(Debug, Clone, Serialize)]
+pub struct BuildConfig {
+    pub fragment: FragmentConfig,
+    pub tsdf: TsdfConfig,
+    pub tracking: TrackingConfig,
+    pub ingest: IngestConfig,
+}
+
+impl BuildConfig {
+    pub fn of(p: &PipelineConfig) -> Self {
+        Self {
+            fragment: p.fragment.clone(),
+            tsdf: p.tsdf.clone(),
+            tracking: p.tracking.clone(),
+            ingest: p.ingest.clone(),
+        }
     }
-    let params = TsdfParams::from_config(&scene.pipeline.tsdf, &scene.pipeline.ingest);
+}
+
+/// Build all fragments of `ds` into the fragment set at `dir` (replaced
+/// atomically). `config_file` names the file a refused setting came from.
+pub fn build(cfg: &BuildConfig, ds: &Dataset, dir: &Path, config_file: &Path) -> Result<FragmentsReport> {
+    let t0 = Instant::now();
+    let fc = &cfg.fragment;
+    if fc.poses == FragmentPoses::Given && !ds.has_poses() {
+        return Err(Error::input(config_file, format!("fragment.poses = given: {} (use `track`)", ds.missing_poses())));
+    }
+    let params = TsdfParams::from_config(&cfg.tsdf, &cfg.ingest);
     let plan = plan(ds.len(), fc.frames, fc.overlap);
-    let dir = scene.output.join("fragments");
     let pb = crate::util::progress_bar(plan.len() as u64, "fragments");
-    let built: Vec<Built> = write_dir(&dir, |tmp| {
+    let built: Vec<Built> = write_dir(dir, |tmp| {
         // As many fragments in flight as their TSDF budgets fit in
         // FRAGMENT_MEMORY_BYTES (each TSDF stops at its own budget).
         let in_flight =
@@ -209,7 +231,7 @@ pub fn build(scene: &Scene, ds: &Dataset) -> Result<FragmentsReport> {
                 .progress_with(pb.clone())
                 .map(|k| {
                     let next = plan.get(k + 1).map(|f| f[0]);
-                    build_one(ds, k, &plan[k], next, scene, params, tmp)
+                    build_one(ds, k, &plan[k], next, cfg, params, tmp)
                 })
                 .collect::<Result<_>>()
         })?;

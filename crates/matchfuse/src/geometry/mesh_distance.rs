@@ -83,8 +83,7 @@ impl MeshDistance {
     /// Index with a bucket size from the mesh itself: three median edge
     /// lengths, within [2, 10] cm. Any size gives the same distances; buckets
     /// much larger than the triangles make each query test thousands of them
-    /// (a 1 cm marching-cubes mesh in 10 cm buckets spent 20 s scoring
-    /// 500 000 points), much smaller ones make large triangles fill many.
+    /// (docs/benchmarks.md), much smaller ones make large triangles fill many.
     pub fn with_auto_cell(vertices: &[[f32; 3]], triangles: &[[u32; 3]]) -> Self {
         let step = (triangles.len() / 10_000).max(1);
         let mut edges: Vec<f64> = triangles

@@ -151,11 +151,9 @@ pub fn conv_forward(conv: &Conv3, input: &[f32], d: usize, col: &mut Vec<f32>, o
 /// spends more on im2col and packing than on arithmetic. One input channel
 /// (the first layer): blocks of 7 voxels × 8 channels; 8 input channels:
 /// blocks of 6 voxels × 16 channels, or of 12 voxels × 8 channels where the
-/// output channels are not a multiple of 16 (the paper's layout at width
-/// 0.125 runs at 1.05–1.22 ms a patch with it, 1.55 with the GEMM there).
-/// On one core of the 2-core EPYC, the compact model's 1 → 8 runs at
-/// 60 GFLOP/s (a row kernel with x in the lanes: 30) and its 8 → 16 at 94
-/// (the im2col GEMM: 60). Returns false, writing nothing, for the shapes
+/// output channels are not a multiple of 16 (faster than the GEMM there:
+/// docs/benchmarks.md).
+/// Returns false, writing nothing, for the shapes
 /// the GEMM serves. With a parallel `par`, the output z-planes are shared
 /// out across the threads.
 fn conv_forward_direct(conv: &Conv3, input: &[f32], d: usize, out: &mut [f32], relu: bool, par: Par) -> bool {
@@ -406,7 +404,7 @@ fn pool_slab_any(input: &[f32], d: usize, c: usize, z: usize, out: &mut [f32], a
 }
 
 /// `pool_slab_any` for `C` channels known at compile time (branch-free
-/// lane-wise selects: the forward of 5 000 patches fell from 2.40 to 1.90 s).
+/// lane-wise selects; docs/benchmarks.md has the measurement).
 fn pool_slab_of<const C: usize>(input: &[f32], d: usize, z: usize, out: &mut [f32], arg: &mut [u32]) {
     let o = d / 2;
     for y in 0..o {

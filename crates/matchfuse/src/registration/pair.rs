@@ -44,7 +44,8 @@ pub struct Features {
 pub use crate::descriptor::sample_keypoints;
 
 /// How keypoints are chosen on a fragment.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 pub enum KeypointSampling {
     /// Uniformly among the surface points (the paper).
     Random,
@@ -394,18 +395,20 @@ const VERIFIED_ALTERNATIVES: usize = 4;
 const RUNNER_UP_TRIALS: usize = MAX_TRIALS / VERIFIED_ALTERNATIVES;
 
 /// How a transform is estimated from the matches.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum PairEstimator {
     /// 3-point RANSAC (the paper's: 0.05 m, 50 000 trials, 0.99).
     Ransac,
     /// Second-order spatial compatibility (`consensus`, SC²-PCR).
-    #[value(name = "sc2")]
+    #[cfg_attr(feature = "clap", value(name = "sc2"))]
     Consensus,
 }
 
 /// Which descriptor matches the estimator sees.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum Correspondences {
     /// Mutual nearest neighbours only (the paper's).

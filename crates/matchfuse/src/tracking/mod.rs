@@ -122,7 +122,7 @@ fn model_levels(maps: &raycast::RaycastMaps, k: &Intrinsics, levels: usize, half
                 // Only where the pixel and its four neighbours hit surface
                 // with colour: an uncoloured pixel is no intensity at all
                 // (taking it as black made a false edge around every depth
-                // edge, which pulled textureless tracking 1–2 cm per frame).
+                // edge that pulled textureless tracking off; docs/benchmarks.md).
                 if [i, i - 1, i + 1, i - lw, i + lw].iter().any(|&j| points[j].x.is_nan() || intensity[j].is_nan()) {
                     continue;
                 }

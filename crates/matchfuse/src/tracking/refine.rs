@@ -9,12 +9,12 @@
 //! and one ICP each, decoded once). Cost O(frames · pixels).
 
 use super::{TrackFailure, Tracker};
+use crate::config::pipeline::PipelineConfig;
 use crate::config::pipeline::{RefineConfig, TrackingConfig};
-use crate::config::Scene;
 use crate::datasets::Dataset;
 use crate::error::Result;
 use crate::fragments::FramePoses;
-use crate::fusion::fuse_selected;
+use crate::fusion::{fuse_selected, FusionConfig};
 use crate::geometry::Pose;
 use crate::tsdf::TsdfVolume;
 use rayon::prelude::*;
@@ -212,17 +212,34 @@ pub struct RefineSection {
     pub bent: Vec<usize>,
 }
 
+/// What refinement reads of the pipeline config, and all it reads (the
+/// refine stage's key hashes it whole): its own settings, tracking's, and
+/// how the model is fused (`global.frame_step`, the TSDF and depth range).
+#[derive(Debug, Clone, Serialize)]
+pub struct RefineInput {
+    pub refine: RefineConfig,
+    pub tracking: TrackingConfig,
+    pub fusion: FusionConfig,
+}
+
+impl RefineInput {
+    pub fn of(p: &PipelineConfig) -> Self {
+        Self { refine: p.refine.clone(), tracking: p.tracking.clone(), fusion: FusionConfig::of(p) }
+    }
+}
+
 /// `refine.rounds` rounds over the run's frames: each fuses every frame
 /// (every `global.frame_step`-th) at its current pose into a TSDF at the
 /// refinement's resolution and re-aligns every frame to it. Returns the
 /// refined poses and the section (rounds and each fragment's bend).
-pub fn refine(scene: &Scene, ds: &Dataset, fp: &FramePoses) -> Result<(Vec<Pose>, RefineSection)> {
-    let (rc, tracking) = (&scene.pipeline.refine, &scene.pipeline.tracking);
-    let res = (rc.voxel_size_m, rc.truncation_m, scene.pipeline.global.frame_step);
+pub fn refine(cfg: &RefineInput, ds: &Dataset, fp: &FramePoses) -> Result<(Vec<Pose>, RefineSection)> {
+    let (rc, tracking) = (&cfg.refine, &cfg.tracking);
+    let res = (rc.voxel_size_m, rc.truncation_m, cfg.fusion.global.frame_step);
     let mut poses = fp.poses.clone();
     let mut rounds = Vec::new();
     for r in 0..rc.rounds {
-        let (model, _, _) = fuse_selected(scene, ds, &fp.frames, &poses, res, &format!("refine {}: fuse", r + 1))?;
+        let (model, _, _) =
+            fuse_selected(&cfg.fusion, ds, &fp.frames, &poses, res, &format!("refine {}: fuse", r + 1))?;
         let pb = crate::util::progress_bar(fp.frames.len() as u64, &format!("refine {}: align", r + 1));
         let (next, summary) = realign(ds, model, &fp.frames, &poses, tracking, rc, Some(&pb))?;
         pb.finish_and_clear();
