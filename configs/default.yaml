@@ -77,3 +77,5 @@ global:                   # the final TSDF
   voxel_size_m: 0.01
   truncation_m: 0.04
   frame_step: 1
+export:                   # formats other tools read, written at the end of a run (docs/exports.md)
+  formats: []             # any of colmap, nerfstudio, open3d; `matchfuse export` writes them on demand

@@ -5,6 +5,7 @@ use clap::{Args, Parser, Subcommand};
 use matchfuse::config::pipeline::MatchingMode;
 use matchfuse::datasets::Layout;
 use matchfuse::descriptor::Method;
+use matchfuse::export::ExportFormat;
 use matchfuse::registration::pair::{Correspondences, KeypointSampling, PairEstimator};
 use std::path::PathBuf;
 
@@ -35,6 +36,8 @@ pub enum Command {
     Ate(AteArgs),
     /// Fuse a sequence into one TSDF mesh (+ PNG preview) with given or tracked poses
     Fuse(FuseArgs),
+    /// Export a finished run for other tools: the COLMAP text model, nerfstudio's transforms.json, Open3D pose graphs
+    Export(ExportArgs),
     /// Read a PLY mesh or point cloud and print its counts and bounds as JSON
     PlyInfo(PlyInfoArgs),
     /// Register two fragment clouds (B onto A): keypoints, descriptors, matches, RANSAC, ICP, the verifier
@@ -156,6 +159,21 @@ pub struct CheckPosesArgs {
     /// Print one JSON object
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Args)]
+pub struct ExportArgs {
+    /// The scene file of the finished run
+    pub scene: PathBuf,
+    /// Formats to write (repeatable, or comma-separated)
+    #[arg(long = "format", value_enum, value_delimiter = ',', default_values_t = [ExportFormat::Colmap, ExportFormat::Nerfstudio, ExportFormat::Open3d])]
+    pub formats: Vec<ExportFormat>,
+    /// The run's result folder (default: the scene's output folder; `<output>/compare/MODE` for a compare run)
+    #[arg(long)]
+    pub result: Option<PathBuf>,
+    /// Where to write (default: `<result>/export`, one subfolder per format)
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 #[derive(Args)]

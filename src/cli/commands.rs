@@ -353,6 +353,27 @@ pub fn fuse(args: FuseArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `matchfuse export`: Export a finished run for other tools
+pub fn export(args: ExportArgs) -> anyhow::Result<()> {
+    let ExportArgs { scene, formats, result, out } = args;
+    let scene = config::load_scene(&scene)?;
+    let mut ds = matchfuse::datasets::scene::open_dataset(&scene)?;
+    let result = result.unwrap_or_else(|| scene.output.clone());
+    if !result.join("trajectory.log").is_file() {
+        return Err(Error::input(&result, "no finished run here (no trajectory.log): run the scene first").into());
+    }
+    // The run's images are colour resampled onto the depth pixels when it found them unregistered.
+    ds.colour_mapping = crate::stages::export::applied_colour_mapping(&result)?;
+    let frags = matchfuse::fragments::FragmentSet::new(scene.output.join("fragments"));
+    let out = out.unwrap_or_else(|| result.join("export"));
+    for f in formats {
+        let dir = out.join(f.name());
+        crate::stages::export::export(&ds, &frags, &result, f, &dir, &out.join("images"))?;
+        println!("{}: {}", f.name(), dir.display());
+    }
+    Ok(())
+}
+
 /// `matchfuse ply-info`: Read a PLY mesh or point cloud and print its counts and bounds as JSON
 pub fn ply_info(args: PlyInfoArgs) -> anyhow::Result<()> {
     let PlyInfoArgs { file } = args;

@@ -24,6 +24,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::CheckPoses(a) => commands::check_poses(a),
         Command::Ate(a) => commands::ate(a),
         Command::Fuse(a) => commands::fuse(a),
+        Command::Export(a) => commands::export(a),
         Command::PlyInfo(a) => commands::ply_info(a),
         Command::Register(a) => commands::register(a),
         Command::Train(a) => commands::train(a),

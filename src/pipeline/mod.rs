@@ -99,6 +99,12 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     std::fs::create_dir_all(&result_dir).map_err(|e| Error::io(&result_dir, e))?;
     let report_path = result_dir.join("report.json");
     runner.report.write(&report_path)?;
+    // Exports read the finished outputs (and the report's colour registration).
+    for &f in &scene.pipeline.export.formats {
+        let dir = result_dir.join("export");
+        crate::stages::export::export(&ds, &cx.frags, &result_dir, f, &dir.join(f.name()), &dir.join("images"))?;
+        eprintln!("export: {} -> {}", f.name(), dir.join(f.name()).display());
+    }
     // Bent by the refine stage's measure or by the depth check's.
     let mut bent = bent;
     bent.extend(&ba.depth_check_fragments.bent);

@@ -209,3 +209,27 @@ fn synth_failure_leaves_nothing_behind() {
     assert!(o.stderr.contains("blocker"), "{}", o.stderr);
     assert_eq!(tree(tmp.path()), vec!["blocker".to_string(), "s.yaml".to_string()]);
 }
+
+#[test]
+fn run_exports_the_formats_the_config_asks_for() {
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = format!("{SMALL_SCENE}overrides:\n  export: {{formats: [nerfstudio, open3d]}}\n");
+    std::fs::write(tmp.path().join("s.yaml"), scene).unwrap();
+    let o = matchfuse(&["run", "s.yaml"], tmp.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let ex = tmp.path().join("out/export");
+    let t: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(ex.join("nerfstudio/transforms.json")).unwrap()).unwrap();
+    let log = std::fs::read_to_string(tmp.path().join("out/trajectory.log")).unwrap();
+    assert_eq!(t["frames"].as_array().unwrap().len(), log.lines().count() / 5);
+    assert!(
+        ex.join("open3d/pose_graph_fragments.json").is_file() && ex.join("open3d/pose_graph_frames.json").is_file()
+    );
+    assert!(!ex.join("colmap").exists(), "only the formats asked for");
+    // An unknown format is a config error naming the field.
+    let bad = format!("{SMALL_SCENE}overrides:\n  export: {{formats: [ply]}}\n");
+    std::fs::write(tmp.path().join("b.yaml"), bad).unwrap();
+    let o = matchfuse(&["run", "b.yaml"], tmp.path());
+    assert_eq!(o.code, 2, "{}", o.stderr);
+    assert!(o.stderr.contains("b.yaml") && o.stderr.contains("ply"), "{}", o.stderr);
+}

@@ -484,7 +484,8 @@ fn same_value(text: &str, v: &serde_json::Value) -> bool {
         serde_json::Value::String(s) if s.is_empty() => text == "shipped model",
         serde_json::Value::String(s) => text == format!("`{s}`"),
         serde_json::Value::Array(a) => {
-            let inner = split_top_level(text.trim_start_matches('[').trim_end_matches(']'));
+            let body = text.strip_prefix('[').and_then(|t| t.strip_suffix(']')).unwrap_or(text).trim();
+            let inner = if body.is_empty() { Vec::new() } else { split_top_level(body) };
             inner.len() == a.len() && inner.iter().zip(a).all(|(t, x)| same_value(t, x))
         }
         _ => false,

@@ -3,6 +3,7 @@ mod cli;
 mod common;
 mod config;
 mod descriptor;
+mod export;
 mod fusion;
 mod fuzz;
 mod fuzzing;

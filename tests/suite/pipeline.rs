@@ -94,6 +94,8 @@ fn run_reconstructs_a_small_scene_and_resumes_after_a_kill() {
     assert_eq!(o.code, 0, "{}", o.stderr);
     let out = a.path().join("out");
     let r = report(&out);
+    // The finished run exported for COLMAP, nerfstudio and Open3D, and read back.
+    super::export::check_exports(a.path(), "s.yaml", &out);
     let stages: Vec<&str> = r["stages"].as_array().unwrap().iter().map(|s| s["name"].as_str().unwrap()).collect();
     for s in ["ingest", "fragments", "features", "matching", "ba", "refine", "fuse", "evaluate"] {
         assert!(stages.contains(&s), "stage {s} in {stages:?}");

@@ -18,6 +18,7 @@ pub mod datasets;
 pub mod descriptor;
 pub mod error;
 pub mod eval;
+pub mod export;
 pub mod features;
 pub mod fragments;
 pub mod fusion;

@@ -22,6 +22,38 @@ pub struct PipelineConfig {
     pub ba: BaConfig,
     pub refine: RefineConfig,
     pub global: GlobalConfig,
+    pub export: ExportConfig,
+}
+
+/// A format other tools read (`export.formats`, `matchfuse export --format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "lowercase")]
+pub enum ExportFormat {
+    /// The COLMAP text model.
+    Colmap,
+    /// nerfstudio's `transforms.json`.
+    Nerfstudio,
+    /// Open3D pose graphs.
+    Open3d,
+}
+
+impl ExportFormat {
+    pub fn name(self) -> &'static str {
+        match self {
+            ExportFormat::Colmap => "colmap",
+            ExportFormat::Nerfstudio => "nerfstudio",
+            ExportFormat::Open3d => "open3d",
+        }
+    }
+}
+
+/// What `run` exports at its end, into `<result>/export/FORMAT/`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExportConfig {
+    /// Formats written after the run (empty: none; `matchfuse export` writes them on demand).
+    pub formats: Vec<ExportFormat>,
 }
 
 /// A local descriptor method (`features.descriptor`; `--descriptor` and

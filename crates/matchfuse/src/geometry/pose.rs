@@ -43,9 +43,17 @@ pub fn pose_from_matrix(m: &Matrix4<f64>) -> Result<Pose, PoseMatrixError> {
     if (det - 1.0).abs() > 0.05 || orthogonality_error > 0.05 {
         return Err(PoseMatrixError::NotARotation { det, orthogonality_error });
     }
-    let rot = Rotation3::from_matrix_eps(&r, 1e-15, 0, Rotation3::from_matrix_unchecked(r));
+    // The nearest rotation (polar decomposition, U·Vᵀ); an iterative fit
+    // started at `r` itself would keep `r`'s scale, and a quaternion read
+    // from a scaled matrix is not a unit one.
+    let svd = r.svd(true, true);
+    let (u, v_t) = (svd.u.expect("u"), svd.v_t.expect("v_t"));
+    let mut d = Matrix3::identity();
+    d[(2, 2)] = (u * v_t).determinant().signum();
+    let rot = Rotation3::from_matrix_unchecked(u * d * v_t);
+    let q = UnitQuaternion::new_normalize(UnitQuaternion::from_rotation_matrix(&rot).into_inner());
     let t = Vector3::new(m[(0, 3)], m[(1, 3)], m[(2, 3)]);
-    Ok(Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&rot)))
+    Ok(Isometry3::from_parts(Translation3::from(t), q))
 }
 
 /// The f32 points of a cloud moved by `t` (computed in f64).
@@ -79,6 +87,25 @@ pub fn look_at(eye: Vector3<f64>, target: Vector3<f64>, up: Vector3<f64>) -> Pos
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_slightly_scaled_rotation_reads_as_the_nearest_rigid_pose() {
+        // Text poses of real datasets are a little off orthonormal (7-Scenes': ~1e-4).
+        let p =
+            Isometry3::from_parts(Translation3::new(0.3, -1.0, 2.0), UnitQuaternion::from_euler_angles(0.4, -0.2, 1.3));
+        let mut m = p.to_homogeneous();
+        for r in 0..3 {
+            for c in 0..3 {
+                m[(r, c)] *= 0.9999;
+            }
+        }
+        let q = pose_from_matrix(&m).unwrap();
+        let back = q.to_homogeneous();
+        let rr: Matrix3<f64> = back.fixed_view::<3, 3>(0, 0).into_owned();
+        assert!((rr.transpose() * rr - Matrix3::identity()).abs().max() < 1e-12);
+        assert!((q.rotation.into_inner().norm() - 1.0).abs() < 1e-12);
+        assert!((back - p.to_homogeneous()).abs().max() < 1e-9);
+    }
 
     #[test]
     fn matrix_round_trip() {

@@ -23,6 +23,15 @@ impl DepthEncoding {
     pub const SUN3D: DepthEncoding = DepthEncoding::Rotated3 { metres_per_unit: 0.001 };
     pub const APC: DepthEncoding = DepthEncoding::Rotated3 { metres_per_unit: 0.0001 };
 
+    /// Metres per stored unit when the stored value is the depth itself
+    /// (not for the bit-rotated SUN3D / APC encoding).
+    pub fn plain_metres_per_unit(&self) -> Option<f64> {
+        match *self {
+            DepthEncoding::Plain { metres_per_unit, .. } => Some(metres_per_unit),
+            DepthEncoding::Rotated3 { .. } => None,
+        }
+    }
+
     #[inline]
     pub fn decode(&self, v: u16) -> f32 {
         match *self {
