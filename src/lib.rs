@@ -10,6 +10,7 @@
 
 pub mod bench;
 pub mod cli;
+pub mod page;
 pub mod pipeline;
 pub mod report;
 pub mod stages;

@@ -93,7 +93,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let (key_refine, frame_poses, bent) = refine_stage(&mut runner, &cx, &key_ba, &adjusted)?;
     fuse_stage(&mut runner, &cx, &key_refine, &frame_poses)?;
 
-    let mut metrics = evaluate_stage(&mut runner, &cx, &key_ingest, &records, &ba, &frame_poses)?;
+    let (mut metrics, evaluation) = evaluate_stage(&mut runner, &cx, &key_ingest, &records, &ba, &frame_poses)?;
     metrics.seconds = t_all.elapsed().as_secs_f64();
     runner.report.section("total_seconds", metrics.seconds);
     std::fs::create_dir_all(&result_dir).map_err(|e| Error::io(&result_dir, e))?;
@@ -112,6 +112,22 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     bent.dedup();
     let doubts = Doubts { unconnected: &ba.optimise.unconnected, bent: &bent, contradicted: &ba.depth_contradicted };
     let line = summary_line(scene, n_frag, frame_poses.frames.len(), &metrics, &report_path, &doubts);
+    let mesh = matchfuse::io::mesh::read_mesh_file(&result_dir.join("mesh.ply"))?;
+    let page = crate::page::render(&crate::page::PageInput {
+        title: &format!("{} [{}]", scene.name, scene.pipeline.matching.mode.name()),
+        summary: &line,
+        mesh: &mesh,
+        poses: &frame_poses.poses,
+        truth: evaluation.truth.as_deref(),
+        fragment_poses: &poses,
+        records: &records,
+        ba: &ba,
+        wrong: &evaluation.wrong,
+        stages: &runner.report.stages,
+        metrics: &metrics,
+        up: matchfuse::fusion::up_from_poses(&frame_poses.poses),
+    })?;
+    matchfuse::util::atomic::write_bytes(&result_dir.join("report.html"), page.as_bytes())?;
     Ok(RunSummary { report: runner.report, line, metrics })
 }
 

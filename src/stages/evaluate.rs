@@ -31,6 +31,14 @@ pub struct Metrics {
     pub seconds: f64,
 }
 
+/// What the report page takes from the evaluation besides the figures.
+pub(crate) struct Evaluation {
+    /// Verified pairs more than 20 cm from the dataset's relative pose.
+    pub(crate) wrong: Vec<[usize; 2]>,
+    /// The dataset's poses of the run's frames moved onto ours (aligned as whole poses), where it has them.
+    pub(crate) truth: Option<Vec<matchfuse::geometry::Pose>>,
+}
+
 pub(crate) fn evaluate_stage(
     runner: &mut Runner,
     cx: &Ctx,
@@ -38,9 +46,10 @@ pub(crate) fn evaluate_stage(
     records: &[PairRecord],
     ba: &BaSection,
     fp: &FramePoses,
-) -> Result<Metrics> {
+) -> Result<(Metrics, Evaluation)> {
     let t = Instant::now();
     let (trajectory, truth) = trajectory_section(cx.ds, fp)?;
+    let truth_for_page = truth.clone();
     let gt_mesh_path = cx.ds.root.join("gt_mesh.ply");
     let reference = if gt_mesh_path.exists() {
         MeshReference::Truth(read_mesh_file(&gt_mesh_path)?)
@@ -67,7 +76,12 @@ pub(crate) fn evaluate_stage(
     runner.report.section("mesh", &mesh);
     runner.report.section("registration", &registration);
     runner.report.stage("evaluate", t.elapsed().as_secs_f64());
-    Ok(metrics)
+    let wrong = registration.detail.map(|d| d.wrong_pairs).unwrap_or_default();
+    let aligned_truth = match &truth_for_page {
+        Some(t) => matchfuse::eval::pose_alignment(t, &fp.poses).map(|a| t.iter().map(|p| a * p).collect()),
+        None => None,
+    };
+    Ok((metrics, Evaluation { wrong, truth: aligned_truth }))
 }
 
 /// The mesh of the run's frames fused at the dataset's poses

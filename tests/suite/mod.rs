@@ -8,6 +8,7 @@ mod fusion;
 mod fuzz;
 mod fuzzing;
 mod hostile;
+mod page;
 mod pipeline;
 mod readers;
 mod registration;
