@@ -4,7 +4,8 @@
 //!
 //! Layers, lowest first: `matchfuse (library) → report → stages::runner →
 //! stages::{ingest, fragments, features, matching, optimise, refine, fuse,
-//! evaluate} → pipeline → bench → cli → (bin)`. Each stage file is an
+//! evaluate, export} → page (`report.html`) → pipeline → bench → cli →
+//! (bin)`. Each stage file is an
 //! adapter: its config, its cache key, its outputs and one call into the
 //! library.
 

@@ -8,8 +8,8 @@
 //! Cost: the renders rasterise the mesh's triangles once per view
 //! (O(triangles + pixels)); the rest is linear in frames and pairs.
 
-use crate::pipeline::Metrics;
 use crate::report::StageTime;
+use crate::stages::evaluate::Metrics;
 use matchfuse::error::Result;
 use matchfuse::geometry::pose::look_at;
 use matchfuse::geometry::Pose;
@@ -41,38 +41,89 @@ pub struct PageInput<'a> {
 const W: usize = 420;
 const H: usize = 315;
 
-/// The page's HTML.
-pub fn render(p: &PageInput) -> Result<String> {
-    let mut s = String::new();
-    let esc = |t: &str| t.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;");
-    let _ = write!(
-        s,
-        "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t} — matchfuse</title><style>\
-         body{{font-family:sans-serif;margin:1.5em;color:#222;max-width:1400px}}h1{{font-size:1.4em}}h2{{font-size:1.1em;margin-top:1.5em}}\
-         .row{{display:flex;flex-wrap:wrap;gap:12px}}figure{{margin:0}}figcaption{{font-size:.85em;color:#555}}\
-         table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:right}}th{{background:#f4f4f4}}\
-         .summary{{font-family:monospace;font-size:.85em;background:#f8f8f8;padding:.6em;white-space:pre-wrap}}</style></head><body>\
-         <h1>{t}</h1><p class=\"summary\">{sum}</p>",
-        t = esc(p.title),
-        sum = esc(p.summary)
-    );
-    s.push_str("<h2>Mesh</h2><div class=\"row\">");
+/// One run's page in pieces (the compare page lays several side by side).
+#[derive(Debug, Clone, Default)]
+pub struct PageParts {
+    pub title: String,
+    pub summary: String,
+    /// The mesh views (`<figure>`s).
+    pub views: String,
+    pub trajectory: String,
+    pub graph: String,
+    pub stages: String,
+    pub figures: String,
+}
+
+fn esc(t: &str) -> String {
+    t.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
+const STYLE: &str = "body{font-family:sans-serif;margin:1.5em;color:#222;max-width:1400px}h1{font-size:1.4em}h2{font-size:1.1em;margin-top:1.5em}\
+     .row{display:flex;flex-wrap:wrap;gap:12px}.col{flex:1;min-width:420px}figure{margin:0}figcaption{font-size:.85em;color:#555}\
+     table{border-collapse:collapse}td,th{border:1px solid #ccc;padding:3px 8px;text-align:right}th{background:#f4f4f4}\
+     .summary{font-family:monospace;font-size:.85em;background:#f8f8f8;padding:.6em;white-space:pre-wrap}";
+
+fn head(title: &str) -> String {
+    format!("<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{} — matchfuse</title><style>{STYLE}</style></head><body>", esc(title))
+}
+
+/// The pieces of one run's page.
+pub fn parts(p: &PageInput) -> Result<PageParts> {
+    let mut views = String::new();
     for (name, img) in mesh_views(p.mesh, p.up)? {
         let _ = write!(
-            s,
+            views,
             "<figure><img alt=\"mesh, {name}\" width=\"{W}\" height=\"{H}\" src=\"data:image/png;base64,{}\"><figcaption>{name}</figcaption></figure>",
             base64(&img)
         );
     }
-    s.push_str("</div><h2>Trajectory and fragment graph (from above)</h2><div class=\"row\">");
-    s.push_str(&trajectory_svg(p));
-    s.push_str(&graph_svg(p));
-    s.push_str("</div><h2>Time per stage</h2>");
-    s.push_str(&stages_svg(p.stages));
-    s.push_str("<h2>Figures</h2>");
-    s.push_str(&figures_table(p.metrics));
+    Ok(PageParts {
+        title: p.title.to_string(),
+        summary: p.summary.to_string(),
+        views,
+        trajectory: trajectory_svg(p),
+        graph: graph_svg(p),
+        stages: stages_svg(p.stages),
+        figures: figures_table(p.metrics),
+    })
+}
+
+/// One run's page.
+pub fn page(p: &PageParts) -> String {
+    let mut s = head(&p.title);
+    let _ = write!(s, "<h1>{}</h1><p class=\"summary\">{}</p>", esc(&p.title), esc(&p.summary));
+    let _ = write!(s, "<h2>Mesh</h2><div class=\"row\">{}</div>", p.views);
+    let _ = write!(
+        s,
+        "<h2>Trajectory and fragment graph (from above)</h2><div class=\"row\">{}{}</div>",
+        p.trajectory, p.graph
+    );
+    let _ = writeln!(
+        s,
+        "<h2>Time per stage</h2>{}<p><small>A stage whose inputs were unchanged was read from the cache and takes no time.</small></p><h2>Figures</h2>{}</body></html>",
+        p.stages, p.figures
+    );
+    s
+}
+
+/// `compare`'s page: the runs of one scene side by side, a column each.
+pub fn compare_page(title: &str, runs: &[PageParts]) -> String {
+    let mut s = head(title);
+    let _ = write!(s, "<h1>{}</h1>", esc(title));
+    let section = |s: &mut String, name: &str, f: &dyn Fn(&PageParts) -> String| {
+        let _ = write!(s, "<h2>{name}</h2><div class=\"row\">");
+        for r in runs {
+            let _ = write!(s, "<div class=\"col\"><h3>{}</h3>{}</div>", esc(&r.title), f(r));
+        }
+        s.push_str("</div>");
+    };
+    section(&mut s, "Figures", &|r| format!("{}<p class=\"summary\">{}</p>", r.figures, esc(&r.summary)));
+    section(&mut s, "Mesh", &|r| r.views.clone());
+    section(&mut s, "Fragment graph", &|r| r.graph.clone());
+    section(&mut s, "Trajectory", &|r| r.trajectory.clone());
+    section(&mut s, "Time per stage", &|r| r.stages.clone());
     s.push_str("</body></html>\n");
-    Ok(s)
+    s
 }
 
 /// Projection of world points onto the plane perpendicular to `up`:

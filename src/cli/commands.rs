@@ -20,6 +20,7 @@ pub fn compare(args: CompareArgs) -> anyhow::Result<()> {
     let CompareArgs { scene, modes } = args;
     let scene = config::load_scene(&scene)?;
     let mut rows = Vec::new();
+    let mut pages = Vec::new();
     for m in modes {
         let dir = scene.output.join("compare").join(m.name());
         let s = crate::pipeline::run(
@@ -27,6 +28,7 @@ pub fn compare(args: CompareArgs) -> anyhow::Result<()> {
             &crate::pipeline::RunOptions { result_dir: Some(dir), mode: Some(m), stop_after: None },
         )?;
         eprintln!("{}", s.line);
+        pages.push(s.page);
         rows.push((m, s.metrics));
     }
     let cm = |v: Option<f64>| v.map_or("n/a".to_string(), |x| format!("{:.2}", 100.0 * x));
@@ -56,6 +58,8 @@ pub fn compare(args: CompareArgs) -> anyhow::Result<()> {
     let j: Vec<CompareRow> = rows.iter().map(|(m, x)| CompareRow { matching: *m, metrics: x }).collect();
     let path = scene.output.join("compare").join("compare.json");
     matchfuse::util::atomic::write_bytes(&path, serde_json::to_string_pretty(&j)?.as_bytes())?;
+    let page = crate::page::compare_page(&format!("{}: matching compared", scene.name), &pages);
+    matchfuse::util::atomic::write_bytes(&scene.output.join("compare").join("report.html"), page.as_bytes())?;
     Ok(())
 }
 

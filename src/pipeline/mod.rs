@@ -36,6 +36,8 @@ pub struct RunSummary {
     pub report: Report,
     pub line: String,
     pub metrics: Metrics,
+    /// The pieces of `report.html`.
+    pub page: crate::page::PageParts,
 }
 
 /// Options of one run.
@@ -113,7 +115,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     let doubts = Doubts { unconnected: &ba.optimise.unconnected, bent: &bent, contradicted: &ba.depth_contradicted };
     let line = summary_line(scene, n_frag, frame_poses.frames.len(), &metrics, &report_path, &doubts);
     let mesh = matchfuse::io::mesh::read_mesh_file(&result_dir.join("mesh.ply"))?;
-    let page = crate::page::render(&crate::page::PageInput {
+    let parts = crate::page::parts(&crate::page::PageInput {
         title: &format!("{} [{}]", scene.name, scene.pipeline.matching.mode.name()),
         summary: &line,
         mesh: &mesh,
@@ -127,8 +129,8 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         metrics: &metrics,
         up: matchfuse::fusion::up_from_poses(&frame_poses.poses),
     })?;
-    matchfuse::util::atomic::write_bytes(&result_dir.join("report.html"), page.as_bytes())?;
-    Ok(RunSummary { report: runner.report, line, metrics })
+    matchfuse::util::atomic::write_bytes(&result_dir.join("report.html"), crate::page::page(&parts).as_bytes())?;
+    Ok(RunSummary { report: runner.report, line, metrics, page: parts })
 }
 
 /// What the run found doubtful in its own result, for the summary line.

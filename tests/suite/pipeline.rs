@@ -284,6 +284,14 @@ fn compare_prints_one_row_per_mode_and_bad_modes_are_errors() {
     assert_eq!(rows.len(), 2, "{}", o.stdout);
     assert!(a.path().join("out/compare/both/mesh.ply").exists());
     assert!(a.path().join("out/compare/compare.json").exists());
+    // One page with the modes side by side: a column per mode in each section.
+    let page = std::fs::read_to_string(a.path().join("out/compare/report.html")).unwrap();
+    assert!(
+        page.contains("<h3>small [colour]</h3>") && page.contains("<h3>small [both]</h3>"),
+        "{}",
+        &page[..400.min(page.len())]
+    );
+    assert_eq!(page.matches("<img ").count(), 6, "three mesh views a mode");
 }
 
 #[test]
