@@ -5,8 +5,8 @@ compare them with the run's poses.
 usage: tools/check_exports.py RESULT_DIR   (the run's folder: trajectory.log,
        fragments_optimised.log and export/ from `matchfuse export`)
 
-Needs pycolmap, open3d and numpy (tools/check_exports installs them in a
-venv). Prints, per format, how many poses were read and the largest
+Needs pycolmap, open3d and numpy (.ci/run installs them into
+target/venv-exports; Open3D's wheel needs Debian's libusb-1.0-0). Prints, per format, how many poses were read and the largest
 difference to ours; exits 1 when one exceeds 1e-6.
 """
 import json

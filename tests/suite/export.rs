@@ -88,3 +88,38 @@ pub fn check_exports(cwd: &Path, scene: &str, out: &Path) {
         assert!(diff(&t, &implied) < 1e-6);
     }
 }
+
+/// The Python with pycolmap and Open3D (`.ci/run` makes `target/venv-exports`).
+fn reader_python() -> Option<std::path::PathBuf> {
+    let p = std::env::var_os("MATCHFUSE_EXPORT_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| super::common::repo("target/venv-exports/bin/python"));
+    let ok = std::process::Command::new(&p)
+        .args(["-c", "import pycolmap, open3d, numpy"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    ok.then_some(p)
+}
+
+#[test]
+fn the_exports_open_in_pycolmap_and_open3d_with_our_poses() {
+    let Some(python) = reader_python() else {
+        panic!("no Python with pycolmap and open3d (.ci/run installs them into target/venv-exports, or set MATCHFUSE_EXPORT_PYTHON): the exports were not read by those tools, so this test is not passed");
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let scene = "name: ex\nsource:\n  synthetic:\n    seed: 31\n    frames: 24\n    camera: {width: 160, height: 120, fx: 131.25, fy: 131.25, cx: 79.5, cy: 59.5}\noutput: out\noverrides:\n  fragment: {frames: 8}\n  export: {formats: [colmap, nerfstudio, open3d]}\n";
+    std::fs::write(tmp.path().join("s.yaml"), scene).unwrap();
+    let o = matchfuse(&["run", "s.yaml"], tmp.path());
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let out = std::process::Command::new(python)
+        .arg(super::common::repo("tools/check_exports.py"))
+        .arg(tmp.path().join("out"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        text.contains("pycolmap") && text.contains("read_pose_graph") && text.contains("all poses within 1e-6"),
+        "{text}"
+    );
+}
