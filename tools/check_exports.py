@@ -50,6 +50,15 @@ def main(result):
         m34 = np.asarray(cam_from_world.matrix())  # 3×4 world to camera
         w = np.linalg.inv(np.vstack([m34, [0.0, 0.0, 0.0, 1.0]]))
         d = max(d, float(np.abs(w - m).max()))
+    # Tracks: every element names an image and a 2-D point there that names the track back.
+    tracked = [(pid, p) for pid, p in rec.points3D.items() if p.track.length() > 0]
+    for pid, p in tracked:
+        for el in p.track.elements:
+            assert rec.images[el.image_id].points2D[el.point2D_idx].point3D_id == pid, (pid, el.image_id)
+    if tracked:
+        rec.update_point_3d_errors()
+        err = np.array([p.error for _, p in tracked])
+        print(f"pycolmap tracks: {len(tracked)} points with observations, {np.mean([p.track.length() for _, p in tracked]):.1f} images each, reprojection error at our poses median {np.median(err):.2f} px, mean {err.mean():.2f} px")
     cam = rec.cameras[1]
     print(f"pycolmap {pycolmap.__version__}: {len(images)} images, {len(rec.points3D)} points, camera {cam.model.name} {cam.width}x{cam.height} params {list(cam.params)}; largest pose difference {d:.2e}")
     assert len(images) == len(ours)

@@ -372,7 +372,15 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
     let out = out.unwrap_or_else(|| result.join("export"));
     for f in formats {
         let dir = out.join(f.name());
-        crate::stages::export::export(&ds, &frags, &result, f, &dir, &out.join("images"))?;
+        crate::stages::export::export(
+            &ds,
+            &frags,
+            &result,
+            f,
+            &dir,
+            &out.join("images"),
+            &scene.output.join("features"),
+        )?;
         println!("{}: {}", f.name(), dir.display());
     }
     Ok(())

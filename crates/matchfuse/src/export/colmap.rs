@@ -1,8 +1,9 @@
 //! The COLMAP text model (`cameras.txt`, `images.txt`, `points3D.txt`),
 //! as COLMAP's `model_converter` and pycolmap read it. Images are numbered
 //! from 1 in frame order and hold world-to-camera poses (`QW QX QY QZ TX TY
-//! TZ`); the points are the scene's points with their colours and no
-//! observations (their tracks are empty).
+//! TZ`) and the 2-D points where each landmark track was seen; the 3-D
+//! points are the landmark tracks (with their observations, grey), then
+//! the scene's points with their colours and empty tracks.
 
 use super::ExportScene;
 use crate::error::{Error, Result};
@@ -33,6 +34,13 @@ pub fn write(dir: &Path, scene: &ExportScene) -> Result<()> {
             scene.frames.len(),
             scene.image_root.display()
         )?;
+        // Each image's 2-D points: (x, y, POINT3D_ID), COLMAP's pixel convention.
+        let mut points2d: Vec<Vec<(f64, f64, usize)>> = vec![Vec::new(); scene.frames.len()];
+        for (id, t) in scene.tracks.iter().enumerate() {
+            for &(i, [u, v]) in &t.observations {
+                points2d[i].push((u + 0.5, v + 0.5, id + 1));
+            }
+        }
         for (n, f) in scene.frames.iter().enumerate() {
             let (q, t) = world_to_camera(&f.pose);
             writeln!(
@@ -48,7 +56,8 @@ pub fn write(dir: &Path, scene: &ExportScene) -> Result<()> {
                 t[2],
                 f.image.strip_prefix(&scene.image_root).unwrap_or(&f.image).display()
             )?;
-            writeln!(w)?;
+            let line: Vec<String> = points2d[n].iter().map(|(x, y, id)| format!("{x:.3} {y:.3} {id}")).collect();
+            writeln!(w, "{}", line.join(" "))?;
         }
         Ok(())
     })?;
@@ -56,10 +65,22 @@ pub fn write(dir: &Path, scene: &ExportScene) -> Result<()> {
     write_text(&points, |w| {
         writeln!(w, "# 3D point list with one line of data per point:")?;
         writeln!(w, "#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)")?;
-        writeln!(w, "# Number of points: {}", scene.points.len())?;
+        writeln!(w, "# Number of points: {}", scene.tracks.len() + scene.points.len())?;
+        // A track's entry for each image it was seen in: (IMAGE_ID, index of its 2-D point there).
+        let mut next = vec![0usize; scene.frames.len()];
+        for (id, t) in scene.tracks.iter().enumerate() {
+            let p = t.position;
+            let mut entry = String::new();
+            for &(i, _) in &t.observations {
+                entry.push_str(&format!(" {} {}", i + 1, next[i]));
+                next[i] += 1;
+            }
+            writeln!(w, "{} {} {} {} 128 128 128 0{entry}", id + 1, p[0], p[1], p[2])?;
+        }
+        let first = scene.tracks.len() + 1;
         for (n, p) in scene.points.iter().enumerate() {
             let c = scene.colours.get(n).copied().unwrap_or([128, 128, 128]);
-            writeln!(w, "{} {} {} {} {} {} {} 0", n + 1, p[0], p[1], p[2], c[0], c[1], c[2])?;
+            writeln!(w, "{} {} {} {} {} {} {} 0", first + n, p[0], p[1], p[2], c[0], c[1], c[2])?;
         }
         Ok(())
     })

@@ -53,6 +53,17 @@ pub struct ExportScene {
     pub points: Vec<[f32; 3]>,
     /// One per point, or empty.
     pub colours: Vec<[u8; 3]>,
+    /// Landmarks seen in the frames (COLMAP's points with tracks).
+    pub tracks: Vec<Track>,
+}
+
+/// A landmark and where it was seen.
+#[derive(Debug, Clone)]
+pub struct Track {
+    /// World position (metres).
+    pub position: [f64; 3],
+    /// (index into `ExportScene::frames`, pixel `[u, v]` in our convention: pixel (0, 0)'s centre at (0, 0)).
+    pub observations: Vec<(usize, [f64; 2])>,
 }
 
 pub use crate::config::pipeline::ExportFormat;
