@@ -367,20 +367,12 @@ pub fn export(args: ExportArgs) -> anyhow::Result<()> {
         return Err(Error::input(&result, "no finished run here (no trajectory.log): run the scene first").into());
     }
     // The run's images are colour resampled onto the depth pixels when it found them unregistered.
-    ds.colour_mapping = crate::stages::export::applied_colour_mapping(&result)?;
+    ds.colour_mapping = crate::export::applied_colour_mapping(&result)?;
     let frags = matchfuse::fragments::FragmentSet::new(scene.output.join("fragments"));
     let out = out.unwrap_or_else(|| result.join("export"));
     for f in formats {
         let dir = out.join(f.name());
-        crate::stages::export::export(
-            &ds,
-            &frags,
-            &result,
-            f,
-            &dir,
-            &out.join("images"),
-            &scene.output.join("features"),
-        )?;
+        crate::export::export(&ds, &frags, &result, f, &dir, &out.join("images"), &scene.output.join("features"))?;
         println!("{}: {}", f.name(), dir.display());
     }
     Ok(())

@@ -104,15 +104,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
     // Exports read the finished outputs (and the report's colour registration).
     for &f in &scene.pipeline.export.formats {
         let dir = result_dir.join("export");
-        crate::stages::export::export(
-            &ds,
-            &cx.frags,
-            &result_dir,
-            f,
-            &dir.join(f.name()),
-            &dir.join("images"),
-            &cx.feat_dir,
-        )?;
+        crate::export::export(&ds, &cx.frags, &result_dir, f, &dir.join(f.name()), &dir.join("images"), &cx.feat_dir)?;
         eprintln!("export: {} -> {}", f.name(), dir.join(f.name()).display());
     }
     // Bent by the refine stage's measure or by the depth check's.

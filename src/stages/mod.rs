@@ -6,7 +6,6 @@
 //! `fuse_cmd` is the stand-alone `matchfuse fuse`.
 
 pub mod evaluate;
-pub mod export;
 pub mod features;
 pub mod fragments;
 pub mod fuse;

@@ -22,6 +22,7 @@
 pub mod colmap;
 pub mod nerfstudio;
 pub mod open3d;
+pub mod tracks;
 
 use crate::geometry::{Intrinsics, Pose};
 use std::path::PathBuf;

@@ -1,5 +1,5 @@
 //! The export step (`export.formats` at the end of `run`, and `matchfuse
-//! export` on a finished run): the result folder in the formats other
+//! export` on a finished run; not a cached stage): the result folder in the formats other
 //! tools read ([`matchfuse::export`]). The cameras are the run's frames at
 //! their final poses (`trajectory.log`) with the dataset's image and depth
 //! files; the points are the fused mesh's vertices (`mesh.ply`, every k-th
@@ -12,15 +12,18 @@ use matchfuse::datasets::colour_align::{ColourMapping, ColourRegistration};
 use matchfuse::datasets::Dataset;
 use matchfuse::error::{Error, Result};
 use matchfuse::export::open3d::{information, GraphEdge};
+use matchfuse::export::tracks::{colour_tracks as colour_tracks_of, TrackInput};
 use matchfuse::export::{colmap, nerfstudio, open3d, ExportFormat, ExportFrame, ExportScene, Track};
 use matchfuse::fragments::FragmentSet;
 use matchfuse::geometry::Pose;
 use matchfuse::io::trajectory::{log_to_trajectory, read_log};
 use matchfuse::mapping::BaSection;
+use matchfuse::registration::fragment_pairs::PairRecord;
 use matchfuse::registration::fragment_pairs::{from_array, read_pairs};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::Deserialize;
+use std::collections::HashMap;
 use std::path::Path;
 
 /// Points exported at most (every k-th mesh vertex).
@@ -148,114 +151,31 @@ pub fn export(
     }
 }
 
-/// Landmark tracks of the colour features: the colour correspondences of
-/// the pairs BA kept, merged across pairs (union-find over features); a
-/// track's position is the mean of its features at the optimised fragment
-/// poses, and each feature is seen in the keyframe it was detected in, at
-/// the pixel it was detected at (its fragment-coordinate position projected
-/// back through that frame's pose in the fragment, which undoes the
-/// lifting), so COLMAP's reprojection error of a track measures how well
-/// the final poses agree. Tracks seen in fewer than two frames are left
-/// out. (Geometric features come from fused clouds, not
-/// from one frame, so they have no image to be seen in.)
+/// The colour features' landmark tracks of a finished run ([`colour_tracks_of`]).
 fn colour_tracks(ds: &Dataset, frags: &FragmentSet, feat_dir: &Path, result_dir: &Path) -> Result<Vec<Track>> {
     let opt = result_dir.join("fragments_optimised.log");
     let nodes = log_to_trajectory(&read_log(&opt)?, &opt)?;
-    let mut feats = Vec::with_capacity(nodes.len());
+    let mut features = Vec::with_capacity(nodes.len());
+    let mut local_poses: Vec<HashMap<usize, Pose>> = Vec::with_capacity(nodes.len());
     for k in 0..nodes.len() {
         let p = matchfuse::features::colour_path(feat_dir, k);
-        feats.push(if p.is_file() { Some(matchfuse::features::read(&p)?) } else { None });
-    }
-    let dropped = dropped_pairs(result_dir)?;
-    // Union-find over (fragment, feature) ids.
-    let offset: Vec<usize> = feats
-        .iter()
-        .scan(0, |acc, f| {
-            let o = *acc;
-            *acc += f.as_ref().map_or(0, |f| f.len());
-            Some(o)
-        })
-        .collect();
-    let total = offset.last().copied().unwrap_or(0) + feats.last().and_then(|f| f.as_ref()).map_or(0, |f| f.len());
-    let mut parent: Vec<usize> = (0..total).collect();
-    fn root(parent: &mut [usize], mut i: usize) -> usize {
-        while parent[i] != i {
-            parent[i] = parent[parent[i]];
-            i = parent[i];
-        }
-        i
-    }
-    for r in read_pairs(&result_dir.join("pairs.json"))? {
-        if !r.verified
-            || dropped.contains(&[r.a, r.b])
-            || feats.get(r.a).is_none_or(|f| f.is_none())
-            || feats.get(r.b).is_none_or(|f| f.is_none())
-        {
-            continue;
-        }
-        let (na, nb) = (feats[r.a].as_ref().unwrap().len(), feats[r.b].as_ref().unwrap().len());
-        for c in r.correspondences.iter().filter(|c| c.source == 1 && (c.a as usize) < na && (c.b as usize) < nb) {
-            let (x, y) = (root(&mut parent, offset[r.a] + c.a as usize), root(&mut parent, offset[r.b] + c.b as usize));
-            if x != y {
-                parent[x.max(y)] = x.min(y);
-            }
-        }
-    }
-    let image_of: std::collections::HashMap<usize, usize> = {
-        let path = result_dir.join("trajectory.log");
-        read_log(&path)?.iter().enumerate().map(|(n, e)| (e.i, n)).collect()
-    };
-    let mut members: std::collections::BTreeMap<usize, Vec<(usize, usize)>> = Default::default();
-    for (k, f) in feats.iter().enumerate() {
-        for i in 0..f.as_ref().map_or(0, |f| f.len()) {
-            let r = root(&mut parent, offset[k] + i);
-            members.entry(r).or_default().push((k, i));
-        }
-    }
-    // Each fragment's fragment_from_camera by frame index.
-    let mut local_poses: Vec<std::collections::HashMap<usize, Pose>> = Vec::with_capacity(nodes.len());
-    for f in 0..nodes.len() {
-        let (frames, poses) = frags.read_frames(f)?;
+        features.push(if p.is_file() { Some(matchfuse::features::read(&p)?) } else { None });
+        let (frames, poses) = frags.read_frames(k)?;
         local_poses.push(frames.into_iter().zip(poses).collect());
     }
-    let k = &ds.intrinsics;
-    let mut tracks = Vec::new();
-    for (_, m) in members {
-        if m.len() < 2 {
-            continue;
-        }
-        let world: Vec<Vector3<f64>> = m
-            .iter()
-            .map(|&(f, i)| {
-                let p = feats[f].as_ref().unwrap().points[i];
-                (nodes[f] * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64)).coords
-            })
-            .collect();
-        let x = world.iter().sum::<Vector3<f64>>() / world.len() as f64;
-        let mut obs: Vec<(usize, [f64; 2])> = Vec::new();
-        for &(f, i) in &m {
-            let feat = feats[f].as_ref().unwrap();
-            let frame = feat.frames[i] as usize;
-            let Some(&n) = image_of.get(&frame) else { continue };
-            if obs.iter().any(|o| o.0 == n) {
-                continue;
-            }
-            let Some(local) = local_poses[f].get(&frame) else { continue };
-            let p = feat.points[i];
-            let c = local.inverse() * nalgebra::Point3::new(p[0] as f64, p[1] as f64, p[2] as f64);
-            if c.z <= 0.0 {
-                continue;
-            }
-            let (u, v) = (k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy);
-            if u >= -0.5 && v >= -0.5 && u < k.width as f64 - 0.5 && v < k.height as f64 - 0.5 {
-                obs.push((n, [u, v]));
-            }
-        }
-        if obs.len() >= 2 {
-            tracks.push(Track { position: [x.x, x.y, x.z], observations: obs });
-        }
-    }
-    Ok(tracks)
+    let dropped = dropped_pairs(result_dir)?;
+    let records = read_pairs(&result_dir.join("pairs.json"))?;
+    let pairs: Vec<&PairRecord> = records.iter().filter(|r| r.verified && !dropped.contains(&[r.a, r.b])).collect();
+    let path = result_dir.join("trajectory.log");
+    let image_of: HashMap<usize, usize> = read_log(&path)?.iter().enumerate().map(|(n, e)| (e.i, n)).collect();
+    Ok(colour_tracks_of(&TrackInput {
+        features: &features,
+        pairs: &pairs,
+        fragment_poses: &nodes,
+        local_poses: &local_poses,
+        image_of: &image_of,
+        intrinsics: &ds.intrinsics,
+    }))
 }
 
 /// The verified pairs the map does not use: rejected by BA, switched off
