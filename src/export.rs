@@ -26,6 +26,33 @@ use serde::Deserialize;
 use std::collections::HashMap;
 use std::path::Path;
 
+/// Export the finished run of `scene` (results in `result`, default the
+/// scene's output folder) in `formats`, each into `<out>/<format>` (default
+/// `<result>/export`); returns the folders written.
+pub fn export_run(
+    scene: &matchfuse::config::Scene,
+    formats: &[ExportFormat],
+    result: Option<std::path::PathBuf>,
+    out: Option<std::path::PathBuf>,
+) -> Result<Vec<(ExportFormat, std::path::PathBuf)>> {
+    let mut ds = matchfuse::datasets::scene::open_dataset(scene)?;
+    let result = result.unwrap_or_else(|| scene.output.clone());
+    if !result.join("trajectory.log").is_file() {
+        return Err(Error::input(&result, "no finished run here (no trajectory.log): run the scene first"));
+    }
+    // The run's images are colour resampled onto the depth pixels when it found them unregistered.
+    ds.colour_mapping = applied_colour_mapping(&result)?;
+    let frags = FragmentSet::new(scene.output.join("fragments"));
+    let out = out.unwrap_or_else(|| result.join("export"));
+    let mut written = Vec::with_capacity(formats.len());
+    for &f in formats {
+        let dir = out.join(f.name());
+        export(&ds, &frags, &result, f, &dir, &out.join("images"), &scene.output.join("features"))?;
+        written.push((f, dir));
+    }
+    Ok(written)
+}
+
 /// Points exported at most (every k-th mesh vertex).
 pub const MAX_POINTS: usize = 200_000;
 

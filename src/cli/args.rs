@@ -42,6 +42,8 @@ pub enum Command {
     PlyInfo(PlyInfoArgs),
     /// Register two fragment clouds (B onto A): keypoints, descriptors, matches, RANSAC, ICP, the verifier
     Register(RegisterArgs),
+    /// Describe keypoints of a cloud (3DMatch, FPFH or spin images) into NumPy files: the descriptors and the keypoints
+    Describe(DescribeCloudArgs),
     /// Train the 3DMatch descriptor network (self-supervised, from training scenes' fragments)
     Train(TrainArgs),
     /// Benchmarks: descriptor network throughput, keypoint matching (FPR at 95 % recall)
@@ -244,6 +246,32 @@ pub struct RegisterArgs {
     /// (mutual nearest neighbours only, the paper's)
     #[arg(long, value_enum, default_value = "both")]
     pub correspondences: Correspondences,
+}
+
+#[derive(Args)]
+pub struct DescribeCloudArgs {
+    /// A fragment cloud (PLY), in the coordinates of the camera that saw it (FPFH and spin images orient normals towards the origin)
+    pub cloud: PathBuf,
+    /// Descriptor
+    #[arg(long, value_enum, default_value = "3dmatch")]
+    pub descriptor: Method,
+    /// Keypoints: this many surface points drawn at random (seeded, as `register` draws fragment A's)
+    #[arg(allow_negative_numbers = true, long, default_value_t = 5000)]
+    pub keypoints: usize,
+    #[arg(allow_negative_numbers = true, long, default_value_t = 1)]
+    pub seed: u64,
+    /// Network weights (default: the shipped model)
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// Descriptors, a (keypoints, dimension) float32 `.npy`; the keypoints go beside it as `<stem>.keypoints.npy` ((keypoints, 3) float64)
+    #[arg(long, default_value = "descriptors.npy")]
+    pub out: PathBuf,
+    /// Describe this many times and report the median time of one describe call (the descriptors are the same each time)
+    #[arg(allow_negative_numbers = true, long, default_value_t = 1)]
+    pub repeat: usize,
+    /// Print one JSON object
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args)]

@@ -361,18 +361,7 @@ pub fn fuse(args: FuseArgs) -> anyhow::Result<()> {
 pub fn export(args: ExportArgs) -> anyhow::Result<()> {
     let ExportArgs { scene, formats, result, out } = args;
     let scene = config::load_scene(&scene)?;
-    let mut ds = matchfuse::datasets::scene::open_dataset(&scene)?;
-    let result = result.unwrap_or_else(|| scene.output.clone());
-    if !result.join("trajectory.log").is_file() {
-        return Err(Error::input(&result, "no finished run here (no trajectory.log): run the scene first").into());
-    }
-    // The run's images are colour resampled onto the depth pixels when it found them unregistered.
-    ds.colour_mapping = crate::export::applied_colour_mapping(&result)?;
-    let frags = matchfuse::fragments::FragmentSet::new(scene.output.join("fragments"));
-    let out = out.unwrap_or_else(|| result.join("export"));
-    for f in formats {
-        let dir = out.join(f.name());
-        crate::export::export(&ds, &frags, &result, f, &dir, &out.join("images"), &scene.output.join("features"))?;
+    for (f, dir) in crate::export::export_run(&scene, &formats, result, out)? {
         println!("{}: {}", f.name(), dir.display());
     }
     Ok(())
@@ -461,6 +450,63 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
     })?;
     for line in report.lines(&out) {
         println!("{line}");
+    }
+    Ok(())
+}
+
+/// `matchfuse describe`: Describe keypoints of a cloud into NumPy files: the descriptors and the keypoints
+pub fn describe(args: DescribeCloudArgs) -> anyhow::Result<()> {
+    let DescribeCloudArgs { cloud, descriptor: method, keypoints, seed, weights, out, repeat, json } = args;
+    if keypoints == 0 || repeat == 0 {
+        return Err(Error::Usage("--keypoints and --repeat must be at least 1".into()).into());
+    }
+    if out.extension().and_then(|e| e.to_str()) != Some("npy") {
+        return Err(Error::Usage(format!("--out {}: expected a .npy path", out.display())).into());
+    }
+    let net = matchfuse::nn::load_or_shipped(weights.as_deref())?;
+    let points = matchfuse::registration::pair::read_cloud(&cloud)?;
+    let kp = matchfuse::descriptor::sample_keypoints(&points, keypoints, seed);
+    let mut seconds = Vec::with_capacity(repeat);
+    let mut features = None;
+    for _ in 0..repeat {
+        let f = matchfuse::registration::pair::describe(&points, kp.clone(), method, &net);
+        seconds.push(f.seconds);
+        features = Some(f);
+    }
+    let f = features.expect("repeat >= 1");
+    let kp_path = out.with_extension("keypoints.npy");
+    let flat: Vec<f64> = f.keypoints.iter().flat_map(|k| [k.x, k.y, k.z]).collect();
+    matchfuse::util::atomic::write_file(&out, |w| {
+        matchfuse::io::npy::write_npy(w, &[f.keypoints.len(), f.dim], &f.descriptors).map_err(|e| Error::io(&out, e))
+    })?;
+    matchfuse::util::atomic::write_file(&kp_path, |w| {
+        matchfuse::io::npy::write_npy(w, &[f.keypoints.len(), 3], &flat).map_err(|e| Error::io(&kp_path, e))
+    })?;
+    let median = matchfuse::util::stats::median(&mut seconds.clone());
+    if json {
+        let v = serde_json::json!({
+            "cloud": cloud.display().to_string(),
+            "points": points.len(),
+            "method": method.name(),
+            "keypoints": f.keypoints.len(),
+            "dimension": f.dim,
+            "descriptors": out.display().to_string(),
+            "keypoints_file": kp_path.display().to_string(),
+            "describe_seconds": seconds,
+            "describe_seconds_median": median,
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "describe {} ({} points, {} keypoints, dimension {}): {:.3} s (median of {repeat}) -> {}, {}",
+            method.name(),
+            points.len(),
+            f.keypoints.len(),
+            f.dim,
+            median,
+            out.display(),
+            kp_path.display()
+        );
     }
     Ok(())
 }
