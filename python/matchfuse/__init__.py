@@ -258,7 +258,7 @@ def export(
     formats: Optional[Sequence[str]] = None,
     result: Optional[PathLike] = None,
     out: Optional[PathLike] = None,
-) -> Dict[str, str]:
+) -> Dict[str, "os.PathLike[str]"]:
     """Export a finished run for other tools, as ``matchfuse export``:
     "colmap" (cameras.txt, images.txt with world-to-camera qw-first poses,
     points3D.txt), "nerfstudio" (transforms.json in OpenGL axes with depth
@@ -266,7 +266,7 @@ def export(
     default. ``result``: the run's folder (default the scene's output);
     ``out``: where to write (default ``<result>/export``).
 
-    Returns {format: folder written}.
+    Returns {format: the folder written (a pathlib.Path)}.
     """
     fs = None if formats is None else list(formats)
     r = None if result is None else os.fspath(result)

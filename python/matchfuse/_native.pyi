@@ -2,6 +2,7 @@
 API is the package's (`matchfuse/__init__.py`); `Dataset` and `Frame` are
 these classes."""
 
+import pathlib
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -38,7 +39,7 @@ class Dataset:
     @property
     def layout(self) -> str: ...
     @property
-    def root(self) -> str: ...
+    def root(self) -> pathlib.Path: ...
     @property
     def intrinsics(self) -> Dict[str, float]:
         """{width, height, fx, fy, cx, cy} of the depth camera."""
@@ -102,6 +103,6 @@ def run(scene: str, mode: Optional[str] = None) -> Tuple[str, str]:
     """(the report as JSON text, the run's summary line)."""
 def export(
     scene: str, formats: Optional[List[str]] = None, result: Optional[str] = None, out: Optional[str] = None
-) -> List[Tuple[str, str]]: ...
+) -> List[Tuple[str, pathlib.Path]]: ...
 def _borrow_probe(points: npt.ArrayLike) -> Tuple[int, bool]:
     """(address of the data the library reads, whether it was copied)."""

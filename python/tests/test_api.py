@@ -5,6 +5,7 @@ errors as the package's exceptions with the command line's messages."""
 
 import json
 import os
+import pathlib
 import re
 import threading
 import time
@@ -307,3 +308,25 @@ def test_run_gives_the_command_lines_report(cli, tmp_path):
     written = matchfuse.export(tmp_path / "py" / "s.yaml", ["nerfstudio"])
     assert (tmp_path / "py" / "out" / "export" / "nerfstudio" / "transforms.json").is_file()
     assert set(written) == {"nerfstudio"}
+
+
+def test_the_examples_run(data, tmp_path):
+    import subprocess
+    import sys
+
+    examples = pathlib.Path(__file__).resolve().parents[1] / "examples"
+    out = tmp_path / "overlay.ply"
+    p = subprocess.run(
+        [sys.executable, examples / "register_overlay.py", cloud(data, 24), cloud(data, 27), out, "--keypoints", "1000"],
+        capture_output=True, text=True,
+    )
+    assert p.returncode == 0, p.stderr
+    m = matchfuse.read_ply(out)
+    n_a = len(matchfuse.read_ply(cloud(data, 24)).vertices)
+    assert (m.colours[:n_a] == [255, 140, 0]).all() and (m.colours[n_a:] == [30, 110, 255]).all()
+    (tmp_path / "s.yaml").write_text(SCENE)
+    p = subprocess.run(
+        [sys.executable, examples / "reconstruct_for_nerfstudio.py", "s.yaml"], cwd=tmp_path, capture_output=True, text=True
+    )
+    assert p.returncode == 0, p.stderr
+    assert "ns-train nerfacto --data" in p.stdout and (tmp_path / "out/export/nerfstudio/transforms.json").is_file()
