@@ -42,6 +42,8 @@ pub enum Command {
     PlyInfo(PlyInfoArgs),
     /// Register two fragment clouds (B onto A): keypoints, descriptors, matches, RANSAC, ICP, the verifier
     Register(RegisterArgs),
+    /// Run one unit of one stage (for a workflow engine: workflow/Snakefile): atomic, idempotent, reading only what earlier units wrote
+    Stage(StageArgs),
     /// Describe keypoints of a cloud (3DMatch, FPFH or spin images) into NumPy files: the descriptors and the keypoints
     Describe(DescribeCloudArgs),
     /// Train the 3DMatch descriptor network (self-supervised, from training scenes' fragments)
@@ -246,6 +248,44 @@ pub struct RegisterArgs {
     /// (mutual nearest neighbours only, the paper's)
     #[arg(long, value_enum, default_value = "both")]
     pub correspondences: Correspondences,
+}
+
+/// The stages `matchfuse stage` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum StageName {
+    /// Print the scene's name and output folder as JSON (what the workflow reads first)
+    Plan,
+    /// Synthesis (synthetic scenes), colour registration and ingest; the marker holds the fragment count
+    Ingest,
+    /// With --fragment K: fragment K built alone; without: the stage, gathering the built ones
+    Fragments,
+    /// With --fragment K: fragment K's features; without: the stage, gathering them
+    Features,
+    /// Candidate retrieval: the list of pairs to register; the marker holds their count
+    Pairs,
+    /// With --pairs A..B: candidates A..B registered; without: the stage, gathering the batches into pairs.json
+    Matching,
+    /// Line process and bundle adjustment
+    Ba,
+    /// Every frame re-aligned to the adjusted map
+    Refine,
+    /// The global TSDF and the mesh
+    Fuse,
+    /// Evaluation, report.json, report.html and the exports: what remains of `run`
+    Evaluate,
+}
+
+#[derive(Args)]
+pub struct StageArgs {
+    pub name: StageName,
+    /// Scene file (YAML)
+    pub scene: PathBuf,
+    /// One fragment (fragments, features)
+    #[arg(long, conflicts_with = "pairs")]
+    pub fragment: Option<usize>,
+    /// One batch of candidate pairs, A..B (matching)
+    #[arg(long)]
+    pub pairs: Option<String>,
 }
 
 #[derive(Args)]

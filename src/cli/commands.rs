@@ -138,7 +138,7 @@ pub fn fragments(args: FragmentsArgs) -> anyhow::Result<()> {
         }
     }
     let cfg = matchfuse::fragments::BuildConfig::of(&scene.pipeline);
-    let r = matchfuse::fragments::build(&cfg, &ds, &scene.output.join("fragments"), &scene.file)?;
+    let r = matchfuse::fragments::build(&cfg, &ds, &scene.output.join("fragments"), &scene.file, None)?;
     for l in matchfuse::fragments::summary_lines(&r) {
         println!("{l}");
     }
@@ -451,6 +451,56 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
     for line in report.lines(&out) {
         println!("{line}");
     }
+    Ok(())
+}
+
+/// `matchfuse stage`: Run one unit of one stage (for a workflow engine)
+pub fn stage(args: StageArgs) -> anyhow::Result<()> {
+    use crate::pipeline::units::{parse_batch, Unit};
+    let StageArgs { name, scene, fragment, pairs } = args;
+    let scene = config::load_scene(&scene)?;
+    let only = |what: &str| -> anyhow::Result<()> {
+        if fragment.is_some() || pairs.is_some() {
+            return Err(Error::Usage(format!("stage {what}: takes neither --fragment nor --pairs")).into());
+        }
+        Ok(())
+    };
+    let unit = match name {
+        StageName::Plan => {
+            only("plan")?;
+            // What a unit holds in memory at most: one TSDF at its budget, plus the frames and features around it.
+            let memory_mb = scene.pipeline.tsdf.memory_budget_mb + 1024;
+            let v = serde_json::json!({"name": scene.name, "output": scene.output, "scene": scene.file, "memory_mb": memory_mb});
+            println!("{v}");
+            return Ok(());
+        }
+        StageName::Evaluate => {
+            only("evaluate")?;
+            let s = crate::pipeline::run(&scene, &crate::pipeline::RunOptions::default())?;
+            println!("{}", s.line);
+            return Ok(());
+        }
+        StageName::Ingest => Unit::Ingest,
+        StageName::Fragments => fragment.map_or(Unit::Fragments, Unit::Fragment),
+        StageName::Features => fragment.map_or(Unit::FeaturesAll, Unit::Features),
+        StageName::Pairs => Unit::Pairs,
+        StageName::Matching => match &pairs {
+            Some(p) => Unit::Matching(parse_batch(p).map_err(Error::Usage)?),
+            None => Unit::MatchingAll,
+        },
+        StageName::Ba => Unit::Ba,
+        StageName::Refine => Unit::Refine,
+        StageName::Fuse => Unit::Fuse,
+    };
+    let takes_fragment = matches!(name, StageName::Fragments | StageName::Features);
+    if (fragment.is_some() && !takes_fragment) || (pairs.is_some() && name != StageName::Matching) {
+        return Err(Error::Usage(format!(
+            "stage {:?}: --fragment goes with fragments and features, --pairs with matching",
+            name
+        ))
+        .into());
+    }
+    println!("{}", crate::pipeline::unit(&scene, &unit)?);
     Ok(())
 }
 

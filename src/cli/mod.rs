@@ -28,6 +28,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::PlyInfo(a) => commands::ply_info(a),
         Command::Register(a) => commands::register(a),
         Command::Describe(a) => commands::describe(a),
+        Command::Stage(a) => commands::stage(a),
         Command::Train(a) => commands::train(a),
         Command::Bench { what } => match what {
             BenchCommand::Sift(a) => bench::sift(a),

@@ -16,11 +16,11 @@
 use crate::report::Report;
 use crate::stages::evaluate::evaluate_stage;
 pub use crate::stages::evaluate::Metrics;
-use crate::stages::features::features_stage;
-use crate::stages::fragments::fragments_stage;
+use crate::stages::features::{features_stage, features_unit};
+use crate::stages::fragments::{fragment_unit, fragments_stage};
 use crate::stages::fuse::fuse_stage;
 use crate::stages::ingest::{colour_stage, ingest_stage, synth_stage};
-use crate::stages::matching::matching_stage;
+use crate::stages::matching::{matching_stage, matching_unit, pairs_unit};
 use crate::stages::optimise::ba_stage;
 use crate::stages::refine::refine_stage;
 pub use crate::stages::runner::StopAfter;
@@ -40,7 +40,12 @@ pub struct RunSummary {
     pub page: crate::page::PageParts,
 }
 
+pub mod units;
+
+use units::Unit;
+
 /// Options of one run.
+#[derive(Default)]
 pub struct RunOptions {
     /// Where the matching and later stages write (default: the scene's output folder).
     pub result_dir: Option<PathBuf>,
@@ -51,6 +56,31 @@ pub struct RunOptions {
 }
 
 pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
+    match drive(scene, opts, None)? {
+        Driven::Finished(s) => Ok(*s),
+        Driven::Unit(_) => Err(Error::Internal("a run without a unit stopped at one".into())),
+    }
+}
+
+/// Run one workflow unit (`matchfuse stage`): the stages before it as `run`
+/// does them (a workflow has made them fresh), then the unit; returns what
+/// it did.
+pub fn unit(scene: &Scene, unit: &Unit) -> Result<String> {
+    match drive(scene, &RunOptions::default(), Some(unit))? {
+        Driven::Unit(line) => Ok(line),
+        Driven::Finished(_) => Err(Error::Internal(format!("unit {} ran to the end", unit.name()))),
+    }
+}
+
+/// Where `drive` stopped.
+enum Driven {
+    Unit(String),
+    Finished(Box<RunSummary>),
+}
+
+/// The stages in order; with `unit`, up to that unit, which is done instead
+/// of the rest.
+fn drive(scene: &Scene, opts: &RunOptions, unit: Option<&Unit>) -> Result<Driven> {
     let t_all = Instant::now();
     let mut scene = scene.clone();
     if let Some(m) = opts.mode {
@@ -83,17 +113,55 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         feat_dir: scene.output.join("features"),
         result_dir: &result_dir,
     };
+    let out = &scene.output;
+    let finish = |u: &Unit, key: &str, count: Option<usize>| units::finish(out, u, key, count).map(Driven::Unit);
     let key_ingest = ingest_stage(&mut runner, &cx)?;
+    match unit {
+        Some(u @ Unit::Ingest) => {
+            let n = matchfuse::fragments::fragment_count(&matchfuse::fragments::BuildConfig::of(cx.p), &ds);
+            return finish(u, &key_ingest, Some(n));
+        }
+        Some(u @ Unit::Fragment(k)) => return finish(u, &fragment_unit(&cx, &key_ingest, *k)?, None),
+        _ => {}
+    }
     let (key_frag, fragments) = fragments_stage(&mut runner, &cx, &key_ingest)?;
     let n_frag = fragments.fragments.len();
+    match unit {
+        Some(u @ Unit::Fragments) => return finish(u, &key_frag, Some(n_frag)),
+        Some(u @ Unit::Features(k)) => return finish(u, &features_unit(&cx, &key_frag, *k, n_frag)?, None),
+        _ => {}
+    }
     let links_ok: Vec<bool> = fragments.fragments.iter().map(|f| f.link_ok.unwrap_or(true)).collect();
     let (key_geo, key_col) = features_stage(&mut runner, &cx, &key_frag, n_frag)?;
+    match unit {
+        Some(u @ Unit::FeaturesAll) => return finish(u, &key_geo, Some(n_frag)),
+        Some(u @ Unit::Pairs) => {
+            let (key, n) = pairs_unit(&cx, &key_geo, &key_col, n_frag)?;
+            return finish(u, &key, Some(n));
+        }
+        Some(u @ Unit::Matching(r)) => {
+            return finish(u, &matching_unit(&cx, &key_geo, &key_col, n_frag, r.clone())?, None)
+        }
+        _ => {}
+    }
     let (key_match, records) = matching_stage(&mut runner, &cx, &key_geo, &key_col, n_frag)?;
+    if let Some(u @ Unit::MatchingAll) = unit {
+        return finish(u, &key_match, Some(records.len()));
+    }
     let (key_ba, poses, ba) = ba_stage(&mut runner, &cx, &key_match, &links_ok, &records)?;
+    if let Some(u @ Unit::Ba) = unit {
+        return finish(u, &key_ba, None);
+    }
 
     let adjusted = matchfuse::fragments::frame_poses(&cx.frags, &poses)?;
     let (key_refine, frame_poses, bent) = refine_stage(&mut runner, &cx, &key_ba, &adjusted)?;
+    if let Some(u @ Unit::Refine) = unit {
+        return finish(u, &key_refine, None);
+    }
     fuse_stage(&mut runner, &cx, &key_refine, &frame_poses)?;
+    if let Some(u @ Unit::Fuse) = unit {
+        return finish(u, &key_refine, None);
+    }
 
     let (mut metrics, evaluation) = evaluate_stage(&mut runner, &cx, &key_ingest, &records, &ba, &frame_poses)?;
     metrics.seconds = t_all.elapsed().as_secs_f64();
@@ -130,7 +198,7 @@ pub fn run(scene: &Scene, opts: &RunOptions) -> Result<RunSummary> {
         up: matchfuse::fusion::up_from_poses(&frame_poses.poses),
     })?;
     matchfuse::util::atomic::write_bytes(&result_dir.join("report.html"), crate::page::page(&parts).as_bytes())?;
-    Ok(RunSummary { report: runner.report, line, metrics, page: parts })
+    Ok(Driven::Finished(Box::new(RunSummary { report: runner.report, line, metrics, page: parts })))
 }
 
 /// What the run found doubtful in its own result, for the summary line.

@@ -13,15 +13,27 @@ use std::time::Instant;
 pub(crate) fn synth_stage(runner: &mut Runner, scene: &Scene) -> Result<()> {
     if let Source::Synthetic { spec, dir } = &scene.source {
         let t = Instant::now();
-        if let Some(s) = matchfuse::synth::ensure(spec, dir)? {
-            eprintln!(
-                "synth: {} frames in {:.1} s ({:.1} frames/s) -> {}",
-                s.frames,
-                s.seconds,
-                s.frames_per_second,
-                dir.display()
-            );
-            runner.report.section("synth", &s);
+        // The synthesis summary is kept with the stage cache, so every run
+        // of the scene (and every workflow unit) reports the same section.
+        let key = config_key("synth", &[&dir.display().to_string()], spec);
+        match matchfuse::synth::ensure(spec, dir)? {
+            Some(s) => {
+                eprintln!(
+                    "synth: {} frames in {:.1} s ({:.1} frames/s) -> {}",
+                    s.frames,
+                    s.seconds,
+                    s.frames_per_second,
+                    dir.display()
+                );
+                let v = serde_json::to_value(&s).expect("json");
+                runner.cache.mark("synth", &key, &v)?;
+                runner.report.section("synth", &v);
+            }
+            None => {
+                if let Some(v) = runner.cache.fresh("synth", &key, &[]) {
+                    runner.report.section("synth", &v);
+                }
+            }
         }
         runner.report.stage("synth", t.elapsed().as_secs_f64());
     }

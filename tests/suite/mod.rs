@@ -14,3 +14,4 @@ mod readers;
 mod registration;
 pub mod report_schema;
 mod synth;
+pub mod workflow;

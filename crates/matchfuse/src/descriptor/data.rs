@@ -164,7 +164,7 @@ pub fn gt_fragments(scene: &Scene, plan: &PatchPlan) -> Result<Vec<Fragment>> {
         s.pipeline.fragment.poses = FragmentPoses::Given;
         s.output = scene.output.join("gt");
         let ds = crate::datasets::scene::open_dataset(&s)?;
-        crate::fragments::build(&crate::fragments::BuildConfig::of(&s.pipeline), &ds, &dir, &s.file)?;
+        crate::fragments::build(&crate::fragments::BuildConfig::of(&s.pipeline), &ds, &dir, &s.file, None)?;
         crate::util::atomic::write_file(&stamp_path, |w| {
             std::io::Write::write_all(w, stamp.as_bytes()).map_err(|e| Error::io(&stamp_path, e))
         })?;

@@ -97,6 +97,106 @@ struct Built {
     given_first: Option<Pose>,
 }
 
+/// A pose as its exact parts (quaternion i, j, k, w; translation), so that
+/// a fragment built as a unit hands the gather the very same bits.
+type PoseParts = [f64; 7];
+
+fn pose_parts(p: &Pose) -> PoseParts {
+    let (q, t) = (p.rotation.coords, p.translation.vector);
+    [q[0], q[1], q[2], q[3], t.x, t.y, t.z]
+}
+
+fn pose_of_parts(v: &PoseParts) -> Pose {
+    Pose::from_parts(
+        nalgebra::Translation3::new(v[4], v[5], v[6]),
+        nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(v[3], v[0], v[1], v[2])),
+    )
+}
+
+/// What a fragment built alone leaves beside its files (`part.json`).
+#[derive(Serialize, Deserialize)]
+struct BuiltPart {
+    summary: FragmentSummary,
+    link: Option<PoseParts>,
+    given_first: Option<PoseParts>,
+}
+
+const PART_FILE: &str = "part.json";
+
+/// The folder of fragment `k`'s unit under `units`.
+pub fn unit_dir(units: &Path, k: usize) -> std::path::PathBuf {
+    units.join(k.to_string())
+}
+
+/// How many fragments `build` makes of `ds`.
+pub fn fragment_count(cfg: &BuildConfig, ds: &Dataset) -> usize {
+    plan(ds.len(), cfg.fragment.frames, cfg.fragment.overlap).len()
+}
+
+fn check_poses(cfg: &BuildConfig, ds: &Dataset, config_file: &Path) -> Result<()> {
+    if cfg.fragment.poses == FragmentPoses::Given && !ds.has_poses() {
+        return Err(Error::input(config_file, format!("fragment.poses = given: {} (use `track`)", ds.missing_poses())));
+    }
+    Ok(())
+}
+
+/// Build fragment `k` alone (a workflow unit) into `unit_dir(units, k)`,
+/// replaced atomically: its cloud, mesh and frame log, and the summary and
+/// link the gather (`build` with these `units`) takes instead of building it.
+pub fn build_unit(
+    cfg: &BuildConfig,
+    ds: &Dataset,
+    k: usize,
+    units: &Path,
+    config_file: &Path,
+) -> Result<FragmentSummary> {
+    check_poses(cfg, ds, config_file)?;
+    let plan = plan(ds.len(), cfg.fragment.frames, cfg.fragment.overlap);
+    if k >= plan.len() {
+        return Err(Error::Usage(format!(
+            "--fragment {k}: the scene has {} fragments (0..{})",
+            plan.len(),
+            plan.len()
+        )));
+    }
+    let params = TsdfParams::from_config(&cfg.tsdf, &cfg.ingest);
+    let next = plan.get(k + 1).map(|f| f[0]);
+    write_dir(&unit_dir(units, k), |tmp| {
+        let b = build_one(ds, k, &plan[k], next, cfg, params, tmp)?;
+        let part = BuiltPart {
+            summary: b.summary.clone(),
+            link: b.link.as_ref().map(pose_parts),
+            given_first: b.given_first.as_ref().map(pose_parts),
+        };
+        write_bytes(&tmp.join(PART_FILE), serde_json::to_string(&part).expect("json").as_bytes())?;
+        Ok(b.summary)
+    })
+}
+
+/// Fragment `k` as its unit left it: its files copied into `dir`.
+fn take_unit(units: &Path, k: usize, dir: &Path) -> Result<Option<Built>> {
+    let u = unit_dir(units, k);
+    let part_path = u.join(PART_FILE);
+    let Ok(text) = std::fs::read_to_string(&part_path) else {
+        return Ok(None);
+    };
+    let part: BuiltPart =
+        serde_json::from_str(&text).map_err(|e| Error::input(&part_path, format!("a fragment unit's part: {e}")))?;
+    let (from, to) = (FragmentSet::new(&u), FragmentSet::new(dir));
+    for (a, b) in [
+        (from.cloud_path(k), to.cloud_path(k)),
+        (from.mesh_path(k), to.mesh_path(k)),
+        (from.frames_path(k), to.frames_path(k)),
+    ] {
+        std::fs::copy(&a, &b).map_err(|e| Error::io(&a, e))?;
+    }
+    Ok(Some(Built {
+        summary: part.summary,
+        link: part.link.as_ref().map(pose_of_parts),
+        given_first: part.given_first.as_ref().map(pose_of_parts),
+    }))
+}
+
 fn build_one(
     ds: &Dataset,
     k: usize,
@@ -207,12 +307,18 @@ impl BuildConfig {
 
 /// Build all fragments of `ds` into the fragment set at `dir` (replaced
 /// atomically). `config_file` names the file a refused setting came from.
-pub fn build(cfg: &BuildConfig, ds: &Dataset, dir: &Path, config_file: &Path) -> Result<FragmentsReport> {
+/// A fragment that a unit already built into `units` ([`build_unit`]) is
+/// taken from there instead of built again.
+pub fn build(
+    cfg: &BuildConfig,
+    ds: &Dataset,
+    dir: &Path,
+    config_file: &Path,
+    units: Option<&Path>,
+) -> Result<FragmentsReport> {
     let t0 = Instant::now();
     let fc = &cfg.fragment;
-    if fc.poses == FragmentPoses::Given && !ds.has_poses() {
-        return Err(Error::input(config_file, format!("fragment.poses = given: {} (use `track`)", ds.missing_poses())));
-    }
+    check_poses(cfg, ds, config_file)?;
     let params = TsdfParams::from_config(&cfg.tsdf, &cfg.ingest);
     let plan = plan(ds.len(), fc.frames, fc.overlap);
     let pb = crate::util::progress_bar(plan.len() as u64, "fragments");
@@ -230,6 +336,9 @@ pub fn build(cfg: &BuildConfig, ds: &Dataset, dir: &Path, config_file: &Path) ->
                 .into_par_iter()
                 .progress_with(pb.clone())
                 .map(|k| {
+                    if let Some(b) = units.map(|u| take_unit(u, k, tmp)).transpose()?.flatten() {
+                        return Ok(b);
+                    }
                     let next = plan.get(k + 1).map(|f| f[0]);
                     build_one(ds, k, &plan[k], next, cfg, params, tmp)
                 })

@@ -77,7 +77,11 @@ mod tests {
         assert_eq!(f32::from_le_bytes(out[10 + hlen + 20..].try_into().unwrap()), 6.0);
         let mut one = Vec::new();
         write_npy(&mut one, &[3], &[1f64, 2.0, 3.0]).unwrap();
-        assert!(std::str::from_utf8(&one[10..]).unwrap().contains("'shape': (3,), }"));
+        let hlen = u16::from_le_bytes([one[8], one[9]]) as usize;
+        assert!(std::str::from_utf8(&one[10..10 + hlen])
+            .unwrap()
+            .contains("'descr': '<f8', 'fortran_order': False, 'shape': (3,), }"));
+        assert_eq!(one.len(), 10 + hlen + 24);
         assert!(write_npy(&mut Vec::new(), &[2, 2], &[1f32]).is_err());
     }
 }

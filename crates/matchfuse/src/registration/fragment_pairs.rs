@@ -460,18 +460,41 @@ pub fn register_all(
     cfg: &MatchingConfig,
     ratio: f32,
 ) -> (Vec<PairRecord>, MatchingSummary) {
-    let n = inputs.len();
     let t_ret = Instant::now();
     let cands = candidates(inputs, cfg, ratio);
     let retrieval_seconds = t_ret.elapsed().as_secs_f64();
+    let recs = register_candidates(inputs, &cands, |_| None, mode, cfg, ratio);
+    let summary = summarise(mode, inputs.len(), &recs, retrieval_seconds);
+    (recs, summary)
+}
+
+/// Register the candidate pairs `cands` (as [`candidates`] lists them), in
+/// order; a pair that `known` already holds (by its index in `cands`: a
+/// workflow unit registered it) is taken as it is.
+pub fn register_candidates(
+    inputs: &[FragmentInput],
+    cands: &[(usize, usize, usize)],
+    known: impl Fn(usize) -> Option<PairRecord> + Sync,
+    mode: MatchingMode,
+    cfg: &MatchingConfig,
+    ratio: f32,
+) -> Vec<PairRecord> {
     let pb = crate::util::progress_bar(cands.len() as u64, "pairs");
     let recs: Vec<PairRecord> = cands
         .par_iter()
+        .enumerate()
         .progress_with(pb.clone())
-        .map(|&(a, b, s)| register_pair(&inputs[a], &inputs[b], (a, b, s), mode, cfg, ratio))
+        .map(|(i, &(a, b, s))| {
+            known(i).unwrap_or_else(|| register_pair(&inputs[a], &inputs[b], (a, b, s), mode, cfg, ratio))
+        })
         .collect();
     pb.finish_and_clear();
-    let summary = MatchingSummary {
+    recs
+}
+
+/// The matching section of `recs`, the records of `n` fragments' candidates.
+pub fn summarise(mode: MatchingMode, n: usize, recs: &[PairRecord], retrieval_seconds: f64) -> MatchingSummary {
+    MatchingSummary {
         mode: mode.name().to_string(),
         fragments: n,
         all_pairs: n * n.saturating_sub(1) / 2,
@@ -485,8 +508,7 @@ pub fn register_all(
         correspondences: recs.iter().map(|r| r.correspondences.len()).sum(),
         retrieval_seconds,
         seconds_per_pair: recs.iter().map(|r| r.seconds).sum::<f64>() / recs.len().max(1) as f64,
-    };
-    (recs, summary)
+    }
 }
 
 /// Read `pairs.json` (every candidate pair's record).
