@@ -179,3 +179,61 @@ fn the_workflow_writes_what_run_writes_and_resumes_after_a_kill() {
         same_outputs(&r.join(s), &dir.join(s));
     }
 }
+
+/// A single-node Slurm cluster (workflow/slurm/local-cluster), stopped when dropped.
+struct Cluster {
+    dir: PathBuf,
+    conf: PathBuf,
+}
+
+impl Cluster {
+    fn start(dir: PathBuf) -> Cluster {
+        let script = repo("workflow/slurm/local-cluster");
+        let o = Command::new("bash").arg(&script).arg("start").arg(&dir).output().unwrap();
+        assert!(
+            o.status.success(),
+            "could not start Slurm (.ci/run installs Debian's slurmctld, slurmd, slurm-client and munge): {}{}; the workflow did not run through Slurm, so this test is not passed",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        Cluster { conf: dir.join("slurm.conf"), dir }
+    }
+}
+
+impl Drop for Cluster {
+    fn drop(&mut self) {
+        let _ = Command::new("bash").arg(repo("workflow/slurm/local-cluster")).arg("stop").arg(&self.dir).status();
+    }
+}
+
+#[test]
+fn the_workflow_runs_through_a_real_slurm_cluster() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let cluster = Cluster::start(dir.join("slurm"));
+    write_scenes(dir, 2);
+    let profile = repo("workflow/profiles/slurm");
+    let status = repo("workflow/slurm/status");
+    let o = snakemake_cmd(dir, &["--profile", profile.to_str().unwrap()])
+        .args(["--cluster-generic-status-cmd", status.to_str().unwrap()])
+        .env("SLURM_CONF", &cluster.conf)
+        .output()
+        .unwrap();
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    // Every unit ran as a Slurm job: 16 units a scene (3 fragments, 3 features, 2 batches of pairs and the per-scene units).
+    let ctld = std::fs::read_to_string(dir.join("slurm/slurmctld.log")).unwrap();
+    let allocated: Vec<&str> = ctld.lines().filter(|l| l.contains("sched: Allocate JobId=")).collect();
+    let done: Vec<&str> = ctld.lines().filter(|l| l.contains("WEXITSTATUS 0")).collect();
+    assert!(
+        allocated.len() >= 32 && done.len() >= 32,
+        "{} jobs allocated, {} ended with status 0:\n{ctld}",
+        allocated.len(),
+        done.len()
+    );
+    eprintln!("slurmctld: {} jobs; first {:?}, last {:?}", allocated.len(), allocated.first(), done.last());
+    let r = reference(dir);
+    for s in ["out_a", "out_b"] {
+        same_outputs(&r.join(s), &dir.join(s));
+    }
+}
