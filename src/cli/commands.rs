@@ -86,14 +86,16 @@ pub fn ba(args: BaArgs) -> anyhow::Result<()> {
             .into());
         }
         let need = ba::synthetic_problem_bytes(v[0], v[1], v[2]);
-        let free = matchfuse::util::memory::available_bytes().map_or(usize::MAX, |b| b / 10 * 9);
-        if need > free {
-            return Err(Error::Usage(format!(
-                "--generate {g}: the problem needs about {} MiB, more than the {} MiB this machine has free",
-                matchfuse::util::memory::mib(need),
-                matchfuse::util::memory::mib(free)
-            ))
-            .into());
+        if let Some(room) = matchfuse::util::memory::room() {
+            let free = room.bytes / 10 * 9;
+            if need > free {
+                return Err(Error::Usage(format!(
+                    "--generate {g}: the problem needs about {} MiB, more than {}",
+                    matchfuse::util::memory::mib(need),
+                    room.describe(free)
+                ))
+                .into());
+            }
         }
         let p = ba::synthetic_problem(v[0], v[1], v[2], 1);
         let params = ba::BaParams::default();

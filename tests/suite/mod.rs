@@ -8,6 +8,7 @@ mod fusion;
 mod fuzz;
 mod fuzzing;
 mod hostile;
+mod memory_limit;
 mod page;
 mod pipeline;
 mod readers;

@@ -65,6 +65,9 @@ impl TsdfParams {
     }
 }
 
+/// Memory left to the rest of the process when the room, not the budget, bounds a volume.
+const RESERVE_BYTES: usize = 48 << 20;
+
 /// Storage of one voxel: TSDF, weight and colour (the per-block metadata
 /// and map entry add under 0.1 byte per voxel).
 const BYTES_PER_VOXEL: usize = 12;
@@ -91,8 +94,9 @@ pub struct TsdfVolume {
     /// Bytes the volume may take: the configured budget, or less when the
     /// machine has less free (see `util::memory`).
     limit_bytes: usize,
-    /// The limit is the machine's free memory, not the budget.
-    limit_is_machine: bool,
+    /// What bounds the volume when it is not the budget: the machine's free
+    /// memory or a cgroup's limit (see `util::memory`).
+    machine_limit: Option<crate::util::memory::Room>,
     /// What the machine had free when the volume was made (usize::MAX when
     /// unknown): the bound on transient peaks while storage grows.
     machine_bytes: usize,
@@ -112,11 +116,14 @@ pub fn local_index(x: usize, y: usize, z: usize) -> usize {
 
 impl TsdfVolume {
     pub fn new(params: TsdfParams) -> Self {
-        let free = crate::util::memory::available_bytes().map(|b| b / 10 * 9);
-        let limit_is_machine = free.is_some_and(|f| f < params.memory_budget_bytes);
+        let room = crate::util::memory::room();
+        // A tenth, and RESERVE_BYTES, stay for the rest of the process (its
+        // code, frames and buffers count against a cgroup limit too).
+        let free = room.as_ref().map(|r| (r.bytes / 10 * 9).saturating_sub(RESERVE_BYTES));
+        let machine_limit = room.filter(|_| free.is_some_and(|f| f < params.memory_budget_bytes));
         TsdfVolume {
             limit_bytes: free.map_or(params.memory_budget_bytes, |f| f.min(params.memory_budget_bytes)),
-            limit_is_machine,
+            machine_limit,
             machine_bytes: free.unwrap_or(usize::MAX),
             params,
             map: KeyMap::default(),
@@ -143,10 +150,9 @@ impl TsdfVolume {
     /// The error for a volume (or its mesh) that needs more than the limit.
     pub fn over_budget(&self, what: &str, need_bytes: usize) -> Error {
         use crate::util::memory::mib;
-        let why = if self.limit_is_machine {
-            format!("the {} MiB this machine has free", mib(self.limit_bytes))
-        } else {
-            format!("tsdf.memory_budget_mb = {} MiB", mib(self.limit_bytes))
+        let why = match &self.machine_limit {
+            Some(room) => room.describe(self.limit_bytes),
+            None => format!("tsdf.memory_budget_mb = {} MiB", mib(self.limit_bytes)),
         };
         Error::Usage(format!(
             "{what} needs more than {why} (about {} MiB for {} blocks of {}³ voxels at {} m): {}use larger voxels (tsdf.voxel_size_m) or fewer frames",
@@ -154,7 +160,12 @@ impl TsdfVolume {
             self.meta.len(),
             BLOCK,
             self.params.voxel_size_m,
-            if self.limit_is_machine { "free memory, " } else { "raise tsdf.memory_budget_mb, " }
+            match &self.machine_limit {
+                Some(crate::util::memory::Room { limit: crate::util::memory::Limit::Cgroup { .. }, .. }) =>
+                    "a job with more memory, ",
+                Some(_) => "free memory, ",
+                None => "raise tsdf.memory_budget_mb, ",
+            }
         ))
     }
 
