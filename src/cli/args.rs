@@ -199,6 +199,9 @@ pub struct FuseArgs {
     /// Output mesh (.ply or .obj); the preview is written beside it
     #[arg(long, default_value = "mesh.ply")]
     pub out: PathBuf,
+    /// Fuse in this many slabs of space, one volume at a time (the same mesh at about 1/N of the volume's memory; no preview)
+    #[arg(long)]
+    pub chunks: Option<usize>,
     /// Print the statistics as one JSON object
     #[arg(long)]
     pub json: bool,

@@ -353,8 +353,11 @@ pub fn check_poses(args: CheckPosesArgs) -> anyhow::Result<()> {
 
 /// `matchfuse fuse`: Fuse a sequence into one TSDF mesh (+ PNG preview) with given or tracked poses
 pub fn fuse(args: FuseArgs) -> anyhow::Result<()> {
-    let FuseArgs { input, frames, voxel, trunc, poses, out, json } = args;
-    let opts = crate::cli::fuse::FuseOptions { frames, voxel, trunc, poses, out, json };
+    let FuseArgs { input, frames, voxel, trunc, poses, out, chunks, json } = args;
+    if chunks == Some(0) {
+        return Err(Error::Usage("--chunks 0: expected at least 1".into()).into());
+    }
+    let opts = crate::cli::fuse::FuseOptions { frames, voxel, trunc, poses, out, chunks, json };
     crate::cli::fuse::run(&input, &opts)?;
     Ok(())
 }

@@ -26,6 +26,8 @@ pub struct FuseOptions {
     pub trunc: Option<f64>,
     pub poses: FusePoses,
     pub out: PathBuf,
+    /// Fuse in this many slabs of space (`fusion::fuse_chunked`).
+    pub chunks: Option<usize>,
     pub json: bool,
 }
 
@@ -100,6 +102,9 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
             tr.poses
         }
     };
+    if let Some(n) = o.chunks {
+        return run_chunked(&ds, &frames, &poses, params, n, o);
+    }
     let pb = matchfuse::util::progress_bar(frames.len() as u64, "fuse");
     let (vol, stats) = fuse_frames(&ds, &frames, &poses, params, Some(&pb))?;
     pb.finish_and_clear();
@@ -139,6 +144,41 @@ pub fn run(input: &Path, o: &FuseOptions) -> Result<()> {
             "fused {} frames at {:.1} frames/s (median {:.1} ms/frame, voxel {} m, trunc {} m; {} blocks, {:.0} MiB); marching cubes {:.2} s: {} vertices, {} triangles -> {} (preview {})",
             stats.frames, stats.frames_per_second, stats.integrate_ms_median, tsdf.voxel_size_m, tsdf.truncation_m, stats.blocks, stats.memory_mb, mc_seconds,
             mesh.vertices.len(), mesh.triangles.len(), o.out.display(), preview.display()
+        );
+    }
+    Ok(())
+}
+
+/// `--chunks N`: the mesh of `fusion::fuse_chunked` (no preview: there is no one volume to raycast).
+fn run_chunked(
+    ds: &Dataset,
+    frames: &[usize],
+    poses: &[matchfuse::geometry::Pose],
+    params: TsdfParams,
+    n: usize,
+    o: &FuseOptions,
+) -> Result<()> {
+    let t = Instant::now();
+    let (mesh, stats) = matchfuse::fusion::fuse_chunked(ds, frames, poses, params, n)?;
+    let seconds = t.elapsed().as_secs_f64();
+    if mesh.triangles.is_empty() {
+        return Err(Error::input(
+            &ds.root,
+            "the fused mesh is empty: no frame has valid depth where its pose puts it; nothing written",
+        ));
+    }
+    write_mesh_file(&o.out, &mesh)?;
+    if o.json {
+        let v = serde_json::json!({
+            "frames": frames.len(), "chunks": stats, "seconds": seconds,
+            "vertices": mesh.vertices.len(), "triangles": mesh.triangles.len(), "mesh": o.out.display().to_string(),
+        });
+        println!("{v}");
+    } else {
+        println!(
+            "fused {} frames in {} chunks ({:?} blocks, {:?} frames each; largest volume {:.0} MiB, the scene {} blocks) in {:.1} s: {} vertices, {} triangles -> {}",
+            frames.len(), stats.chunks, stats.blocks, stats.frames, stats.peak_volume_mb, stats.scene_blocks, seconds,
+            mesh.vertices.len(), mesh.triangles.len(), o.out.display()
         );
     }
     Ok(())

@@ -321,3 +321,69 @@ fn photometric_term_holds_the_true_pose_on_a_textureless_room() {
     let max = errs.iter().cloned().fold(0.0, f64::max);
     assert!(mean < 0.0015 && max < 0.003, "from the truth: mean {mean} m, max {max} m ({errs:?})");
 }
+
+/// A mesh in a canonical order: vertices sorted by position, triangles as
+/// sorted triples of those ranks, sorted; colours in vertex order.
+type Canonical = (Vec<[f32; 3]>, Vec<[u32; 3]>, Vec<[u8; 3]>);
+
+fn canonical(m: &matchfuse::io::ply::Mesh) -> Canonical {
+    let mut order: Vec<usize> = (0..m.vertices.len()).collect();
+    let bits = |v: &[f32; 3]| v.map(f32::to_bits);
+    order.sort_by(|&a, &b| {
+        m.vertices[a].partial_cmp(&m.vertices[b]).unwrap().then(bits(&m.vertices[a]).cmp(&bits(&m.vertices[b])))
+    });
+    let mut rank = vec![0u32; order.len()];
+    for (r, &i) in order.iter().enumerate() {
+        rank[i] = r as u32;
+    }
+    let mut tris: Vec<[u32; 3]> = m
+        .triangles
+        .iter()
+        .map(|t| {
+            let mut r = t.map(|i| rank[i as usize]);
+            r.sort_unstable();
+            r
+        })
+        .collect();
+    tris.sort_unstable();
+    (order.iter().map(|&i| m.vertices[i]).collect(), tris, order.iter().map(|&i| m.colors[i]).collect())
+}
+
+#[test]
+fn chunked_fusion_gives_the_single_volumes_mesh_at_a_fraction_of_its_memory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    std::fs::write(
+        d.join("gen.yaml"),
+        "source:\n  synthetic:\n    seed: 9\n    frames: 30\n    camera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\n    trajectory: {loops: 0.1}\noutput: gen\n",
+    )
+    .unwrap();
+    let o = matchfuse(&["synth", "gen.yaml", "--out", "seq"], d);
+    assert_eq!(o.code, 0, "{}", o.stderr);
+    let fuse = |extra: &[&str], out: &str| -> serde_json::Value {
+        let mut args = vec!["fuse", "seq", "--voxel", "0.004", "--trunc", "0.02", "--json", "--out", out];
+        args.extend_from_slice(extra);
+        let o = matchfuse(&args, d);
+        assert_eq!(o.code, 0, "{}", o.stderr);
+        serde_json::from_str(o.stdout.lines().last().unwrap()).unwrap()
+    };
+    let single = fuse(&[], "single.ply");
+    let chunked = fuse(&["--chunks", "6"], "chunked.ply");
+    let c = &chunked["chunks"];
+    assert!(c["chunks"].as_u64().unwrap() >= 4, "{c}");
+    let (a, b) = (
+        read_mesh(&std::fs::read(d.join("single.ply")).unwrap()).unwrap(),
+        read_mesh(&std::fs::read(d.join("chunked.ply")).unwrap()).unwrap(),
+    );
+    assert!(a.triangles.len() > 100_000, "{}", a.triangles.len());
+    assert_eq!((a.vertices.len(), a.triangles.len()), (b.vertices.len(), b.triangles.len()));
+    let (va, ta, ca) = canonical(&a);
+    let (vb, tb, cb) = canonical(&b);
+    let worst =
+        va.iter().zip(&vb).map(|(p, q)| (0..3).map(|k| (p[k] - q[k]).abs()).fold(0f32, f32::max)).fold(0f32, f32::max);
+    assert!(worst <= 1e-6, "vertices differ by {worst} m");
+    assert!(ta == tb, "the triangles differ");
+    assert!(ca == cb, "the colours differ");
+    let (peak, whole) = (c["peak_volume_mb"].as_f64().unwrap(), single["memory_mb"].as_f64().unwrap());
+    assert!(peak <= 0.4 * whole, "the largest chunk's volume takes {peak:.1} MiB, the single volume {whole:.1} MiB");
+}

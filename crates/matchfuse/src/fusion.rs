@@ -67,6 +67,120 @@ pub fn fuse_frames(
     Ok((vol, stats))
 }
 
+/// How a chunked fusion divided the work.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ChunkedStats {
+    pub chunks: usize,
+    /// The axis the slabs are cut across (0 = x).
+    pub axis: usize,
+    /// Block-key ranges [lo, hi) along it of each chunk's core.
+    pub ranges: Vec<[i32; 2]>,
+    /// Blocks each chunk allocated (its core and the one slab beyond it).
+    pub blocks: Vec<usize>,
+    pub frames: Vec<usize>,
+    /// The largest chunk volume's memory (MiB).
+    pub peak_volume_mb: f64,
+    /// Blocks one volume of the whole scene holds.
+    pub scene_blocks: usize,
+}
+
+/// Integrate `frames` like [`fuse_frames`], but in `chunks` slabs of space
+/// (across the axis the scene spans most blocks along), one volume at a time: a first pass finds the blocks each frame
+/// touches (their x extent per frame, the blocks per x slab), the slabs are
+/// cut into chunks of about equal block counts, and each chunk's volume
+/// integrates only the frames that reach it, into its blocks and the slab
+/// beyond it (which its border cubes read). The parts' meshes join on their
+/// shared edges, so the mesh is the single volume's (the same vertices and
+/// triangles; in another order) at about 1/`chunks` of its memory.
+/// Frames are decoded once per pass and once per chunk they reach.
+pub fn fuse_chunked(
+    ds: &Dataset,
+    frames: &[usize],
+    poses: &[Pose],
+    params: TsdfParams,
+    chunks: usize,
+) -> Result<(Mesh, ChunkedStats)> {
+    use crate::tsdf::marching_cubes::{extract_part, join_parts};
+    use crate::util::hash::unpack;
+    assert_eq!(frames.len(), poses.len());
+    let probe = TsdfVolume::new(params);
+    // Blocks per slab along each axis, and each frame's extent along each.
+    let mut per_slab: [std::collections::BTreeMap<i32, usize>; 3] = Default::default();
+    let mut seen: std::collections::HashSet<u64> = Default::default();
+    let mut extent: Vec<Option<([i32; 3], [i32; 3])>> = Vec::with_capacity(frames.len());
+    let pb = crate::util::progress_bar(frames.len() as u64, "chunk plan");
+    for (&i, pose) in frames.iter().zip(poses) {
+        let f = ds.read_frame(i)?;
+        let keys = probe.touched_keys(&f.depth_m, &ds.intrinsics, pose);
+        let mut e: Option<([i32; 3], [i32; 3])> = None;
+        for &k in &keys {
+            let g = unpack(k);
+            let (lo, hi) = e.get_or_insert((g, g));
+            for a in 0..3 {
+                lo[a] = lo[a].min(g[a]);
+                hi[a] = hi[a].max(g[a]);
+            }
+            if seen.insert(k) {
+                for (a, slabs) in per_slab.iter_mut().enumerate() {
+                    *slabs.entry(g[a]).or_default() += 1;
+                }
+            }
+        }
+        extent.push(e);
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    let total = seen.len();
+    drop(seen);
+    // Along the axis with the most slabs (the finest cut), chunks of at most
+    // about total/chunks blocks each, a slab never split.
+    let axis = (0..3).max_by_key(|&a| per_slab[a].len()).expect("three axes");
+    let slabs = &per_slab[axis];
+    let target = total.div_ceil(chunks.max(1));
+    let mut ranges: Vec<[i32; 2]> = Vec::new();
+    let (mut acc, mut lo) = (0usize, slabs.keys().next().copied().unwrap_or(0));
+    for (&x, &n) in slabs {
+        if acc > 0 && acc + n > target && ranges.len() + 1 < chunks {
+            ranges.push([lo, x]);
+            (lo, acc) = (x, 0);
+        }
+        acc += n;
+    }
+    ranges.push([lo, slabs.keys().last().map_or(lo, |&x| x + 1).max(lo + 1)]);
+    let mut parts = Vec::with_capacity(ranges.len());
+    let mut stats = ChunkedStats {
+        chunks: ranges.len(),
+        axis,
+        ranges: ranges.clone(),
+        blocks: vec![],
+        frames: vec![],
+        peak_volume_mb: 0.0,
+        scene_blocks: total,
+    };
+    let pb = crate::util::progress_bar(ranges.len() as u64, "chunks");
+    for &[lo, hi] in &ranges {
+        // The core [lo, hi) and the slab hi, which the core's last cubes read.
+        let inside = |k: [i32; 3]| lo <= k[axis] && k[axis] <= hi;
+        let mut vol = TsdfVolume::new(params);
+        let mut n = 0;
+        for ((&i, pose), e) in frames.iter().zip(poses).zip(&extent) {
+            if !e.is_some_and(|(a, b)| a[axis] <= hi && b[axis] >= lo) {
+                continue;
+            }
+            let f = ds.read_frame(i)?;
+            vol.integrate_within(&f.depth_m, &f.color, &ds.intrinsics, pose, inside)?;
+            n += 1;
+        }
+        parts.push(extract_part(&vol, |k| lo <= k[axis] && k[axis] < hi));
+        stats.blocks.push(vol.block_count());
+        stats.frames.push(n);
+        stats.peak_volume_mb = stats.peak_volume_mb.max(vol.memory_bytes() as f64 / (1024.0 * 1024.0));
+        pb.inc(1);
+    }
+    pb.finish_and_clear();
+    Ok((join_parts(&parts), stats))
+}
+
 /// Robust bounds of a mesh's vertices (1st–99th percentile per axis, so a
 /// few far surfaces seen through a window do not shrink the preview).
 pub fn bounds(mesh: &Mesh) -> Option<(Vector3<f64>, Vector3<f64>)> {

@@ -173,8 +173,11 @@ pub fn extract_checked(vol: &TsdfVolume) -> crate::error::Result<Mesh> {
     Ok(extract(vol))
 }
 
-/// Extract the zero level set as a mesh (world coordinates).
-pub fn extract(vol: &TsdfVolume) -> Mesh {
+/// The two passes of extraction: a vertex on every observed edge with a
+/// sign change (per block), and the triangles of the fully observed cubes
+/// of the blocks `owns` accepts, as indices into the blocks' vertices laid
+/// end to end (`offset[b]` is block b's first).
+fn phases(vol: &TsdfVolume, owns: impl Fn([i32; 3]) -> bool + Sync) -> (Vec<BlockVerts>, Vec<u32>, Vec<[u32; 3]>) {
     let vs = vol.params.voxel_size_m;
     let nblocks = vol.block_count();
     // Phase 1: a vertex on every observed edge with a sign change, owned by
@@ -232,6 +235,7 @@ pub fn extract(vol: &TsdfVolume) -> Mesh {
     let tab = table();
     let triangles: Vec<[u32; 3]> = (0..nblocks)
         .into_par_iter()
+        .filter(|&b| owns(vol.meta[b].key))
         .flat_map_iter(|b| {
             let key = vol.meta[b].key;
             let nb = neighbour_blocks(vol, key);
@@ -270,6 +274,12 @@ pub fn extract(vol: &TsdfVolume) -> Mesh {
             out
         })
         .collect();
+    (verts, offset, triangles)
+}
+
+/// Extract the zero level set as a mesh (world coordinates).
+pub fn extract(vol: &TsdfVolume) -> Mesh {
+    let (verts, offset, triangles) = phases(vol, |_| true);
     // Keep only vertices some triangle uses.
     let total = *offset.last().unwrap() as usize;
     let mut remap = vec![u32::MAX; total];
@@ -313,6 +323,77 @@ pub fn vertex_normals(m: &Mesh) -> Vec<[f32; 3]> {
         }
     }
     n
+}
+
+/// A vertex's identity across volumes: the voxel at its edge's lower end (global grid coordinates) and the edge's axis.
+pub type EdgeKey = ([i32; 3], u8);
+
+/// The mesh of one chunk of space, its vertices named by their edges so
+/// that chunks join without seams ([`join_parts`]).
+#[derive(Debug, Clone, Default)]
+pub struct MeshPart {
+    pub edges: Vec<EdgeKey>,
+    pub vertices: Vec<[f32; 3]>,
+    pub colors: Vec<[u8; 3]>,
+    /// Indices into `edges` / `vertices`.
+    pub triangles: Vec<[u32; 3]>,
+}
+
+/// The triangles of the cubes owned by the blocks `owns` accepts (a chunk's
+/// core; the volume must also hold the blocks one step beyond it in +x, +y
+/// and +z, which its cubes read), with the vertices they use.
+pub fn extract_part(vol: &TsdfVolume, owns: impl Fn([i32; 3]) -> bool + Sync) -> MeshPart {
+    let (verts, offset, triangles) = phases(vol, owns);
+    let mut remap = vec![u32::MAX; *offset.last().unwrap() as usize];
+    let mut part = MeshPart::default();
+    // The block of each flat vertex index, to name its edge.
+    for t in &triangles {
+        let mut tri = [0u32; 3];
+        for (k, &i) in t.iter().enumerate() {
+            let r = &mut remap[i as usize];
+            if *r == u32::MAX {
+                let b = offset.partition_point(|&o| o <= i) - 1;
+                let j = (i - offset[b]) as usize;
+                let id = verts[b].ids[j] as usize;
+                let (li, axis) = (id / 3, id % 3);
+                let (x, y, z) = (li % BLOCK, (li / BLOCK) % BLOCK, li / (BLOCK * BLOCK));
+                let key = vol.meta[b].key;
+                let g = [key[0] * 8 + x as i32, key[1] * 8 + y as i32, key[2] * 8 + z as i32];
+                *r = part.edges.len() as u32;
+                part.edges.push((g, axis as u8));
+                part.vertices.push(verts[b].pos[j]);
+                part.colors.push(verts[b].col[j]);
+            }
+            tri[k] = *r;
+        }
+        part.triangles.push(tri);
+    }
+    part
+}
+
+/// One mesh of chunk parts: a vertex on an edge two chunks share is one
+/// vertex (the first part's), the triangles in part order; normals over
+/// the joined mesh.
+pub fn join_parts(parts: &[MeshPart]) -> Mesh {
+    let mut index: std::collections::HashMap<EdgeKey, u32> = std::collections::HashMap::new();
+    let mut mesh = Mesh::default();
+    for p in parts {
+        let local: Vec<u32> = p
+            .edges
+            .iter()
+            .enumerate()
+            .map(|(i, e)| {
+                *index.entry(*e).or_insert_with(|| {
+                    mesh.vertices.push(p.vertices[i]);
+                    mesh.colors.push(p.colors[i]);
+                    (mesh.vertices.len() - 1) as u32
+                })
+            })
+            .collect();
+        mesh.triangles.extend(p.triangles.iter().map(|t| t.map(|i| local[i as usize])));
+    }
+    mesh.normals = vertex_normals(&mesh);
+    mesh
 }
 
 #[cfg(test)]

@@ -310,12 +310,27 @@ impl TsdfVolume {
         k: &Intrinsics,
         world_from_camera: &Pose,
     ) -> Result<IntegrateStats> {
+        self.integrate_within(depth, color, k, world_from_camera, |_| true)
+    }
+
+    /// [`TsdfVolume::integrate`] into the blocks whose key `keep` accepts
+    /// only (a chunk of space): every voxel of them ends as it would in a
+    /// volume fusing the frame everywhere.
+    pub fn integrate_within(
+        &mut self,
+        depth: &[f32],
+        color: &[u8],
+        k: &Intrinsics,
+        world_from_camera: &Pose,
+        keep: impl Fn([i32; 3]) -> bool,
+    ) -> Result<IntegrateStats> {
         assert_eq!(depth.len(), (k.width * k.height) as usize, "depth size");
         assert!(color.is_empty() || color.len() == 3 * depth.len(), "colour size");
         self.frames += 1;
         let stamp = self.frames;
         let t0 = std::time::Instant::now();
-        let keys = self.touched_keys(depth, k, world_from_camera);
+        let mut keys = self.touched_keys(depth, k, world_from_camera);
+        keys.retain(|&kk| keep(unpack(kk)));
         let t1 = std::time::Instant::now();
         let before = self.meta.len();
         for &kk in &keys {
