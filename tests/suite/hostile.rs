@@ -298,8 +298,8 @@ fn memory_budgets_refuse_before_allocating() {
         &["extracting the mesh needs more than tsdf.memory_budget_mb = 320 MiB"],
     );
     assert!(!d.join("m.ply").exists());
-    // Under an address-space limit below the budget, the machine's limit
-    // is the one refused against (no allocator abort).
+    // Under an address-space limit below the budget, that limit is the one
+    // refused against, and named (no allocator abort).
     let o = std::process::Command::new("sh")
         .arg("-c")
         .arg(format!(
@@ -313,6 +313,6 @@ fn memory_budgets_refuse_before_allocating() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("this machine has free"), "{err}");
+    assert!(err.contains("left under the address-space limit (ulimit -v)"), "{err}");
     assert!(!d.join("m.ply").exists());
 }
