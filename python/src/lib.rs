@@ -525,8 +525,7 @@ fn evaluate_registration<'py>(
     } else {
         return Err(input_error("result: expected a .log path or a dict {(i, j): 4x4 transform}"));
     };
-    let name = ground_truth.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let scene = name.strip_suffix("-evaluation").unwrap_or(&name).to_string();
+    let scene = ev::scene_name(&ground_truth);
     let s = py.detach(|| ev::score(&scene, &gt.log, &gt.info, &entries));
     to_py(py, &s)
 }

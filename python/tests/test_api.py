@@ -58,7 +58,7 @@ def test_points_are_read_in_place_when_the_layout_allows():
     for other in (p.astype(np.float64), np.asfortranarray(p), p[::2], p.tolist()):
         address, copied = matchfuse._native._borrow_probe(other)
         assert copied
-    # The array the library reads is the caller's: describe sees no copy of it.
+    # describe takes the probed path: a float32 cloud in, FPFH's 33 values a keypoint out.
     kp = matchfuse.sample_keypoints(p, 10)
     assert matchfuse.describe(p, kp, method="fpfh").shape == (10, 33)
 

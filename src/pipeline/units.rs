@@ -13,6 +13,7 @@
 use matchfuse::error::{Error, Result};
 use matchfuse::features::FragmentFeatures;
 use matchfuse::registration::fragment_pairs::PairRecord;
+pub use matchfuse::util::atomic::link_or_copy;
 use matchfuse::util::atomic::write_bytes;
 use serde::{Deserialize, Serialize};
 use std::ops::Range;
@@ -91,21 +92,6 @@ pub fn finish(output: &Path, unit: &Unit, key: &str, count: Option<usize>) -> Re
     let p = marker_path(output, unit);
     write_bytes(&p, serde_json::to_string(&m).expect("json").as_bytes())?;
     Ok(format!("unit {}: done{} -> {}", m.unit, count.map(|c| format!(" ({c})")).unwrap_or_default(), p.display()))
-}
-
-/// `to` as a hard link of `from` (a copy where links cannot be made),
-/// replacing `to`.
-pub fn link_or_copy(from: &Path, to: &Path) -> Result<()> {
-    if let Some(parent) = to.parent() {
-        std::fs::create_dir_all(parent).map_err(|e| Error::io(parent, e))?;
-    }
-    if to.exists() {
-        std::fs::remove_file(to).map_err(|e| Error::io(to, e))?;
-    }
-    if std::fs::hard_link(from, to).is_err() {
-        std::fs::copy(from, to).map_err(|e| Error::io(from, e))?;
-    }
-    Ok(())
 }
 
 /// Remove a stage's unit folders once the stage has gathered them.

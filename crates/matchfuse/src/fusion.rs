@@ -92,7 +92,8 @@ pub struct ChunkedStats {
 /// beyond it (which its border cubes read). The parts' meshes join on their
 /// shared edges, so the mesh is the single volume's (the same vertices and
 /// triangles; in another order) at about 1/`chunks` of its memory.
-/// Frames are decoded once per pass and once per chunk they reach.
+/// Each frame's depth is decoded once for the plan, and the whole frame once
+/// per chunk it reaches.
 pub fn fuse_chunked(
     ds: &Dataset,
     frames: &[usize],
@@ -110,8 +111,9 @@ pub fn fuse_chunked(
     let mut extent: Vec<Option<([i32; 3], [i32; 3])>> = Vec::with_capacity(frames.len());
     let pb = crate::util::progress_bar(frames.len() as u64, "chunk plan");
     for (&i, pose) in frames.iter().zip(poses) {
-        let f = ds.read_frame(i)?;
-        let keys = probe.touched_keys(&f.depth_m, &ds.intrinsics, pose);
+        // Depth is all the plan needs: no colour is decoded (or resampled) here.
+        let depth = ds.read_depth(i)?;
+        let keys = probe.touched_keys(&depth, &ds.intrinsics, pose);
         let mut e: Option<([i32; 3], [i32; 3])> = None;
         for &k in &keys {
             let g = unpack(k);

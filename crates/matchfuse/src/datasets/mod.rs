@@ -245,8 +245,9 @@ impl Dataset {
         self.read_frame_with(i, self.colour_mapping.as_ref())
     }
 
-    /// `read_frame` with colour resampled by `mapping` (None: colour as stored).
-    pub fn read_frame_with(&self, i: usize, mapping: Option<&colour_align::ColourMapping>) -> Result<Frame> {
+    /// Frame `i`'s depth alone (metres, row-major; 0 = invalid), checked to
+    /// be the size of the first frame's.
+    pub fn read_depth(&self, i: usize) -> Result<Vec<f32>> {
         let e = &self.frames[i];
         let (w, h, depth_m) = read_depth(&e.depth, self.depth_encoding)?;
         if (w, h) != (self.intrinsics.width, self.intrinsics.height) {
@@ -258,6 +259,14 @@ impl Dataset {
                 ),
             ));
         }
+        Ok(depth_m)
+    }
+
+    /// `read_frame` with colour resampled by `mapping` (None: colour as stored).
+    pub fn read_frame_with(&self, i: usize, mapping: Option<&colour_align::ColourMapping>) -> Result<Frame> {
+        let e = &self.frames[i];
+        let depth_m = self.read_depth(i)?;
+        let (w, h) = (self.intrinsics.width, self.intrinsics.height);
         let color = match &e.color {
             Some(p) => {
                 let (cw, ch, rgb) = read_color(p)?;

@@ -229,15 +229,19 @@ pub fn score_dir(dir: &Path, name: &str) -> Result<SceneScore> {
     let result = parse_log_lines(&read_text(&rp)?, &rp)?;
     check_pair_log(&result, Some(gt.log[0].n), &rp)?;
     let result: Vec<LogEntry> = result.into_iter().map(|(_, e)| e).collect();
-    // The paper's folders are `<scene>-evaluation`; ours are `<output>/gt/fragments`.
+    Ok(score(&scene_name(dir), &gt.log, &gt.info, &result))
+}
+
+/// The scene a ground-truth folder belongs to: the paper's folders are
+/// `<scene>-evaluation`, ours `<output>/gt/fragments`.
+pub fn scene_name(dir: &Path) -> String {
     let names: Vec<String> =
         dir.components().rev().take(3).map(|c| c.as_os_str().to_string_lossy().into_owned()).collect();
-    let scene = match names.as_slice() {
+    match names.as_slice() {
         [f, g, out, ..] if f == "fragments" && g == "gt" => out.clone(),
         [last, ..] => last.strip_suffix("-evaluation").unwrap_or(last).to_string(),
         [] => dir.display().to_string(),
-    };
-    Ok(score(&scene, &gt.log, &gt.info, &result))
+    }
 }
 
 /// Mean recall and precision over scenes (a scene that reported nothing

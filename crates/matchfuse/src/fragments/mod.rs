@@ -188,7 +188,7 @@ fn take_unit(units: &Path, k: usize, dir: &Path) -> Result<Option<Built>> {
         (from.mesh_path(k), to.mesh_path(k)),
         (from.frames_path(k), to.frames_path(k)),
     ] {
-        std::fs::copy(&a, &b).map_err(|e| Error::io(&a, e))?;
+        crate::util::atomic::link_or_copy(&a, &b)?;
     }
     Ok(Some(Built {
         summary: part.summary,

@@ -109,3 +109,19 @@ where
         }
     }
 }
+
+/// `to` as a hard link of `from` (a copy where links cannot be made, e.g.
+/// across file systems), replacing `to`: how a stage takes a file a
+/// workflow unit wrote without copying its bytes.
+pub fn link_or_copy(from: &Path, to: &Path) -> Result<()> {
+    if let Some(parent) = to.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent).with_path(parent)?;
+    }
+    if to.exists() {
+        std::fs::remove_file(to).with_path(to)?;
+    }
+    if std::fs::hard_link(from, to).is_err() {
+        std::fs::copy(from, to).with_path(from)?;
+    }
+    Ok(())
+}
