@@ -44,6 +44,7 @@ matching:                 # fragment pairs: candidates, RANSAC verification, mer
   mode: both              # geometry | colour | both
   candidates_per_fragment: 8   # best pairs by descriptor-space retrieval (+ consecutive)
   retrieval_descriptors: 256
+  retrieval_shortlist: 24      # partners scored per fragment, the most similar by bag of words
   min_inliers: 15         # per modality
   min_inlier_ratio: 0.0
   min_overlap: 0.2        # of the second fragment within 5 cm after alignment
@@ -77,5 +78,6 @@ global:                   # the final TSDF
   voxel_size_m: 0.01
   truncation_m: 0.04
   frame_step: 1
+  chunks: 0               # chunks of space to fuse in; 0: one volume when it fits in memory, else as many as needed
 export:                   # formats other tools read, written at the end of a run (docs/exports.md)
   formats: []             # any of colmap, nerfstudio, open3d; `matchfuse export` writes them on demand

@@ -5,11 +5,29 @@
 use matchfuse::error::Result;
 use serde::Serialize;
 use std::path::Path;
+use std::time::Instant;
 
 #[derive(Debug, Clone, Serialize)]
 pub struct StageTime {
     pub name: String,
     pub seconds: f64,
+    /// The process's peak resident set while the stage ran (MiB; sampled
+    /// every 20 ms; where `/proc` is there).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_rss_mib: Option<f64>,
+}
+
+/// A stage's wall clock and memory: started when the stage starts (a new
+/// window of `util::memory`'s resident-set sampler), read when it ends.
+pub struct StageClock {
+    start: Instant,
+}
+
+impl StageClock {
+    pub fn start() -> Self {
+        matchfuse::util::memory::restart_peak();
+        StageClock { start: Instant::now() }
+    }
 }
 
 #[derive(Debug, Clone, Default, Serialize)]
@@ -32,8 +50,11 @@ impl Report {
         }
     }
 
-    pub fn stage(&mut self, name: &str, seconds: f64) {
-        self.stages.push(StageTime { name: name.into(), seconds });
+    /// Record stage `name`, started at `clock`.
+    pub fn stage(&mut self, name: &str, clock: &StageClock) {
+        let seconds = clock.start.elapsed().as_secs_f64();
+        let peak_rss_mib = matchfuse::util::memory::window_peak_bytes().map(|b| b as f64 / (1024.0 * 1024.0));
+        self.stages.push(StageTime { name: name.into(), seconds, peak_rss_mib });
     }
 
     pub fn section(&mut self, key: &str, value: impl Serialize) {

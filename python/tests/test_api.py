@@ -278,12 +278,12 @@ overrides:
 
 
 def figures(report):
-    """The report's measured figures: everything but times and paths."""
+    """The report's measured figures: everything but times, memory and paths."""
     if isinstance(report, dict):
         return {
             k: figures(v)
             for k, v in report.items()
-            if not any(w in k for w in ("seconds", "_s", "time", "ms", "per_second", "path", "file", "created"))
+            if not any(w in k for w in ("seconds", "_s", "time", "ms", "per_second", "peak_rss", "path", "file", "created"))
         }
     if isinstance(report, list):
         return [figures(v) for v in report]

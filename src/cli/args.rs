@@ -272,7 +272,9 @@ pub enum StageName {
     Ba,
     /// Every frame re-aligned to the adjusted map
     Refine,
-    /// The global TSDF and the mesh
+    /// The global TSDF's chunk plan (`global.chunks`); the marker holds the chunk count (1: one volume)
+    Chunks,
+    /// With --chunk C: chunk C of the global TSDF fused and meshed; without: the stage (the mesh, joined from the chunks, or of one volume)
     Fuse,
     /// Evaluation, report.json, report.html and the exports: what remains of `run`
     Evaluate,
@@ -287,8 +289,11 @@ pub struct StageArgs {
     #[arg(long, conflicts_with = "pairs")]
     pub fragment: Option<usize>,
     /// One batch of candidate pairs, A..B (matching)
-    #[arg(long)]
+    #[arg(long, conflicts_with = "chunk")]
     pub pairs: Option<String>,
+    /// One chunk of space (fuse), as the chunk plan numbers them
+    #[arg(long, conflicts_with = "fragment")]
+    pub chunk: Option<usize>,
 }
 
 #[derive(Args)]

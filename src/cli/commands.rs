@@ -462,11 +462,11 @@ pub fn register(args: RegisterArgs) -> anyhow::Result<()> {
 /// `matchfuse stage`: Run one unit of one stage (for a workflow engine)
 pub fn stage(args: StageArgs) -> anyhow::Result<()> {
     use crate::pipeline::units::{parse_batch, Unit};
-    let StageArgs { name, scene, fragment, pairs } = args;
+    let StageArgs { name, scene, fragment, pairs, chunk } = args;
     let scene = config::load_scene(&scene)?;
     let only = |what: &str| -> anyhow::Result<()> {
-        if fragment.is_some() || pairs.is_some() {
-            return Err(Error::Usage(format!("stage {what}: takes neither --fragment nor --pairs")).into());
+        if fragment.is_some() || pairs.is_some() || chunk.is_some() {
+            return Err(Error::Usage(format!("stage {what}: takes no --fragment, --pairs or --chunk")).into());
         }
         Ok(())
     };
@@ -495,12 +495,16 @@ pub fn stage(args: StageArgs) -> anyhow::Result<()> {
         },
         StageName::Ba => Unit::Ba,
         StageName::Refine => Unit::Refine,
-        StageName::Fuse => Unit::Fuse,
+        StageName::Chunks => Unit::Chunks,
+        StageName::Fuse => chunk.map_or(Unit::Fuse, Unit::FuseChunk),
     };
     let takes_fragment = matches!(name, StageName::Fragments | StageName::Features);
-    if (fragment.is_some() && !takes_fragment) || (pairs.is_some() && name != StageName::Matching) {
+    if (fragment.is_some() && !takes_fragment)
+        || (pairs.is_some() && name != StageName::Matching)
+        || (chunk.is_some() && name != StageName::Fuse)
+    {
         return Err(Error::Usage(format!(
-            "stage {:?}: --fragment goes with fragments and features, --pairs with matching",
+            "stage {:?}: --fragment goes with fragments and features, --pairs with matching, --chunk with fuse",
             name
         ))
         .into());

@@ -18,7 +18,7 @@ use crate::stages::evaluate::evaluate_stage;
 pub use crate::stages::evaluate::Metrics;
 use crate::stages::features::{features_stage, features_unit};
 use crate::stages::fragments::{fragment_unit, fragments_stage};
-use crate::stages::fuse::fuse_stage;
+use crate::stages::fuse::{chunk_unit, chunks_unit, fuse_stage};
 use crate::stages::ingest::{colour_stage, ingest_stage, synth_stage};
 use crate::stages::matching::{matching_stage, matching_unit, pairs_unit};
 use crate::stages::optimise::ba_stage;
@@ -157,6 +157,14 @@ fn drive(scene: &Scene, opts: &RunOptions, unit: Option<&Unit>) -> Result<Driven
     let (key_refine, frame_poses, bent) = refine_stage(&mut runner, &cx, &key_ba, &adjusted)?;
     if let Some(u @ Unit::Refine) = unit {
         return finish(u, &key_refine, None);
+    }
+    match unit {
+        Some(u @ Unit::Chunks) => {
+            let (key, n) = chunks_unit(&cx, &key_refine, &frame_poses)?;
+            return finish(u, &key, Some(n));
+        }
+        Some(u @ Unit::FuseChunk(c)) => return finish(u, &chunk_unit(&cx, &key_refine, &frame_poses, *c)?, None),
+        _ => {}
     }
     fuse_stage(&mut runner, &cx, &key_refine, &frame_poses)?;
     if let Some(u @ Unit::Fuse) = unit {

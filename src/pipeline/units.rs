@@ -1,7 +1,8 @@
 //! Units of work for a workflow engine (`matchfuse stage`, the Snakefile in
 //! `workflow/`): one fragment built, one fragment's features, the candidate
-//! list, one batch of candidate pairs registered, and the stages whole
-//! (which gather what the units left and compute only what is missing).
+//! list, one batch of candidate pairs registered, the global TSDF's chunk
+//! plan, one chunk fused, and the stages whole (which gather what the units
+//! left and compute only what is missing).
 //!
 //! A unit writes into `<output>/units/<stage>/<stage key>/`, so a unit of a
 //! stale configuration is never taken; every file is written atomically and
@@ -43,7 +44,11 @@ pub enum Unit {
     Ba,
     /// Every frame re-aligned to the adjusted map (one unit a scene).
     Refine,
-    /// The global TSDF and the mesh (one unit a scene).
+    /// The global TSDF's chunk plan; its marker holds the chunk count.
+    Chunks,
+    /// Chunk C of the global TSDF fused and meshed.
+    FuseChunk(usize),
+    /// The fuse stage: the mesh joined from the chunks (or of one volume).
     Fuse,
 }
 
@@ -61,6 +66,8 @@ impl Unit {
             Unit::MatchingAll => "matching".into(),
             Unit::Ba => "ba".into(),
             Unit::Refine => "refine".into(),
+            Unit::Chunks => "chunks".into(),
+            Unit::FuseChunk(c) => format!("fuse-{c}"),
             Unit::Fuse => "fuse".into(),
         }
     }
@@ -72,7 +79,7 @@ pub struct Marker {
     pub unit: String,
     /// The key of the stage the unit belongs to.
     pub key: String,
-    /// The fragment count (ingest) or the candidate count (pairs).
+    /// The fragment count (ingest), the candidate count (pairs) or the chunk count (chunks).
     pub count: Option<usize>,
 }
 

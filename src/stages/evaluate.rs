@@ -4,6 +4,7 @@
 //! reference on real data, is cached.
 
 use super::runner::{config_key, Cache, Ctx, Runner};
+use crate::report::StageClock;
 use matchfuse::error::Result;
 use matchfuse::eval::{mesh_section, registration_section, trajectory_section, MeshReference};
 use matchfuse::fragments::FramePoses;
@@ -12,7 +13,6 @@ use matchfuse::io::mesh::{read_mesh_file, write_mesh_file};
 use matchfuse::mapping::BaSection;
 use matchfuse::registration::fragment_pairs::PairRecord;
 use serde::Serialize;
-use std::time::Instant;
 
 /// The figures `compare` tabulates.
 #[derive(Debug, Clone, Default, Serialize)]
@@ -47,7 +47,7 @@ pub(crate) fn evaluate_stage(
     ba: &BaSection,
     fp: &FramePoses,
 ) -> Result<(Metrics, Evaluation)> {
-    let t = Instant::now();
+    let t = StageClock::start();
     let (trajectory, truth) = trajectory_section(cx.ds, fp)?;
     let truth_for_page = truth.clone();
     let gt_mesh_path = cx.ds.root.join("gt_mesh.ply");
@@ -75,7 +75,7 @@ pub(crate) fn evaluate_stage(
     runner.report.section("trajectory", &trajectory);
     runner.report.section("mesh", &mesh);
     runner.report.section("registration", &registration);
-    runner.report.stage("evaluate", t.elapsed().as_secs_f64());
+    runner.report.stage("evaluate", &t);
     let wrong = registration.detail.map(|d| d.wrong_pairs).unwrap_or_default();
     let aligned_truth = match &truth_for_page {
         Some(t) => matchfuse::eval::pose_alignment(t, &fp.poses).map(|a| t.iter().map(|p| a * p).collect()),

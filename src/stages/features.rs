@@ -7,18 +7,18 @@
 
 use super::runner::{bytes_key, config_key, stop_check, timed, Cache, Ctx, Runner};
 use crate::pipeline::units;
+use crate::report::StageClock;
 use indicatif::ParallelProgressIterator;
 use matchfuse::error::Result;
 use matchfuse::features::{colour, colour_path, geometry, geometry_path, load_network, read, write, FragmentFeatures};
 use matchfuse::features::{ColourFeaturesSummary, ColourInput, FeaturesSection, GeometryFeaturesSummary};
 use rayon::prelude::*;
 use std::path::PathBuf;
-use std::time::Instant;
 
 /// Returns the geometry and colour feature keys.
 pub(crate) fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_frag: usize) -> Result<(String, String)> {
     let (p, mode, scene) = (cx.p, cx.mode, cx.scene);
-    let t = Instant::now();
+    let t = StageClock::start();
     // The descriptor weights' content is part of the key (a new shipped
     // model, or a weights file rewritten in place, recomputes features).
     let net = if mode.geometry() { Some(load_network(scene)?) } else { None };
@@ -84,7 +84,7 @@ pub(crate) fn features_stage(runner: &mut Runner, cx: &Ctx, key_frag: &str, n_fr
     }
     units::clear(out, "features-geometry");
     units::clear(out, "features-colour");
-    timed(&mut runner.report, "features", skipped, t, ());
+    timed(&mut runner.report, "features", skipped, &t, ());
     runner.report.section("features", &section);
     stop_check(runner.stop_after, "features")?;
     Ok((key_geo, key_col))

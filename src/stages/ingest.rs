@@ -4,15 +4,15 @@
 //! once, depth statistics: [`matchfuse::datasets::stats::scan`]).
 
 use super::runner::{config_key, Cache, Ctx, Runner};
+use crate::report::StageClock;
 use matchfuse::config::{Scene, Source};
 use matchfuse::datasets::colour_align::{estimate_colour_registration, ColourRegistration};
 use matchfuse::datasets::stats::IngestSummary;
 use matchfuse::datasets::Dataset;
 use matchfuse::error::Result;
-use std::time::Instant;
 pub(crate) fn synth_stage(runner: &mut Runner, scene: &Scene) -> Result<()> {
     if let Source::Synthetic { spec, dir } = &scene.source {
-        let t = Instant::now();
+        let t = StageClock::start();
         // The synthesis summary is kept with the stage cache, so every run
         // of the scene (and every workflow unit) reports the same section.
         let key = config_key("synth", &[&dir.display().to_string()], spec);
@@ -35,7 +35,7 @@ pub(crate) fn synth_stage(runner: &mut Runner, scene: &Scene) -> Result<()> {
                 }
             }
         }
-        runner.report.stage("synth", t.elapsed().as_secs_f64());
+        runner.report.stage("synth", &t);
     }
     Ok(())
 }

@@ -2,7 +2,7 @@
 //! disk), timing and `--stop-after`, done once for every stage; and `Ctx`,
 //! what every stage of a run reads.
 
-use crate::report::Report;
+use crate::report::{Report, StageClock};
 use matchfuse::config::pipeline::MatchingMode;
 use matchfuse::config::Scene;
 use matchfuse::datasets::Dataset;
@@ -10,7 +10,6 @@ use matchfuse::error::{Error, Result};
 use matchfuse::util::atomic::write_bytes;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 /// Bumped when a stage's output format or algorithm changes.
 pub(crate) const VERSION: &str = "matchfuse-stages-11";
@@ -90,8 +89,8 @@ pub(crate) fn stop_check(stop_after: Option<StopAfter>, stage: &str) -> Result<(
     Ok(())
 }
 
-pub(crate) fn timed<T>(report: &mut Report, name: &str, skipped: bool, t: Instant, v: T) -> T {
-    report.stage(name, t.elapsed().as_secs_f64());
+pub(crate) fn timed<T>(report: &mut Report, name: &str, skipped: bool, t: &StageClock, v: T) -> T {
+    report.stage(name, t);
     if skipped {
         eprintln!("{name}: up to date, skipped");
     }
@@ -152,10 +151,10 @@ impl Runner {
         id: StageId,
         compute: impl FnOnce() -> Result<S>,
     ) -> Result<H> {
-        let t = Instant::now();
+        let t = StageClock::start();
         let name = id.name;
         let (v, skipped) = self.cached(id, compute)?;
-        timed(&mut self.report, name, skipped, t, ());
+        timed(&mut self.report, name, skipped, &t, ());
         stop_check(self.stop_after, name)?;
         Ok(v)
     }

@@ -387,3 +387,43 @@ fn chunked_fusion_gives_the_single_volumes_mesh_at_a_fraction_of_its_memory() {
     let (peak, whole) = (c["peak_volume_mb"].as_f64().unwrap(), single["memory_mb"].as_f64().unwrap());
     assert!(peak <= 0.4 * whole, "the largest chunk's volume takes {peak:.1} MiB, the single volume {whole:.1} MiB");
 }
+
+/// The pipeline's fuse: a volume over the memory budget is fused in chunks
+/// without being asked (`global.chunks: 0`), and the mesh is the one
+/// volume's; a preview is still written.
+#[test]
+fn fusion_over_the_budget_switches_to_chunks_and_gives_the_same_mesh() {
+    use matchfuse::fusion::{fuse_and_export, FusionConfig};
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path().join("seq");
+    synthesize(
+        &spec("seed: 12\nframes: 24\ncamera: {width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}\ntrajectory: {loops: 0.1}"),
+        &dir,
+    )
+    .unwrap();
+    let ds = Dataset::open(&dir, None, None).unwrap();
+    let frames: Vec<usize> = (0..ds.len()).collect();
+    let poses: Vec<_> = frames.iter().map(|&i| ds.read_frame(i).unwrap().world_from_camera.unwrap()).collect();
+    let mut p = PipelineConfig::default();
+    p.global.voxel_size_m = 0.005;
+    p.global.truncation_m = 0.02;
+    let (one, small) = (tmp.path().join("one"), tmp.path().join("small"));
+    std::fs::create_dir_all(&one).unwrap();
+    std::fs::create_dir_all(&small).unwrap();
+    let a = fuse_and_export(&FusionConfig::of(&p), &ds, &frames, &poses, &one, None).unwrap();
+    assert!(a.chunked.is_none() && a.integrate.is_some());
+    let whole = a.integrate.as_ref().unwrap().memory_mb;
+    // A budget of a third of the volume: it must not be refused, but divided.
+    p.tsdf.memory_budget_mb = (whole / 3.0).ceil() as usize;
+    let b = fuse_and_export(&FusionConfig::of(&p), &ds, &frames, &poses, &small, None).unwrap();
+    let c = b.chunked.as_ref().expect("fused in chunks");
+    assert!(c.chunks >= 4, "{c:?}");
+    assert!(c.single_volume_mb > c.limit_mb && c.peak_volume_mb <= c.limit_mb, "{c:?}");
+    let read = |d: &std::path::Path| read_mesh(&std::fs::read(d.join("mesh.ply")).unwrap()).unwrap();
+    let (ma, mb) = (read(&one), read(&small));
+    assert_eq!((ma.vertices.len(), ma.triangles.len()), (mb.vertices.len(), mb.triangles.len()));
+    let (va, ta, _) = canonical(&ma);
+    let (vb, tb, _) = canonical(&mb);
+    assert!(va == vb && ta == tb, "the chunked mesh differs from the one volume's");
+    assert!(std::fs::metadata(small.join("preview.png")).unwrap().len() > 1000);
+}

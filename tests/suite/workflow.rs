@@ -1,6 +1,6 @@
 //! The Snakemake workflow (`workflow/Snakefile`) on two small synthetic
 //! scenes writes what `matchfuse run` writes, byte for byte (JSON compared
-//! without its timing fields, `report.html` without its stage times), and
+//! without its timing and memory fields, `report.html` without its stage times), and
 //! a workflow killed mid-way resumes without recomputing a finished unit.
 //! Through Slurm: `workflow_slurm.rs`.
 
@@ -24,11 +24,12 @@ pub fn snakemake() -> PathBuf {
     p
 }
 
-/// Two small scenes (3 fragments, 3 candidate pairs each) and a workflow config in `dir`.
+/// Two small scenes (3 fragments, 3 candidate pairs each; b fused in 3 chunks) and a workflow config in `dir`.
 pub fn write_scenes(dir: &Path, pair_batch: usize) {
-    for (name, seed) in [("a", 44), ("b", 45)] {
+    // Scene b's global TSDF is fused in three chunks (by three units).
+    for (name, seed, extra) in [("a", 44, ""), ("b", 45, "  global: {chunks: 3}\n")] {
         let scene = format!(
-            "name: {name}\nsource:\n  synthetic:\n    seed: {seed}\n    frames: 45\n    noise: kinect\n    camera: {{width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}}\n    trajectory: {{loops: 0.08}}\noutput: out_{name}\noverrides:\n  fragment: {{frames: 15}}\n  features: {{keypoints: 1000}}\n  colour: {{keyframe_every: 5}}\n"
+            "name: {name}\nsource:\n  synthetic:\n    seed: {seed}\n    frames: 45\n    noise: kinect\n    camera: {{width: 320, height: 240, fx: 262.5, fy: 262.5, cx: 159.5, cy: 119.5}}\n    trajectory: {{loops: 0.08}}\noutput: out_{name}\noverrides:\n  fragment: {{frames: 15}}\n  features: {{keypoints: 1000}}\n  colour: {{keyframe_every: 5}}\n{extra}"
         );
         std::fs::write(dir.join(format!("{name}.yaml")), scene).unwrap();
     }
@@ -58,7 +59,8 @@ pub fn snakemake_cmd(dir: &Path, extra: &[&str]) -> Command {
     c
 }
 
-const TIMING: [&str; 5] = ["seconds", "_s", "_ms", "time", "per_second"];
+/// Fields that measure the run (times, and the resident set a stage peaked at).
+const TIMING: [&str; 6] = ["seconds", "_s", "_ms", "time", "per_second", "peak_rss"];
 
 fn strip_timing(v: &mut serde_json::Value) {
     match v {
@@ -79,7 +81,7 @@ fn without_numbers(e: &str) -> String {
 }
 
 /// Every file of `expected` (but its `units/`) is in `got` with the same
-/// bytes, JSON without its timing fields, the page without its times.
+/// bytes, JSON without its timing and memory fields, the page without its times.
 pub fn same_outputs(expected: &Path, got: &Path) {
     let mut checked = 0;
     let mut stack = vec![expected.to_path_buf()];
@@ -105,7 +107,7 @@ pub fn same_outputs(expected: &Path, got: &Path) {
                 let mut y: serde_json::Value = serde_json::from_slice(&b).expect(&name);
                 strip_timing(&mut x);
                 strip_timing(&mut y);
-                assert_eq!(x, y, "{name} differs beyond its timing fields");
+                assert_eq!(x, y, "{name} differs beyond its timing and memory fields");
             } else if name.ends_with(".html") {
                 let (x, y) = (String::from_utf8_lossy(&a), String::from_utf8_lossy(&b));
                 let (xs, ys): (Vec<&str>, Vec<&str>) = (x.split('>').collect(), y.split('>').collect());
@@ -177,6 +179,16 @@ fn the_workflow_writes_what_run_writes_and_resumes_after_a_kill() {
     let r = reference(dir);
     for s in ["out_a", "out_b"] {
         same_outputs(&r.join(s), &dir.join(s));
+        let report: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(s).join("report.json")).unwrap()).unwrap();
+        super::report_schema::assert_valid(&report);
+    }
+    // Scene b's mesh was joined from three chunks, each a unit of its own.
+    let b: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("out_b/report.json")).unwrap()).unwrap();
+    assert_eq!(b["fuse"]["chunked"]["chunks"], 3, "{}", b["fuse"]);
+    for c in 0..3 {
+        assert!(after.contains_key(&dir.join(format!("out_b/units/done/fuse-{c}.json"))), "no unit fuse-{c}");
     }
 }
 

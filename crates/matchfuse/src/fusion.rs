@@ -12,6 +12,8 @@ use crate::geometry::{Intrinsics, Pose};
 use crate::io::mesh::write_mesh_file;
 use crate::io::ply::Mesh;
 use crate::io::trajectory::{write_frame_log, write_tum, Stamped};
+use crate::tsdf::chunks::{fuse_chunk, ChunkPlan, ChunkStats};
+use crate::tsdf::marching_cubes::{join_parts, MeshPart};
 use crate::tsdf::{raycast, TsdfParams, TsdfVolume};
 use crate::util::atomic::{write_bytes, write_file};
 use nalgebra::Vector3;
@@ -82,18 +84,34 @@ pub struct ChunkedStats {
     pub peak_volume_mb: f64,
     /// Blocks one volume of the whole scene holds.
     pub scene_blocks: usize,
+    /// What that one volume would take (MiB), and what a volume may take here.
+    pub single_volume_mb: f64,
+    pub limit_mb: f64,
 }
 
-/// Integrate `frames` like [`fuse_frames`], but in `chunks` slabs of space
-/// (across the axis the scene spans most blocks along), one volume at a time: a first pass finds the blocks each frame
-/// touches (their x extent per frame, the blocks per x slab), the slabs are
-/// cut into chunks of about equal block counts, and each chunk's volume
-/// integrates only the frames that reach it, into its blocks and the slab
-/// beyond it (which its border cubes read). The parts' meshes join on their
-/// shared edges, so the mesh is the single volume's (the same vertices and
-/// triangles; in another order) at about 1/`chunks` of its memory.
-/// Each frame's depth is decoded once for the plan, and the whole frame once
-/// per chunk it reaches.
+impl ChunkedStats {
+    /// The plan's figures with each chunk's.
+    pub fn of(plan: &ChunkPlan, chunks: &[ChunkStats]) -> Self {
+        ChunkedStats {
+            chunks: plan.chunks(),
+            axis: plan.axis,
+            ranges: plan.ranges.clone(),
+            blocks: chunks.iter().map(|c| c.blocks).collect(),
+            frames: chunks.iter().map(|c| c.frames).collect(),
+            peak_volume_mb: chunks.iter().map(|c| c.volume_mb).fold(0.0, f64::max),
+            scene_blocks: plan.scene_blocks,
+            single_volume_mb: plan.single_volume_mb,
+            limit_mb: plan.limit_mb,
+        }
+    }
+}
+
+/// Integrate `frames` like [`fuse_frames`], but in `chunks` chunks of space
+/// ([`crate::tsdf::chunks`]), one volume at a time; the parts' meshes join
+/// on their shared edges, so the mesh is the single volume's (the same
+/// vertices and triangles, in another order) at about 1/`chunks` of its
+/// memory. Each frame's depth is decoded once for the plan, and the whole
+/// frame once per chunk it reaches.
 pub fn fuse_chunked(
     ds: &Dataset,
     frames: &[usize],
@@ -101,86 +119,34 @@ pub fn fuse_chunked(
     params: TsdfParams,
     chunks: usize,
 ) -> Result<(Mesh, ChunkedStats)> {
-    use crate::tsdf::marching_cubes::{extract_part, join_parts};
-    use crate::util::hash::unpack;
-    assert_eq!(frames.len(), poses.len());
-    let probe = TsdfVolume::new(params);
-    // Blocks per slab along each axis, and each frame's extent along each.
-    let mut per_slab: [std::collections::BTreeMap<i32, usize>; 3] = Default::default();
-    let mut seen: std::collections::HashSet<u64> = Default::default();
-    let mut extent: Vec<Option<([i32; 3], [i32; 3])>> = Vec::with_capacity(frames.len());
-    let pb = crate::util::progress_bar(frames.len() as u64, "chunk plan");
-    for (&i, pose) in frames.iter().zip(poses) {
-        // Depth is all the plan needs: no colour is decoded (or resampled) here.
-        let depth = ds.read_depth(i)?;
-        let keys = probe.touched_keys(&depth, &ds.intrinsics, pose);
-        let mut e: Option<([i32; 3], [i32; 3])> = None;
-        for &k in &keys {
-            let g = unpack(k);
-            let (lo, hi) = e.get_or_insert((g, g));
-            for a in 0..3 {
-                lo[a] = lo[a].min(g[a]);
-                hi[a] = hi[a].max(g[a]);
-            }
-            if seen.insert(k) {
-                for (a, slabs) in per_slab.iter_mut().enumerate() {
-                    *slabs.entry(g[a]).or_default() += 1;
-                }
-            }
-        }
-        extent.push(e);
+    let plan = crate::tsdf::chunks::plan(ds, frames, poses, params, chunks.max(1))?;
+    let (parts, stats) = fuse_parts(ds, frames, poses, params, &plan, |_| Ok(None))?;
+    Ok((join_parts(&parts), ChunkedStats::of(&plan, &stats)))
+}
+
+/// Every chunk's part: the one `known` has (a workflow unit's), else fused here.
+fn fuse_parts(
+    ds: &Dataset,
+    frames: &[usize],
+    poses: &[Pose],
+    params: TsdfParams,
+    plan: &ChunkPlan,
+    known: impl Fn(usize) -> Result<Option<(MeshPart, ChunkStats)>>,
+) -> Result<(Vec<MeshPart>, Vec<ChunkStats>)> {
+    let pb = crate::util::progress_bar(plan.chunks() as u64, "chunks");
+    let mut parts = Vec::with_capacity(plan.chunks());
+    let mut stats = Vec::with_capacity(plan.chunks());
+    for c in 0..plan.chunks() {
+        let (part, s) = match known(c)? {
+            Some(k) => k,
+            None => fuse_chunk(ds, frames, poses, params, plan, c)?,
+        };
+        parts.push(part);
+        stats.push(s);
         pb.inc(1);
     }
     pb.finish_and_clear();
-    let total = seen.len();
-    drop(seen);
-    // Along the axis with the most slabs (the finest cut), chunks of at most
-    // about total/chunks blocks each, a slab never split.
-    let axis = (0..3).max_by_key(|&a| per_slab[a].len()).expect("three axes");
-    let slabs = &per_slab[axis];
-    let target = total.div_ceil(chunks.max(1));
-    let mut ranges: Vec<[i32; 2]> = Vec::new();
-    let (mut acc, mut lo) = (0usize, slabs.keys().next().copied().unwrap_or(0));
-    for (&x, &n) in slabs {
-        if acc > 0 && acc + n > target && ranges.len() + 1 < chunks {
-            ranges.push([lo, x]);
-            (lo, acc) = (x, 0);
-        }
-        acc += n;
-    }
-    ranges.push([lo, slabs.keys().last().map_or(lo, |&x| x + 1).max(lo + 1)]);
-    let mut parts = Vec::with_capacity(ranges.len());
-    let mut stats = ChunkedStats {
-        chunks: ranges.len(),
-        axis,
-        ranges: ranges.clone(),
-        blocks: vec![],
-        frames: vec![],
-        peak_volume_mb: 0.0,
-        scene_blocks: total,
-    };
-    let pb = crate::util::progress_bar(ranges.len() as u64, "chunks");
-    for &[lo, hi] in &ranges {
-        // The core [lo, hi) and the slab hi, which the core's last cubes read.
-        let inside = |k: [i32; 3]| lo <= k[axis] && k[axis] <= hi;
-        let mut vol = TsdfVolume::new(params);
-        let mut n = 0;
-        for ((&i, pose), e) in frames.iter().zip(poses).zip(&extent) {
-            if !e.is_some_and(|(a, b)| a[axis] <= hi && b[axis] >= lo) {
-                continue;
-            }
-            let f = ds.read_frame(i)?;
-            vol.integrate_within(&f.depth_m, &f.color, &ds.intrinsics, pose, inside)?;
-            n += 1;
-        }
-        parts.push(extract_part(&vol, |k| lo <= k[axis] && k[axis] < hi));
-        stats.blocks.push(vol.block_count());
-        stats.frames.push(n);
-        stats.peak_volume_mb = stats.peak_volume_mb.max(vol.memory_bytes() as f64 / (1024.0 * 1024.0));
-        pb.inc(1);
-    }
-    pb.finish_and_clear();
-    Ok((join_parts(&parts), stats))
+    Ok((parts, stats))
 }
 
 /// Robust bounds of a mesh's vertices (1st–99th percentile per axis, so a
@@ -305,30 +271,102 @@ pub struct FuseSection {
     pub mesh_vertices: usize,
     pub mesh_triangles: usize,
     pub marching_cubes_seconds: f64,
-    pub integrate: FuseStats,
+    /// One volume's integration (absent when fused in chunks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub integrate: Option<FuseStats>,
+    /// How the volume was divided, when it did not fit in one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub chunked: Option<ChunkedStats>,
     /// The files written, relative to the result folder.
     pub outputs: Vec<String>,
 }
 
-/// Integrate every frame with its final pose into one TSDF; write the mesh
-/// (binary PLY with colours, and OBJ), a PNG preview, and the trajectory
-/// as `.log` and TUM text into `dir`.
+/// The frames fused (every `frame_step`-th) and their poses.
+fn selected(cfg: &FusionConfig, frames: &[usize], poses: &[Pose]) -> (Vec<usize>, Vec<Pose>) {
+    let sel: Vec<usize> = (0..frames.len()).step_by(cfg.global.frame_step).collect();
+    (sel.iter().map(|&i| frames[i]).collect(), sel.iter().map(|&i| poses[i]).collect())
+}
+
+fn global_params(cfg: &FusionConfig) -> TsdfParams {
+    let mut t = cfg.tsdf.clone();
+    t.voxel_size_m = cfg.global.voxel_size_m;
+    t.truncation_m = cfg.global.truncation_m;
+    TsdfParams::from_config(&t, &cfg.ingest)
+}
+
+/// The global volume's chunk plan (`global.chunks`; 0: one volume when it fits).
+pub fn plan_global(cfg: &FusionConfig, ds: &Dataset, frames: &[usize], poses: &[Pose]) -> Result<ChunkPlan> {
+    let (f, p) = selected(cfg, frames, poses);
+    crate::tsdf::chunks::plan(ds, &f, &p, global_params(cfg), cfg.global.chunks)
+}
+
+/// Chunk `c` of the global volume's `plan`, fused and meshed.
+pub fn fuse_global_chunk(
+    cfg: &FusionConfig,
+    ds: &Dataset,
+    frames: &[usize],
+    poses: &[Pose],
+    plan: &ChunkPlan,
+    c: usize,
+) -> Result<(MeshPart, ChunkStats)> {
+    let (f, p) = selected(cfg, frames, poses);
+    fuse_chunk(ds, &f, &p, global_params(cfg), plan, c)
+}
+
+/// Where a workflow's fuse units left their work: the plan and the chunks done.
+pub struct FuseUnits<'a> {
+    pub dir: &'a Path,
+}
+
+/// Integrate every frame with its final pose into the global TSDF — one
+/// volume, or chunks of it when one does not fit (`global.chunks`) — and
+/// write the mesh (binary PLY with colours, and OBJ), a PNG preview (of a
+/// volume of four times the voxel size when chunked), and the trajectory
+/// as `.log` and TUM text into `dir`. A plan and chunks in `units` (a
+/// workflow's) are taken, not recomputed.
 pub fn fuse_and_export(
     cfg: &FusionConfig,
     ds: &Dataset,
     frames: &[usize],
     poses: &[Pose],
     dir: &Path,
+    units: Option<&FuseUnits>,
 ) -> Result<FuseSection> {
     let g = &cfg.global;
-    let (vol, stats, fused) = fuse_global(cfg, ds, frames, poses, "fuse")?;
-    let t = Instant::now();
-    let mesh = crate::tsdf::marching_cubes::extract_checked(&vol)?;
-    let mc_seconds = t.elapsed().as_secs_f64();
+    let plan = match units.map(|u| crate::tsdf::chunks::read_plan(u.dir)).transpose()?.flatten() {
+        Some(p) => p,
+        None => plan_global(cfg, ds, frames, poses)?,
+    };
+    let up = up_from_poses(poses);
+    let (mesh, mc_seconds, fused, integrate, chunked) = if plan.chunks() == 1 {
+        let (vol, stats, fused) = fuse_global(cfg, ds, frames, poses, "fuse")?;
+        let t = Instant::now();
+        let mesh = crate::tsdf::marching_cubes::extract_checked(&vol)?;
+        let mc_seconds = t.elapsed().as_secs_f64();
+        write_preview(&dir.join("preview.png"), &vol, &mesh, up)?;
+        (mesh, mc_seconds, fused, Some(stats), None)
+    } else {
+        let (f, p) = selected(cfg, frames, poses);
+        let params = global_params(cfg);
+        let known = |c: usize| match units {
+            Some(u) => crate::tsdf::chunks::read_chunk(u.dir, c),
+            None => Ok(None),
+        };
+        let (parts, stats) = fuse_parts(ds, &f, &p, params, &plan, known)?;
+        let t = Instant::now();
+        let mesh = join_parts(&parts);
+        drop(parts);
+        let mc_seconds = t.elapsed().as_secs_f64();
+        // The preview's raycast needs a volume: a coarse one of the same frames.
+        let mut coarse = cfg.clone();
+        coarse.global.voxel_size_m *= 4.0;
+        coarse.global.truncation_m *= 4.0;
+        let (vol, _, _) = fuse_global(&coarse, ds, frames, poses, "fuse preview")?;
+        write_preview(&dir.join("preview.png"), &vol, &mesh, up)?;
+        (mesh, mc_seconds, f.len(), None, Some(ChunkedStats::of(&plan, &stats)))
+    };
     write_mesh_file(&dir.join("mesh.ply"), &mesh)?;
     write_mesh_file(&dir.join("mesh.obj"), &mesh)?;
-    let up = up_from_poses(poses);
-    write_preview(&dir.join("preview.png"), &vol, &mesh, up)?;
     write_frame_log(&dir.join("trajectory.log"), frames, poses, ds.len())?;
     let stamped: Vec<Stamped> = frames
         .iter()
@@ -344,7 +382,8 @@ pub fn fuse_and_export(
         mesh_vertices: mesh.vertices.len(),
         mesh_triangles: mesh.triangles.len(),
         marching_cubes_seconds: mc_seconds,
-        integrate: stats,
+        integrate,
+        chunked,
         outputs: ["mesh.ply", "mesh.obj", "preview.png", "trajectory.log", "trajectory.tum"].map(String::from).to_vec(),
     })
 }

@@ -26,7 +26,7 @@ pub enum Source {
     },
     /// A synthetic scene, written to `dir` when not yet on disk.
     Synthetic {
-        spec: SynthSpec,
+        spec: Box<SynthSpec>,
         dir: PathBuf,
     },
 }
@@ -202,7 +202,7 @@ pub fn load_scene(path: &Path) -> Result<Scene> {
         }
         (None, Some(s)) => {
             let dir = s.out.as_ref().map(|o| resolve(&base, o)).unwrap_or_else(|| output.join("sequence"));
-            Source::Synthetic { spec: s.clone(), dir }
+            Source::Synthetic { spec: Box::new(s.clone()), dir }
         }
         // Reported by the `source` rule above.
         _ => Source::Dataset { path: PathBuf::new(), layout: None },

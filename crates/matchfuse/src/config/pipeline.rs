@@ -170,6 +170,10 @@ pub struct MatchingConfig {
     pub candidates_per_fragment: usize,
     /// Descriptors per fragment used by the retrieval score.
     pub retrieval_descriptors: usize,
+    /// Partners per fragment the retrieval score is computed for, the most
+    /// similar by bag of words (all others when there are fewer): keeps
+    /// retrieval linear in the fragments.
+    pub retrieval_shortlist: usize,
     /// RANSAC inliers a modality needs to verify a pair.
     pub min_inliers: usize,
     /// ... and this fraction of its matches.
@@ -195,6 +199,7 @@ impl Default for MatchingConfig {
             mode: MatchingMode::Both,
             candidates_per_fragment: 8,
             retrieval_descriptors: 256,
+            retrieval_shortlist: 24,
             min_inliers: 15,
             min_inlier_ratio: 0.0,
             min_overlap: 0.2,
@@ -335,11 +340,15 @@ pub struct GlobalConfig {
     pub truncation_m: f64,
     /// Integrate every k-th frame.
     pub frame_step: usize,
+    /// Chunks of space the volume is fused in (`tsdf::chunks`); 0: one
+    /// volume when it fits in memory (`tsdf.memory_budget_mb`, the
+    /// machine's or the job's limit), else as many as keep each within half.
+    pub chunks: usize,
 }
 
 impl Default for GlobalConfig {
     fn default() -> Self {
-        GlobalConfig { voxel_size_m: 0.01, truncation_m: 0.04, frame_step: 1 }
+        GlobalConfig { voxel_size_m: 0.01, truncation_m: 0.04, frame_step: 1, chunks: 0 }
     }
 }
 
@@ -517,6 +526,13 @@ impl PipelineConfig {
             let m = &self.matching;
             c.in_range("candidates_per_fragment", m.candidates_per_fragment, 1, 10_000);
             c.in_range("retrieval_descriptors", m.retrieval_descriptors, 16, 1_000_000);
+            c.in_range("retrieval_shortlist", m.retrieval_shortlist, 1, 100_000);
+            c.rule(
+                m.retrieval_shortlist >= m.candidates_per_fragment,
+                "retrieval_shortlist",
+                m.retrieval_shortlist,
+                format!("must be >= matching.candidates_per_fragment ({})", m.candidates_per_fragment),
+            );
             c.at_least("min_inliers", m.min_inliers, 3);
             c.in_range("min_inlier_ratio", m.min_inlier_ratio, 0.0, 1.0);
             c.in_range("min_overlap", m.min_overlap, 0.0, 1.0);
@@ -555,6 +571,7 @@ impl PipelineConfig {
             c.positive("voxel_size_m", g.voxel_size_m);
             c.above("truncation_m", g.truncation_m, "voxel_size_m", g.voxel_size_m);
             c.at_least("frame_step", g.frame_step, 1);
+            c.in_range("chunks", g.chunks, 0, 4096);
         });
         c.section("tracking", |c| {
             let t = &self.tracking;

@@ -112,6 +112,10 @@ pub struct SynthSpec {
     pub room: RoomSpec,
     #[serde(default)]
     pub trajectory: TrajectorySpec,
+    /// A building of rooms of `room`'s size in a row, walked through and
+    /// back (instead of one room and a loop in it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub building: Option<BuildingSpec>,
     /// Where the sequence is written (default `<output>/sequence`).
     #[serde(default)]
     pub out: Option<PathBuf>,
@@ -187,6 +191,14 @@ impl Default for RoomSpec {
             furniture: Surface::Textured,
         }
     }
+}
+
+/// A multi-room building whose size follows the sequence's length.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BuildingSpec {
+    /// Frames per room: the building has `frames / frames_per_room` rooms (at least 1).
+    pub frames_per_room: usize,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -267,6 +279,18 @@ impl SynthSpec {
             c.in_range("look_around_deg", t.look_around_deg, 0.0, 90.0);
             c.in_range("pitch_deg", t.pitch_deg, -60.0, 60.0);
         });
+        if let Some(b) = &self.building {
+            c.section("building", |c| {
+                c.in_range("frames_per_room", b.frames_per_room, 50, 100_000);
+                // Material indices are 16-bit: a few hundred rooms at most.
+                c.rule(
+                    self.frames / b.frames_per_room.max(1) <= 400,
+                    "frames_per_room",
+                    b.frames_per_room,
+                    format!("must be >= frames / 400 = {} (at most 400 rooms)", self.frames.div_ceil(400)),
+                );
+            });
+        }
     }
 }
 

@@ -7,8 +7,10 @@
 //! models agree are merged, otherwise the stronger one is kept. The inlier
 //! correspondences, tagged by source, are the bundle adjuster's input.
 //!
-//! Cost: retrieval O(fragments² · R² · d) for R retrieval descriptors per
-//! fragment (one small GEMM per pair, no registration); registration
+//! Cost: retrieval O(fragments · S · R² · d) for R retrieval descriptors per
+//! fragment and a shortlist of S partners per fragment (one small GEMM per
+//! pair, no registration; the shortlist's own cost is in
+//! `registration::retrieval`); registration
 //! O(candidates · (keypoints² · d + keyframes² · sift² · 128)) — linear in
 //! the fragments for a fixed `candidates_per_fragment`.
 
@@ -18,6 +20,7 @@ use crate::error::{Error, Result};
 use crate::features::FragmentFeatures;
 use crate::registration::pair::Surface;
 use crate::registration::ransac::{ransac, RansacParams, RigidEstimator};
+use crate::registration::retrieval;
 use crate::registration::verify::{Verification, VerifyParams};
 use indicatif::ParallelProgressIterator;
 use nalgebra::{Isometry3, Point3, Vector3};
@@ -201,7 +204,9 @@ fn retrieval_subset(f: &FragmentFeatures, r: usize) -> Vec<f32> {
 /// Candidate pairs (a < b): consecutive fragments, plus each fragment's
 /// `candidates_per_fragment` best partners by retrieval score (mutual
 /// ratio-test matches among `retrieval_descriptors` descriptors per
-/// modality). Returns (a, b, score).
+/// modality), the score computed for the pairs of each fragment's
+/// `retrieval_shortlist` ([`crate::registration::retrieval`]) only. Returns
+/// (a, b, score).
 pub fn candidates(frags: &[FragmentInput], cfg: &MatchingConfig, ratio: f32) -> Vec<(usize, usize, usize)> {
     let n = frags.len();
     let r = cfg.retrieval_descriptors;
@@ -215,8 +220,20 @@ pub fn candidates(frags: &[FragmentInput], cfg: &MatchingConfig, ratio: f32) -> 
         })
         .collect();
     let gdim = frags.iter().find_map(|f| f.geometry.as_ref().map(|g| g.dim)).unwrap_or(1);
-    let all: Vec<(usize, usize)> = (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
-    let scores: Vec<usize> = all
+    let modalities = [
+        retrieval::Modality { per_fragment: subsets.iter().map(|s| s.0.as_slice()).collect(), dim: gdim },
+        retrieval::Modality {
+            per_fragment: subsets.iter().map(|s| s.1.as_slice()).collect(),
+            dim: crate::sift::DESCRIPTOR_DIM,
+        },
+    ];
+    let lists = retrieval::shortlists(&modalities, n, cfg.retrieval_shortlist);
+    // Every pair scored once: the shortlists' pairs and the consecutive ones.
+    let mut scored: Vec<(usize, usize)> = (0..n.saturating_sub(1)).map(|a| (a, a + 1)).collect();
+    scored.extend(lists.iter().enumerate().flat_map(|(a, l)| l.iter().map(move |&b| (a.min(b), a.max(b)))));
+    scored.sort_unstable();
+    scored.dedup();
+    let scores: Vec<usize> = scored
         .par_iter()
         .map(|&(a, b)| {
             let g = ratio_mutual(&subsets[a].0, &subsets[b].0, gdim, Some(0.95)).len();
@@ -224,11 +241,10 @@ pub fn candidates(frags: &[FragmentInput], cfg: &MatchingConfig, ratio: f32) -> 
             g + c
         })
         .collect();
-    let score: HashMap<(usize, usize), usize> = all.iter().copied().zip(scores.iter().copied()).collect();
+    let score: HashMap<(usize, usize), usize> = scored.iter().copied().zip(scores.iter().copied()).collect();
     let mut chosen: HashSet<(usize, usize)> = (0..n.saturating_sub(1)).map(|a| (a, a + 1)).collect();
-    for a in 0..n {
-        let mut others: Vec<(usize, usize)> =
-            (0..n).filter(|&b| b != a).map(|b| (b, score[&(a.min(b), a.max(b))])).collect();
+    for (a, list) in lists.iter().enumerate() {
+        let mut others: Vec<(usize, usize)> = list.iter().map(|&b| (b, score[&(a.min(b), a.max(b))])).collect();
         others.sort_by(|x, y| y.1.cmp(&x.1).then(x.0.cmp(&y.0)));
         for &(b, _) in others.iter().take(cfg.candidates_per_fragment) {
             chosen.insert((a.min(b), a.max(b)));

@@ -6,5 +6,6 @@ pub mod fragment_pairs;
 pub mod groundtruth;
 pub mod pair;
 pub mod ransac;
+pub mod retrieval;
 pub mod verify;
 pub mod visibility;

@@ -4,6 +4,7 @@
 //! plus `gt_mesh.ply` (world frame), `gt_trajectory.log` and `synth.json`.
 //! Same spec and seed → same bytes; frames render in parallel.
 
+pub mod building;
 pub mod noise;
 pub mod render;
 pub mod room;
@@ -53,11 +54,17 @@ pub struct SynthReport {
 
 impl SynthScene {
     pub fn new(spec: &SynthSpec) -> Self {
-        let room = room::generate(&spec.room, &spec.trajectory, spec.seed);
         let c = &spec.camera;
         let intrinsics = Intrinsics { width: c.width, height: c.height, fx: c.fx, fy: c.fy, cx: c.cx, cy: c.cy };
-        let centre = (room.width / 2.0, room.length / 2.0);
-        let poses = trajectory::generate(&spec.trajectory, centre, room.loop_axes, spec.frames, spec.seed);
+        let (room, poses) = match &spec.building {
+            Some(b) => building::generate(spec, b),
+            None => {
+                let room = room::generate(&spec.room, &spec.trajectory, spec.seed);
+                let centre = (room.width / 2.0, room.length / 2.0);
+                let poses = trajectory::generate(&spec.trajectory, centre, room.loop_axes, spec.frames, spec.seed);
+                (room, poses)
+            }
+        };
         SynthScene { spec: spec.clone(), room, intrinsics, poses }
     }
 
@@ -99,7 +106,8 @@ impl SynthScene {
 pub fn synthesize(spec: &SynthSpec, dir: &Path) -> Result<SynthReport> {
     let start = Instant::now();
     let scene = SynthScene::new(spec);
-    let renderer = render::Renderer::new(&scene.room);
+    // Rooms of a building beyond the sensor's range are not drawn (their depth would be dropped).
+    let renderer = render::Renderer::with_cull(&scene.room, spec.camera.depth_max_m);
     let k = scene.intrinsics;
     let report = write_dir(dir, |tmp| {
         write_intrinsics(tmp, &k)?;

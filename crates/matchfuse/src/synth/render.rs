@@ -17,6 +17,10 @@ const SKY: [u8; 3] = [205, 222, 242];
 pub struct Renderer<'a> {
     room: &'a Room,
     normals: Vec<Vector3<f64>>,
+    /// Parts of the scene (rooms of a building) whose bounds are farther
+    /// from the eye than this are skipped: beyond the sensor's range, their
+    /// depth would be dropped, and the walls between hide most of them.
+    cull_m: f64,
 }
 
 /// One rendered view.
@@ -29,14 +33,20 @@ pub struct View {
 }
 
 impl<'a> Renderer<'a> {
+    /// A renderer drawing every part.
     pub fn new(room: &'a Room) -> Self {
+        Self::with_cull(room, f64::INFINITY)
+    }
+
+    /// A renderer drawing the parts within `cull_m` of the eye.
+    pub fn with_cull(room: &'a Room, cull_m: f64) -> Self {
         let normals = (0..room.mesh.triangles.len())
             .map(|t| {
                 let [a, b, c] = room.mesh.triangle(t);
                 (b - a).cross(&(c - a)).normalize()
             })
             .collect();
-        Renderer { room, normals }
+        Renderer { room, normals, cull_m }
     }
 
     /// Triangle index per pixel and exact depth (u32::MAX / +inf = empty).
@@ -47,7 +57,13 @@ impl<'a> Renderer<'a> {
         let cam_from_world = world_from_camera.inverse();
         let eye = world_from_camera.translation.vector;
         let mesh = &self.room.mesh;
-        for t in 0..mesh.triangles.len() {
+        let parts = &self.room.parts;
+        // Parts farther from the eye than the cull distance are not drawn.
+        let visible: Vec<std::ops::Range<usize>> = (0..parts.len())
+            .filter(|&i| distance_to_box(&eye, &parts[i].lo, &parts[i].hi) <= self.cull_m)
+            .map(|i| parts[i].first_triangle..parts.get(i + 1).map_or(mesh.triangles.len(), |p| p.first_triangle))
+            .collect();
+        for t in visible.into_iter().flatten() {
             let [a, b, c] = mesh.triangle(t);
             let n = &self.normals[t];
             if n.dot(&(a - eye)) >= 0.0 {
@@ -149,7 +165,7 @@ impl<'a> Renderer<'a> {
             let p = world_from_camera * nalgebra::Point3::from(p_cam);
             let nrm = &self.normals[id as usize];
             let mat = &self.room.materials[self.room.mesh.material[id as usize] as usize];
-            let rgb = shade(mat.albedo(&p.coords), &p.coords, nrm, &self.room.light);
+            let rgb = shade(mat.albedo(&p.coords), &p.coords, nrm, self.room.light_of(id as usize));
             color[3 * i..3 * i + 3].copy_from_slice(&rgb);
             depth_m[i] = z as f32;
             let ray = (p.coords - eye).normalize();
@@ -157,6 +173,16 @@ impl<'a> Renderer<'a> {
         }
         View { depth_m, color, cos_incidence }
     }
+}
+
+/// Euclidean distance from `p` to the box `[lo, hi]` (0 inside).
+fn distance_to_box(p: &Vector3<f64>, lo: &Vector3<f64>, hi: &Vector3<f64>) -> f64 {
+    let d = Vector3::new(
+        (lo.x - p.x).max(p.x - hi.x).max(0.0),
+        (lo.y - p.y).max(p.y - hi.y).max(0.0),
+        (lo.z - p.z).max(p.z - hi.z).max(0.0),
+    );
+    d.norm()
 }
 
 /// Clip a camera-space triangle against z >= NEAR_M (Sutherland–Hodgman).

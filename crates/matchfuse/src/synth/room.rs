@@ -22,9 +22,49 @@ pub struct Room {
     pub furniture: Vec<&'static str>,
     /// Semi-axes of the camera loop (x, y) around the room centre.
     pub loop_axes: (f64, f64),
+    /// Runs of triangles with their own light and bounds (one for a room,
+    /// one a room for a building), in triangle order.
+    pub parts: Vec<Part>,
 }
 
-const WALL_T: f64 = 0.1;
+/// A run of a scene's triangles: its light and its axis-aligned bounds.
+#[derive(Debug, Clone)]
+pub struct Part {
+    /// The first triangle of the run (the run ends where the next one starts).
+    pub first_triangle: usize,
+    pub light: Vector3<f64>,
+    pub lo: Vector3<f64>,
+    pub hi: Vector3<f64>,
+}
+
+impl Room {
+    /// The light that shades triangle `t`.
+    pub fn light_of(&self, t: usize) -> &Vector3<f64> {
+        let i = self.parts.partition_point(|p| p.first_triangle <= t);
+        &self.parts[i.saturating_sub(1)].light
+    }
+}
+
+/// How a room's shell is built.
+#[derive(Debug, Clone, Default)]
+pub enum Shell {
+    /// A room alone: a door and a window at random, the exterior seen through them.
+    #[default]
+    Standalone,
+    /// A room of a building: doors (their centre along the wall) on the
+    /// sides given (0: y = 0, 1: x = width, 2: y = length, 3: x = 0), no
+    /// window, no exterior; furniture keeps clear of `corridors` (the camera's
+    /// way from its loop to each door: segments `((x0, y0), (x1, y1))`).
+    InBuilding { doors: [Option<f64>; 4], corridors: Vec<((f64, f64), (f64, f64))> },
+}
+
+/// Door width (metres).
+pub const DOOR_W: f64 = 0.9;
+/// Furniture keeps this far from a corridor's centre line.
+const CORRIDOR_CLEARANCE: f64 = 0.7;
+
+/// Wall thickness (metres).
+pub const WALL_T: f64 = 0.1;
 
 struct Builder<'a> {
     mesh: SceneMesh,
@@ -224,6 +264,11 @@ impl Kind {
 }
 
 pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
+    generate_shell(spec, traj, seed, &Shell::Standalone)
+}
+
+/// A room with the shell `shell`.
+pub fn generate_shell(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64, shell: &Shell) -> Room {
     let mut rng = Rng::substream(seed, 0x600D_F00D);
     let (w, l, h) = (spec.width_m, spec.length_m, spec.height_m);
     let mut b = Builder { mesh: SceneMesh::default(), materials: Vec::new(), rng: &mut rng, spec };
@@ -240,14 +285,24 @@ pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
         let along_x = side % 2 == 0;
         let len = if along_x { w } else { l };
         let mut openings = Vec::new();
+        let standalone = matches!(shell, Shell::Standalone);
         if spec.door && side == door_wall {
             let s = b.rng.range(0.4, len - 1.3);
-            openings.push((s, s + 0.9, 0.0, 2.05_f64.min(h - 0.2)));
+            if standalone {
+                openings.push((s, s + DOOR_W, 0.0, 2.05_f64.min(h - 0.2)));
+            }
         }
         if spec.window && side == window_wall {
             let ww = b.rng.range(0.9, 1.6).min(len - 0.8);
             let s = b.rng.range(0.3, len - ww - 0.3);
-            openings.push((s, s + ww, 0.9, (2.1_f64).min(h - 0.25)));
+            if standalone {
+                openings.push((s, s + ww, 0.9, (2.1_f64).min(h - 0.25)));
+            }
+        }
+        if let Shell::InBuilding { doors, .. } = shell {
+            if let Some(c) = doors[side] {
+                openings.push((c - DOOR_W / 2.0, c + DOOR_W / 2.0, 0.0, 2.05_f64.min(h - 0.2)));
+            }
         }
         let sc = b.rng.range(0.25, 0.6) as f32;
         let m = b.material(Pattern::Blobs, spec.walls, sc);
@@ -266,11 +321,20 @@ pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
     // Exterior seen through the openings: ground and a facade 3 m out.
     let ext_m = b.material(Pattern::Blobs, Surface::Textured, 0.7);
     let gap = 1.8;
-    b.boxed(v(-gap - 0.5, -gap - 0.5, -0.3), v(w + gap + 0.5, l + gap + 0.5, -WALL_T), 0.0, Vector3::zeros(), ext_m);
-    b.boxed(v(-gap - 0.5, -gap - 0.5, -0.3), v(-gap, l + gap + 0.5, h + 1.5), 0.0, Vector3::zeros(), ext_m);
-    b.boxed(v(w + gap, -gap - 0.5, -0.3), v(w + gap + 0.5, l + gap + 0.5, h + 1.5), 0.0, Vector3::zeros(), ext_m);
-    b.boxed(v(-gap, -gap - 0.5, -0.3), v(w + gap, -gap, h + 1.5), 0.0, Vector3::zeros(), ext_m);
-    b.boxed(v(-gap, l + gap, -0.3), v(w + gap, l + gap + 0.5, h + 1.5), 0.0, Vector3::zeros(), ext_m);
+    let exterior = matches!(shell, Shell::Standalone);
+    if exterior {
+        b.boxed(
+            v(-gap - 0.5, -gap - 0.5, -0.3),
+            v(w + gap + 0.5, l + gap + 0.5, -WALL_T),
+            0.0,
+            Vector3::zeros(),
+            ext_m,
+        );
+        b.boxed(v(-gap - 0.5, -gap - 0.5, -0.3), v(-gap, l + gap + 0.5, h + 1.5), 0.0, Vector3::zeros(), ext_m);
+        b.boxed(v(w + gap, -gap - 0.5, -0.3), v(w + gap + 0.5, l + gap + 0.5, h + 1.5), 0.0, Vector3::zeros(), ext_m);
+        b.boxed(v(-gap, -gap - 0.5, -0.3), v(w + gap, -gap, h + 1.5), 0.0, Vector3::zeros(), ext_m);
+        b.boxed(v(-gap, l + gap, -0.3), v(w + gap, l + gap + 0.5, h + 1.5), 0.0, Vector3::zeros(), ext_m);
+    }
 
     // Furniture around the camera loop.
     let centre = (w / 2.0, l / 2.0);
@@ -356,6 +420,11 @@ pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
         if placed.iter().any(|p| p.overlaps(&foot, 0.08)) {
             continue;
         }
+        if let Shell::InBuilding { corridors, .. } = shell {
+            if corridors.iter().any(|&(a, c)| footprint_near_segment(&foot, a, c, CORRIDOR_CLEARANCE)) {
+                continue;
+            }
+        }
         placed.push(foot);
         build_piece(&mut b, kind, x, y, yaw, fw, fd, fh);
         names.push(kind.name());
@@ -371,7 +440,23 @@ pub fn generate(spec: &RoomSpec, traj: &TrajectorySpec, seed: u64) -> Room {
         height: h,
         furniture: names,
         loop_axes: axes,
+        parts: vec![Part {
+            first_triangle: 0,
+            light,
+            lo: Vector3::repeat(f64::NEG_INFINITY),
+            hi: Vector3::repeat(f64::INFINITY),
+        }],
     }
+}
+
+/// Whether footprint `f` comes within `clearance` of the segment `a`–`c`.
+fn footprint_near_segment(f: &Footprint, a: (f64, f64), c: (f64, f64), clearance: f64) -> bool {
+    let grown = Footprint { x0: f.x0 - clearance, y0: f.y0 - clearance, x1: f.x1 + clearance, y1: f.y1 + clearance };
+    (0..=32).any(|k| {
+        let t = k as f64 / 32.0;
+        let (x, y) = (a.0 + (c.0 - a.0) * t, a.1 + (c.1 - a.1) * t);
+        x >= grown.x0 && x <= grown.x1 && y >= grown.y0 && y <= grown.y1
+    })
 }
 
 /// Build one piece with its local frame centred at (x, y) on the floor,

@@ -8,6 +8,7 @@
 //! Integration is parallel over blocks (rayon); a memory budget turns
 //! unbounded growth into a clear error.
 
+pub mod chunks;
 pub mod marching_cubes;
 pub mod points;
 pub mod raycast;

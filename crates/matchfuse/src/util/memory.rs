@@ -162,6 +162,43 @@ fn address_space_room() -> Option<u64> {
 }
 
 /// `MiB` of `bytes`, for messages.
+/// The process's resident set now (`VmRSS` of `/proc/self/status`), bytes.
+pub fn rss_bytes() -> Option<usize> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
+    let kib: usize = line["VmRSS:".len()..].trim().trim_end_matches("kB").trim().parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// The largest resident set a sampler thread (every 20 ms) saw since the
+/// last [`restart_peak`]. Unlike the kernel's high-water mark, which can
+/// only be reset for the whole process (and would falsify what `time` or a
+/// parent reports), this is a window of our own.
+static PEAK: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+static SAMPLER: std::sync::OnceLock<()> = std::sync::OnceLock::new();
+
+/// Start a new peak window at the current resident set (the sampler thread
+/// starts on first use); false where `/proc` is not there.
+pub fn restart_peak() -> bool {
+    let Some(now) = rss_bytes() else { return false };
+    PEAK.store(now, std::sync::atomic::Ordering::Relaxed);
+    SAMPLER.get_or_init(|| {
+        let _ = std::thread::Builder::new().name("rss-sampler".into()).spawn(|| loop {
+            if let Some(b) = rss_bytes() {
+                PEAK.fetch_max(b, std::sync::atomic::Ordering::Relaxed);
+            }
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        });
+    });
+    true
+}
+
+/// The peak of the window [`restart_peak`] opened (with the resident set now), bytes.
+pub fn window_peak_bytes() -> Option<usize> {
+    let now = rss_bytes()?;
+    Some(PEAK.fetch_max(now, std::sync::atomic::Ordering::Relaxed).max(now))
+}
+
 pub fn mib(bytes: usize) -> usize {
     bytes.div_ceil(1024 * 1024)
 }
