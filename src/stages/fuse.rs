@@ -9,7 +9,7 @@ use super::runner::{config_key, Cache, Ctx, Runner};
 use crate::pipeline::units;
 use matchfuse::error::{Error, Result};
 use matchfuse::fragments::FramePoses;
-use matchfuse::fusion::{fuse_and_export, fuse_global_chunk, plan_global, FuseSection, FuseUnits, FusionConfig};
+use matchfuse::fusion::{fuse_and_export, fuse_global_chunk, plan_global, FuseSection, FusionConfig};
 use matchfuse::tsdf::chunks::{read_plan, write_chunk, write_plan};
 
 fn fuse_key(cx: &Ctx, key_refine: &str) -> (FusionConfig, String) {
@@ -24,7 +24,7 @@ pub(crate) fn fuse_stage(runner: &mut Runner, cx: &Ctx, key_refine: &str, fp: &F
     let dir = units::stage_dir(cx.result_dir, "fuse", &key);
     let section: FuseSection = runner
         .stage(Cache::Result.stage("fuse", &key, std::slice::from_ref(&mesh_path)), || {
-            fuse_and_export(&cfg, cx.ds, &fp.frames, &fp.poses, cx.result_dir, Some(&FuseUnits { dir: &dir }))
+            fuse_and_export(&cfg, cx.ds, &fp.frames, &fp.poses, cx.result_dir, Some(&dir))
         })?;
     units::clear(cx.result_dir, "fuse");
     runner.report.section("fuse", &section);

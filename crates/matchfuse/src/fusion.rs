@@ -249,13 +249,8 @@ pub fn fuse_selected(
     (voxel_size_m, truncation_m, frame_step): (f64, f64, usize),
     label: &str,
 ) -> Result<(crate::tsdf::TsdfVolume, FuseStats, usize)> {
-    let mut tsdf_cfg = cfg.tsdf.clone();
-    tsdf_cfg.voxel_size_m = voxel_size_m;
-    tsdf_cfg.truncation_m = truncation_m;
-    let params = crate::tsdf::TsdfParams::from_config(&tsdf_cfg, &cfg.ingest);
-    let sel: Vec<usize> = (0..frames.len()).step_by(frame_step).collect();
-    let f_sel: Vec<usize> = sel.iter().map(|&i| frames[i]).collect();
-    let p_sel: Vec<Pose> = sel.iter().map(|&i| poses[i]).collect();
+    let params = volume_params(cfg, voxel_size_m, truncation_m);
+    let (f_sel, p_sel) = every(frame_step, frames, poses);
     let pb = crate::util::progress_bar(f_sel.len() as u64, label);
     let (vol, stats) = fuse_frames(ds, &f_sel, &p_sel, params, Some(&pb))?;
     pb.finish_and_clear();
@@ -281,17 +276,26 @@ pub struct FuseSection {
     pub outputs: Vec<String>,
 }
 
-/// The frames fused (every `frame_step`-th) and their poses.
+/// Every `step`-th frame and its pose.
+fn every(step: usize, frames: &[usize], poses: &[Pose]) -> (Vec<usize>, Vec<Pose>) {
+    (frames.iter().copied().step_by(step).collect(), poses.iter().copied().step_by(step).collect())
+}
+
+/// The global volume's frames (every `frame_step`-th) and their poses.
 fn selected(cfg: &FusionConfig, frames: &[usize], poses: &[Pose]) -> (Vec<usize>, Vec<Pose>) {
-    let sel: Vec<usize> = (0..frames.len()).step_by(cfg.global.frame_step).collect();
-    (sel.iter().map(|&i| frames[i]).collect(), sel.iter().map(|&i| poses[i]).collect())
+    every(cfg.global.frame_step, frames, poses)
+}
+
+/// The TSDF parameters of the config at another voxel size and truncation.
+fn volume_params(cfg: &FusionConfig, voxel_size_m: f64, truncation_m: f64) -> TsdfParams {
+    let mut t = cfg.tsdf.clone();
+    t.voxel_size_m = voxel_size_m;
+    t.truncation_m = truncation_m;
+    TsdfParams::from_config(&t, &cfg.ingest)
 }
 
 fn global_params(cfg: &FusionConfig) -> TsdfParams {
-    let mut t = cfg.tsdf.clone();
-    t.voxel_size_m = cfg.global.voxel_size_m;
-    t.truncation_m = cfg.global.truncation_m;
-    TsdfParams::from_config(&t, &cfg.ingest)
+    volume_params(cfg, cfg.global.voxel_size_m, cfg.global.truncation_m)
 }
 
 /// The global volume's chunk plan (`global.chunks`; 0: one volume when it fits).
@@ -313,27 +317,22 @@ pub fn fuse_global_chunk(
     fuse_chunk(ds, &f, &p, global_params(cfg), plan, c)
 }
 
-/// Where a workflow's fuse units left their work: the plan and the chunks done.
-pub struct FuseUnits<'a> {
-    pub dir: &'a Path,
-}
-
 /// Integrate every frame with its final pose into the global TSDF — one
 /// volume, or chunks of it when one does not fit (`global.chunks`) — and
 /// write the mesh (binary PLY with colours, and OBJ), a PNG preview (of a
 /// volume of four times the voxel size when chunked), and the trajectory
-/// as `.log` and TUM text into `dir`. A plan and chunks in `units` (a
-/// workflow's) are taken, not recomputed.
+/// as `.log` and TUM text into `dir`. A plan and chunks in the folder
+/// `units` (a workflow's fuse units') are taken, not recomputed.
 pub fn fuse_and_export(
     cfg: &FusionConfig,
     ds: &Dataset,
     frames: &[usize],
     poses: &[Pose],
     dir: &Path,
-    units: Option<&FuseUnits>,
+    units: Option<&Path>,
 ) -> Result<FuseSection> {
     let g = &cfg.global;
-    let plan = match units.map(|u| crate::tsdf::chunks::read_plan(u.dir)).transpose()?.flatten() {
+    let plan = match units.map(crate::tsdf::chunks::read_plan).transpose()?.flatten() {
         Some(p) => p,
         None => plan_global(cfg, ds, frames, poses)?,
     };
@@ -349,7 +348,7 @@ pub fn fuse_and_export(
         let (f, p) = selected(cfg, frames, poses);
         let params = global_params(cfg);
         let known = |c: usize| match units {
-            Some(u) => crate::tsdf::chunks::read_chunk(u.dir, c),
+            Some(u) => crate::tsdf::chunks::read_chunk(u, c),
             None => Ok(None),
         };
         let (parts, stats) = fuse_parts(ds, &f, &p, params, &plan, known)?;

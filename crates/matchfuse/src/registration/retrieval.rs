@@ -12,9 +12,9 @@
 //!
 //! Cost: the vocabulary O(min(fragments · R, SAMPLE) · WORDS · d · ITERS),
 //! the words O(fragments · R · WORDS · d), the similarities
-//! O(fragments² · WORDS) multiply-adds (with 64 words per modality, 10⁴
-//! fragments take about 10¹⁰, seconds on one core), so the expensive score
-//! grows linearly with the fragments.
+//! O(fragments² · WORDS) multiply-adds (with 64 words per modality, about
+//! 10¹⁰ for 10⁴ fragments), so the expensive score grows linearly with the
+//! fragments.
 
 use crate::descriptor::matching::nearest;
 use rayon::prelude::*;

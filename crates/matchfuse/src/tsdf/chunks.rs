@@ -9,9 +9,9 @@
 //! another order).
 //!
 //! Cost: the plan decodes every frame's depth once (in parallel, 64 frames
-//! at a time) and holds a set of the scene's touched blocks (about 24 bytes
-//! a block, against about 7.7 KiB a block in a volume); a chunk holds its
-//! own blocks only.
+//! at a time) and holds a set of the scene's touched blocks (one hash-set
+//! entry of a 64-bit key a block, against `bytes_per_block` in a volume);
+//! a chunk holds its own blocks only.
 
 use super::marching_cubes::{extract_part, MeshPart};
 use super::{TsdfParams, TsdfVolume, BLOCK};
@@ -242,6 +242,7 @@ pub fn read_part(path: &Path) -> Result<MeshPart> {
     let (nv, nt) = (nv as usize, nt as usize);
     let f32_at = |o: usize| f32::from_le_bytes(b[o..o + 4].try_into().expect("4 bytes"));
     let i32_at = |o: usize| i32::from_le_bytes(b[o..o + 4].try_into().expect("4 bytes"));
+    let u32_at = |o: usize| u32::from_le_bytes(b[o..o + 4].try_into().expect("4 bytes"));
     let mut p = MeshPart {
         edges: Vec::with_capacity(nv),
         vertices: Vec::with_capacity(nv),
@@ -257,7 +258,7 @@ pub fn read_part(path: &Path) -> Result<MeshPart> {
     let base = 24 + nv * VERTEX_BYTES;
     for t in 0..nt {
         let o = base + t * 12;
-        let tri = [i32_at(o) as u32, i32_at(o + 4) as u32, i32_at(o + 8) as u32];
+        let tri = [u32_at(o), u32_at(o + 4), u32_at(o + 8)];
         if tri.iter().any(|&i| i as usize >= nv) {
             return Err(bad(format!("triangle {t} names a vertex beyond its {nv}")));
         }
